@@ -1,0 +1,533 @@
+"""Patch -> Network: the flat arrays the compiled kernel runs.
+
+Compilation fixes the *structure*: one operation per element, states for the
+integrators, guards for every discontinuity (limiter and clip engagement and
+release, comparators that drive relays and form friction, multiplier
+quadrants, function-generator breakpoints, dividers' divisors, overload
+lamps) and a topological order of the algebraic elements.  It rejects
+algebraic loops (other than the divider, a single element here, exactly as
+the BEAC's multiplier-in-feedback is one amplifier).
+
+The *values* (pot settings, gains, ICs, limits, hardware errors) live in a
+separate parameter vector built by :meth:`Network.build_params`, so settings
+can change between chunks without recompiling, and a sweep can stack many
+parameter vectors of one network along a batch axis.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from . import kernel as K
+from .elements import GLOW_TUBE_V, TYPES, error_fields
+from .errors import CompileError, PatchError, SettingError
+from .patch import GROUND, Patch
+from .scaling import Namespace, channel_factor, namespace, number
+from .units import to_float, ureg
+
+MULT_COEF = {"boeing": 1.0 / 50.0, "donner": -1.0 / 100.0}
+"""Appendix II items 5 and 6."""
+DIV_SCALE = {"donner": 100.0, "boeing": 100.0}
+"""Appendix II item 8: the Donner divider gives -100 (a1 R1/R2) e1/e2."""
+
+
+@dataclass
+class Settings:
+    """Run-time settings: what a user may change without editing the patch.
+
+    ``pots`` overrides pot settings (0..1); ``params`` overrides physical
+    parameters (quantities or strings with units); ``errors`` maps an element
+    id to its hardware-error fields, with ``enabled`` to switch them on or off;
+    ``all_errors`` switches every element's errors at once (``None`` keeps
+    what the patch says).
+    """
+
+    pots: dict[str, float] = field(default_factory=dict)
+    params: dict[str, Any] = field(default_factory=dict)
+    errors: dict[str, dict[str, Any]] = field(default_factory=dict)
+    all_errors: bool | None = None
+
+    def copy(self) -> Settings:
+        return Settings(dict(self.pots), dict(self.params),
+                        {k: dict(v) for k, v in self.errors.items()}, self.all_errors)
+
+
+@dataclass
+class Channel:
+    name: str
+    signal: int
+    element: str
+    factor: float
+    unit: str
+    label: str
+
+
+@dataclass
+class Network:
+    """A compiled patch."""
+
+    patch: Patch
+    ops: np.ndarray
+    args: np.ndarray
+    guards: np.ndarray
+    relays: np.ndarray
+    n_params: int
+    n_modes: int
+    n_lamps: int
+    n_states: int
+    signal_names: list[str]
+    signal_index: dict[str, int]
+    op_index: dict[str, int]
+    state_index: dict[str, int]
+    lamp_index: dict[str, int]
+    relay_index: dict[str, int]
+    watch_index: dict[str, int]
+    _fillers: list[tuple[int, str, str, str | None]] = field(repr=False, default_factory=list)
+
+    @property
+    def n_signals(self) -> int:
+        return len(self.signal_names)
+
+    @property
+    def pot_names(self) -> list[str]:
+        return list(self.patch.pots)
+
+    # -- values ---------------------------------------------------------------
+    def namespace(self, settings: Settings | None = None) -> Namespace:
+        return namespace(self.patch, (settings or Settings()).params)
+
+    def pot_values(self, settings: Settings | None = None,
+                   ns: Namespace | None = None) -> dict[str, float]:
+        """Every pot's setting, from the patch's expressions and the overrides."""
+        settings = settings or Settings()
+        ns = ns or self.namespace(settings)
+        src = self.patch.source
+        for name in settings.pots:
+            if name not in self.patch.pots:
+                raise SettingError(f"patch '{self.patch.id}' has no pot '{name}' (its pots: "
+                                   f"{', '.join(self.patch.pots) or 'none'})", field=name)
+        out: dict[str, float] = {}
+        for name, pot in self.patch.pots.items():
+            if name in settings.pots:
+                val = settings.pots[name]
+                if isinstance(val, bool) or not isinstance(val, int | float):
+                    raise SettingError("a pot setting must be a number from 0 to 1", field=name)
+                val = float(val)
+                if not math.isfinite(val):
+                    raise SettingError(f"pot setting {val} is not a finite number", field=name)
+                if not 0.0 <= val <= 1.0:
+                    raise SettingError(f"pot setting {val} is outside 0..1 (a coefficient "
+                                       "potentiometer reads 0.000 to 1.000)", field=name)
+            else:
+                val = number(pot.setting, ns, "", source=src, element=None,
+                             field=f"pots.{name}")
+                if not -1e-9 <= val <= 1.0 + 1e-9:
+                    raise PatchError(
+                        f"pot setting evaluates to {val:.6g}, outside 0..1: put a gain (input "
+                        "resistor ratio, e.g. 10) on the input and divide the setting by it",
+                        source=src, field=f"pots.{name}")
+                val = min(max(val, 0.0), 1.0)
+            out[name] = val
+        return out
+
+    def error_values(self, settings: Settings | None = None) -> dict[str, dict[str, float]]:
+        """Hardware errors in force per element (zero where switched off)."""
+        settings = settings or Settings()
+        els = self.patch.elements
+        for eid, errs in settings.errors.items():
+            if eid not in els:
+                raise SettingError(f"no element '{eid}' in patch '{self.patch.id}'", field=eid)
+            known = error_fields(els[eid].type)
+            for k, v in errs.items():
+                if k == "enabled":
+                    if not isinstance(v, bool):
+                        raise SettingError("must be on/off (true/false)", element=eid,
+                                           field=f"{eid}.enabled")
+                    continue
+                if k not in known:
+                    raise SettingError(
+                        f"a {els[eid].type} has no hardware error '{k}' (it has: "
+                        f"{', '.join(known) or 'none'})", element=eid, field=f"{eid}.{k}")
+                if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                    raise SettingError("must be a finite number", element=eid,
+                                       field=f"{eid}.{k}")
+                if k == "delay" and v < 0:
+                    raise SettingError("a relay delay cannot be negative", element=eid,
+                                       field=f"{eid}.{k}")
+        out: dict[str, dict[str, float]] = {}
+        for eid, el in els.items():
+            known = error_fields(el.type)
+            if not known:
+                continue
+            pat = self.patch.errors.get(eid, {})
+            user = settings.errors.get(eid, {})
+            enabled = bool(user.get("enabled", pat.get("enabled", False)))
+            if settings.all_errors is not None and "enabled" not in user:
+                enabled = settings.all_errors
+            vals = {}
+            for name, ef in known.items():
+                v = user.get(name, pat.get(name, ef.default))
+                vals[name] = float(v) if enabled else 0.0
+            out[eid] = vals
+        return out
+
+    def errors_enabled(self, settings: Settings | None = None) -> dict[str, bool]:
+        vals = self.error_values(settings)
+        return {eid: any(v != 0.0 for v in f.values()) for eid, f in vals.items()}
+
+    def build_params(self, settings: Settings | None = None) -> np.ndarray:
+        """The parameter vector for ``settings`` (validated)."""
+        settings = settings or Settings()
+        ns = self.namespace(settings)
+        pots = self.pot_values(settings, ns)
+        errs = self.error_values(settings)
+        p = np.zeros(self.n_params)
+        src = self.patch.source
+        for idx, kind, eid, fld in self._fillers:
+            el = self.patch.elements.get(eid)
+            if kind == "gain":
+                i = int(fld or 0)
+                inp = el.fields["inputs"][i] if el else None
+                assert inp is not None
+                unit = "1/s" if el is not None and el.type == "integrator" else ""
+                g = number(inp.gain, ns, unit, source=src, element=eid, field=f"inputs[{i}].gain",
+                           dimensionless_as="")
+                p[idx] = g * (pots[inp.pot] if inp.pot else 1.0)
+            elif kind == "pot":
+                p[idx] = pots[str(fld)]
+            elif kind == "volts":
+                p[idx] = number(el.fields[fld], ns, "V", source=src, element=eid, field=fld,
+                                dimensionless_as="V") if el and fld in el.fields else 0.0
+            elif kind == "number":
+                p[idx] = number(el.fields[fld], ns, "", source=src, element=eid, field=fld) \
+                    if el and fld in el.fields else 0.0
+            elif kind == "lo" or kind == "hi":
+                lim = el.fields.get("limit", {}) if el else {}
+                bound = -GLOW_TUBE_V if kind == "lo" else GLOW_TUBE_V
+                if kind in lim:
+                    b = number(lim[kind], ns, "V", source=src, element=eid, field=f"limit.{kind}",
+                               dimensionless_as="V")
+                    bound = max(b, -GLOW_TUBE_V) if kind == "lo" else min(b, GLOW_TUBE_V)
+                p[idx] = bound
+            elif kind == "error":
+                p[idx] = errs[eid][str(fld)]
+            elif kind.startswith("const:"):
+                p[idx] = float(kind[6:])
+            elif kind == "fg":
+                pts = el.fields["points"] if el else []
+                j = int(fld or 0)
+                n = len(pts)
+                p[idx] = pts[j][0] if j < n else pts[j - n][1]
+            else:  # pragma: no cover
+                raise AssertionError(kind)
+        self._check_limits(p, src)
+        return p
+
+    def _check_limits(self, p: np.ndarray, src: str) -> None:
+        for eid, i in self.op_index.items():
+            row = self.ops[i]
+            kind = row[K.C_KIND]
+            pb = row[K.C_PAR]
+            if kind == K.OP_INT:
+                lo, hi, ic = p[pb + 2], p[pb + 3], p[pb]
+                if lo >= hi:
+                    raise PatchError(f"limit lo ({lo:g} V) must be below hi ({hi:g} V)",
+                                     source=src, element=eid, field="limit")
+                if not lo <= ic <= hi:
+                    raise PatchError(f"initial condition {ic:g} V lies outside the limiter "
+                                     f"[{lo:g}, {hi:g}] V", source=src, element=eid, field="ic")
+            elif kind == K.OP_SUM and p[pb + 1] >= p[pb + 2]:
+                raise PatchError("limit lo must be below hi", source=src, element=eid,
+                                 field="limit")
+
+    def initial_state(self, p: np.ndarray) -> np.ndarray:
+        y = np.zeros(self.n_states)
+        for eid, s in self.state_index.items():
+            y[s] = p[self.ops[self.op_index[eid], K.C_PAR]]
+        return y
+
+    def channels(self, settings: Settings | None = None) -> dict[str, Channel]:
+        ns = self.namespace(settings)
+        out = {}
+        for name, ch in self.patch.channels.items():
+            try:
+                ureg.Unit(ch.unit)
+            except Exception:
+                raise PatchError(f"unknown unit '{ch.unit}'", source=self.patch.source,
+                                 field=f"channels.{name}.unit") from None
+            factor = channel_factor(ch.scale, ch.unit, ns, self.patch.source, name) * ch.sign
+            out[name] = Channel(name, self.signal_index[ch.signal], ch.signal, factor, ch.unit,
+                                ch.label)
+        return out
+
+
+def _topo_order(patch: Patch, algebraic: list[str]) -> list[str]:
+    els = patch.elements
+    deps: dict[str, set[str]] = {}
+    alg = set(algebraic)
+    for eid in algebraic:
+        deps[eid] = {ref for _, ref in els[eid].signal_refs() if ref in alg}
+    order: list[str] = []
+    state: dict[str, int] = {}
+
+    def visit(n: str, path: list[str]) -> None:
+        st = state.get(n, 0)
+        if st == 2:
+            return
+        if st == 1:
+            loop = path[path.index(n):] + [n]
+            raise CompileError(
+                f"algebraic loop {' -> '.join(loop)}: every loop must pass through an "
+                "integrator (an amplifier with a multiplier in its feedback is one 'divider' "
+                "element)", source=patch.source, element=n, field="inputs")
+        state[n] = 1
+        for d in sorted(deps[n]):
+            visit(d, path + [n])
+        state[n] = 2
+        order.append(n)
+
+    for eid in algebraic:
+        visit(eid, [])
+    return order
+
+
+def compile_patch(patch: Patch, *, validate_with: Settings | None = None) -> Network:
+    """Compile ``patch``; the default settings are evaluated once to validate it."""
+    if patch.kind != "patch":
+        raise CompileError(f"'{patch.id}' is a part (a sub-circuit with ports "
+                           f"{', '.join(patch.ports)}); include it in a patch to run it",
+                           source=patch.source)
+    els = patch.elements
+    for el in els.values():
+        for fld, ref in el.signal_refs():
+            if ref != GROUND and ref.startswith("$"):
+                raise CompileError(f"input reads unbound port '{ref}'", source=patch.source,
+                                   element=el.id, field=fld)
+    signal_names = ["0"]
+    signal_index = {"0": 0}
+    for eid, el in els.items():
+        if el.type != "relay":
+            signal_index[eid] = len(signal_names)
+            signal_names.append(eid)
+    integrators = [e for e, el in els.items() if el.type == "integrator"]
+    algebraic = [e for e, el in els.items() if el.type not in ("integrator", "relay")]
+    order = integrators + _topo_order(patch, algebraic)
+
+    relay_ids = [e for e, el in els.items() if el.type == "relay"]
+    relay_index = {r: i for i, r in enumerate(relay_ids)}
+    fillers: list[tuple[int, str, str, str | None]] = []
+    n_par = 0
+
+    def par(kind: str, eid: str, fld: str | None = None) -> int:
+        nonlocal n_par
+        fillers.append((n_par, kind, eid, fld))
+        n_par += 1
+        return n_par - 1
+
+    n_modes = 0
+
+    def mode() -> int:
+        nonlocal n_modes
+        n_modes += 1
+        return n_modes - 1
+
+    ops = np.full((len(order), K.N_COLS), -1, dtype=np.int64)
+    args_rows: list[tuple[int, int]] = []
+    guards: list[tuple[int, int, int, int]] = []
+    op_index: dict[str, int] = {}
+    state_index: dict[str, int] = {}
+    lamp_index: dict[str, int] = {}
+
+    for i, eid in enumerate(order):
+        el = els[eid]
+        f = el.fields
+        row = ops[i]
+        op_index[eid] = i
+        row[K.C_OUT] = signal_index[eid]
+        a0 = len(args_rows)
+        for j, inp in enumerate(f.get("inputs", [])):
+            args_rows.append((signal_index[inp.source] if inp.source != GROUND else 0,
+                              par("gain", eid, str(j))))
+        row[K.C_A0] = a0
+        row[K.C_A1] = len(args_rows)
+        if TYPES[el.type].amplifier:
+            row[K.C_MODE] = mode()
+            row[K.C_LAMP] = len(lamp_index)
+            lamp_index[eid] = len(lamp_index)
+
+        def sig(name: str) -> int:
+            return 0 if name == GROUND else signal_index[name]
+
+        t = el.type
+        if t == "reference":
+            row[K.C_KIND] = K.OP_REF
+            row[K.C_PAR] = par("volts", eid, "volts")
+        elif t == "pot":
+            row[K.C_KIND] = K.OP_POT
+            row[K.C_PAR] = par("pot", eid, f["pot"])
+            row[K.C_X1] = sig(f["from"])
+        elif t == "switch":
+            row[K.C_KIND] = K.OP_SW
+            row[K.C_X1] = relay_index[f["relay"]]
+            row[K.C_X2] = sig(f["energized"])
+            row[K.C_X3] = sig(f["released"])
+        elif t == "summer":
+            row[K.C_KIND] = K.OP_SUM
+            row[K.C_PAR] = par("error", eid, "offset")
+            par("lo", eid)
+            par("hi", eid)
+            guards += [(K.G_AMP_HI, i, 2, 0), (K.G_AMP_LO, i, 1, 0)]
+        elif t == "integrator":
+            row[K.C_KIND] = K.OP_INT
+            state_index[eid] = len(state_index)
+            row[K.C_STATE] = state_index[eid]
+            row[K.C_PAR] = par("volts", eid, "ic")
+            par("error", eid, "drift")
+            par("lo", eid)
+            par("hi", eid)
+            if "reset" in f:
+                row[K.C_X1] = relay_index[f["reset"]["relay"]]
+                row[K.C_X2] = 1 if f["reset"]["when"] == "energized" else 0
+            guards += [(K.G_INT_HI, i, 0, 0), (K.G_INT_LO, i, 0, 0), (K.G_INT_REL, i, 0, 0)]
+        elif t == "highgain":
+            row[K.C_KIND] = K.OP_HG
+            row[K.C_PAR] = par("number", eid, "linear")
+            par("volts", eid, "a") if "a" in f else par("const:50", eid)
+            par("volts", eid, "b") if "b" in f else par("const:50", eid)
+            par("error", eid, "offset")
+            par("const:-51", eid)
+            par("const:51", eid)
+            row[K.C_X1] = mode()
+            guards += [(K.G_CMP, i, 0, 0), (K.G_AMP_HI, i, 5, 0), (K.G_AMP_LO, i, 4, 0)]
+        elif t == "multiplier":
+            row[K.C_KIND] = K.OP_MUL
+            kind = f.get("kind", "boeing")
+            row[K.C_PAR] = par(f"const:{MULT_COEF[kind]!r}", eid)
+            par("error", eid, "offset")
+            # quadrant order: bit 0 set when x < 0, bit 1 when y < 0
+            for q in ("gain_pp", "gain_np", "gain_pn", "gain_nn"):
+                par("error", eid, q)
+            par("const:-51", eid)
+            par("const:51", eid)
+            row[K.C_X1] = sig(f["x"])
+            row[K.C_X2] = sig(f["y"])
+            row[K.C_X3] = mode()
+            guards += [(K.G_AMP_HI, i, 7, 0), (K.G_AMP_LO, i, 6, 0), (K.G_QX, i, 0, 0),
+                       (K.G_QY, i, 0, 0)]
+        elif t == "divider":
+            row[K.C_KIND] = K.OP_DIV
+            if "scale" in f:
+                row[K.C_PAR] = par("number", eid, "scale")
+            else:
+                row[K.C_PAR] = par(f"const:{DIV_SCALE[f.get('kind', 'donner')]!r}", eid)
+            par("error", eid, "offset")
+            par("const:-51", eid)
+            par("const:51", eid)
+            row[K.C_X1] = sig(f["divisor"])
+            guards += [(K.G_AMP_HI, i, 3, 0), (K.G_AMP_LO, i, 2, 0), (K.G_DIV, i, 0, 0)]
+        elif t == "funcgen":
+            row[K.C_KIND] = K.OP_FG
+            row[K.C_PAR] = par("const:-51", eid)
+            par("const:51", eid)
+            npt = len(f["points"])
+            for j in range(2 * npt):
+                par("fg", eid, str(j))
+            row[K.C_X1] = sig(f["from"])
+            row[K.C_X2] = npt
+            row[K.C_X3] = mode()
+            guards += [(K.G_AMP_HI, i, 1, 0), (K.G_AMP_LO, i, 0, 0), (K.G_FG_LO, i, 0, 0),
+                       (K.G_FG_HI, i, 0, 0)]
+        else:  # pragma: no cover
+            raise CompileError(f"cannot compile element type {t}", element=eid)
+        if TYPES[el.type].amplifier:
+            guards += [(K.G_LAMP_HI, i, 0, 0), (K.G_LAMP_LO, i, 0, 0)]
+
+    relays = np.zeros((len(relay_ids), 3), dtype=np.int64)
+    for r, rid in enumerate(relay_ids):
+        f = els[rid].fields
+        relays[r, 0] = op_index[f["driver"]]
+        relays[r, 1] = 1 if f.get("when", "positive") == "positive" else -1
+        relays[r, 2] = par("error", rid, "delay")
+    watch_index = {}
+    for name, s in patch.watch.items():
+        slot = mode()
+        watch_index[name] = len(guards)
+        guards.append((K.G_WATCH, -1, signal_index[s], slot))
+
+    net = Network(
+        patch=patch, ops=ops,
+        args=np.array(args_rows, dtype=np.int64).reshape(-1, 2),
+        guards=np.array(guards, dtype=np.int64).reshape(-1, 4),
+        relays=relays, n_params=n_par, n_modes=max(n_modes, 1), n_lamps=len(lamp_index),
+        n_states=len(state_index), signal_names=signal_names, signal_index=signal_index,
+        op_index=op_index, state_index=state_index, lamp_index=lamp_index,
+        relay_index=relay_index, watch_index=watch_index, _fillers=fillers)
+    # evaluate once: every expression, unit and pot range is checked now
+    net.build_params(validate_with)
+    net.channels(validate_with)
+    return net
+
+
+def parse_assignments(items: Mapping[str, Any], net: Network) -> Settings:
+    """Sort ``NAME=VALUE`` settings into pots, parameters and hardware errors.
+
+    ``P14.1=0.654`` is a pot; ``fuel_energy=44000 ft*lbf`` a parameter;
+    ``M2.gain_pn=0.01`` or ``M2.errors=on`` a hardware error; ``errors=on``
+    switches every element's errors.
+    """
+    s = Settings()
+    els = net.patch.elements
+    for name, value in items.items():
+        if name in net.patch.pots:
+            s.pots[name] = _float(value, name)
+        elif name in net.patch.parameters or name in net.patch.scale:
+            s.params[name] = value
+        elif name == "errors":
+            s.all_errors = _onoff(value, name)
+        elif "." in name and name.rsplit(".", 1)[0] in els:
+            eid, fld = name.rsplit(".", 1)
+            if fld in ("errors", "enabled"):
+                s.errors.setdefault(eid, {})["enabled"] = _onoff(value, name)
+            else:
+                s.errors.setdefault(eid, {})[fld] = _float(value, name)
+        else:
+            hint = []
+            if net.patch.pots:
+                hint.append("pots " + ", ".join(list(net.patch.pots)[:8]))
+            if net.patch.parameters:
+                hint.append("parameters " + ", ".join(list(net.patch.parameters)[:8]))
+            raise SettingError(f"'{name}' is not a pot, parameter or hardware error of "
+                               f"'{net.patch.id}' ({'; '.join(hint) or 'it has none'})",
+                               field=name)
+    return s
+
+
+def _float(value: Any, name: str) -> float:
+    if isinstance(value, bool):
+        raise SettingError("expected a number", field=name)
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise SettingError(f"expected a number, got {value!r}", field=name) from None
+    if not math.isfinite(v):
+        raise SettingError(f"{v} is not a finite number", field=name)
+    return v
+
+
+def _onoff(value: Any, name: str) -> bool:
+    if isinstance(value, bool):
+        return value
+    text = str(value).strip().lower()
+    if text in ("on", "true", "1", "yes"):
+        return True
+    if text in ("off", "false", "0", "no"):
+        return False
+    raise SettingError(f"expected on or off, got {value!r}", field=name)
+
+
+__all__ = ["Network", "Settings", "Channel", "compile_patch", "parse_assignments", "to_float"]

@@ -1,0 +1,313 @@
+"""Integration in chunks: ``Simulation.advance(t_end) -> Chunk``.
+
+A :class:`Simulation` owns the solver state of one machine (states, modes,
+relay positions, lamps, the dense segment of the last step) and advances it
+through the compiled kernel.  Chunks only decide where results are reported:
+the step sequence is the same for one call to ``T`` and for N calls to
+``T/N``, so the states agree bit for bit and event times do not depend on
+chunk boundaries.  A change of settings restarts the integration exactly at
+the present time (the last ``t_end``), from the interpolated state.
+
+Times here are *computer* time (the BEAC's seconds) unless a name says
+``real`` (the machine's seconds, computer time / alpha_t).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import kernel as K
+from .compile import Network
+from .errors import IntegrationError, SettingError
+
+EVENT_NAMES = {
+    K.G_AMP_HI: "limit_hi", K.G_AMP_LO: "limit_lo", K.G_LAMP_HI: "overload",
+    K.G_LAMP_LO: "overload", K.G_INT_HI: "limit_hi", K.G_INT_LO: "limit_lo",
+    K.G_INT_REL: "limit_release", K.G_CMP: "comparator", K.G_DIV: "divisor",
+    K.G_WATCH: "watch", K.G_RELAY: "relay",
+}
+
+MAX_DURATION = 1e6
+"""Longest computer time one advance may cover (s): about 11.6 days of BEAC time."""
+MAX_SAMPLES = 5_000_000
+"""Largest number of samples one advance may return."""
+
+
+@dataclass(frozen=True)
+class Event:
+    """A switching of the machine at an exact computer time."""
+
+    t: float
+    kind: str
+    element: str
+    value: int
+
+    def to_dict(self) -> dict[str, object]:
+        return {"t": self.t, "kind": self.kind, "element": self.element, "value": self.value}
+
+
+@dataclass
+class Chunk:
+    """What one ``advance`` produced."""
+
+    t0: float
+    t1: float
+    times: np.ndarray                 # (n,) sample times, computer seconds
+    values: np.ndarray                # (n, n_signals) volts
+    events: list[Event]
+    state: np.ndarray                 # states at t1
+    status: str = "ok"
+    message: str = ""
+
+
+@dataclass
+class SolverOptions:
+    rtol: float = 1e-10
+    atol: float = 1e-10
+    max_step: float = math.inf
+    sample_dt: float = 0.01
+
+    def validate(self) -> None:
+        for name in ("rtol", "atol", "sample_dt"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise SettingError(f"{name} must be a positive number", field=name)
+        if not (self.max_step > 0):
+            raise SettingError("max_step must be positive", field="max_step")
+        if self.rtol < 1e-14:
+            raise SettingError("rtol below 1e-14 is beyond double precision", field="rtol")
+
+
+@dataclass
+class _Buffers:
+    y: np.ndarray
+    f: np.ndarray
+    modes: np.ndarray
+    relay_state: np.ndarray
+    pend_t: np.ndarray
+    pend_target: np.ndarray
+    lamp_on: np.ndarray
+    lamp_t: np.ndarray
+    fs: np.ndarray
+    is_: np.ndarray
+    seg_y0: np.ndarray
+    seg_y1: np.ndarray
+    seg_f0: np.ndarray
+    seg_f1: np.ndarray
+    seg_F: np.ndarray
+    seg_modes: np.ndarray
+    seg_relays: np.ndarray
+    pend_g: np.ndarray
+    extra: dict[str, float] = field(default_factory=dict)
+
+
+class Simulation:
+    """One machine integrating one compiled network."""
+
+    EVENT_CAP = 4096
+
+    def __init__(self, net: Network, params: np.ndarray, options: SolverOptions | None = None,
+                 *, t0: float = 0.0) -> None:
+        self.net = net
+        self.options = options or SolverOptions()
+        self.options.validate()
+        self.p = np.ascontiguousarray(params, dtype=np.float64)
+        n, nm, nr, nl = net.n_states, net.n_modes, len(net.relay_index), net.n_lamps
+        self.b = _Buffers(
+            y=net.initial_state(self.p), f=np.zeros(n), modes=np.zeros(nm, np.int64),
+            relay_state=np.zeros(nr, np.int64), pend_t=np.full(nr, np.inf),
+            pend_target=np.zeros(nr, np.int64), lamp_on=np.zeros(nl, np.int64),
+            lamp_t=np.full(nl, np.nan), fs=np.zeros(K.N_FS), is_=np.zeros(K.N_IS, np.int64),
+            seg_y0=np.zeros(n), seg_y1=np.zeros(n), seg_f0=np.zeros(n), seg_f1=np.zeros(n),
+            seg_F=np.zeros((7, n)), seg_modes=np.zeros(nm, np.int64),
+            seg_relays=np.zeros(nr, np.int64),
+            pend_g=np.zeros(len(net.guards) + nr + 1, np.int64))
+        self.t = float(t0)
+        self.halted: str | None = None
+        self._op_names = {i: eid for eid, i in net.op_index.items()}
+        self._relay_names = {i: rid for rid, i in net.relay_index.items()}
+        self._restart(self.t, fresh=True)
+
+    # -- state -------------------------------------------------------------------
+    def _restart(self, t: float, *, fresh: bool = False) -> None:
+        b = self.b
+        net = self.net
+        if not fresh and b.is_[K.I_SEG_OK] == 1 and b.fs[K.F_SEG_T0] <= t <= b.fs[K.F_SEG_END]:
+            y = np.empty_like(b.y)
+            K.state_at(t, b.fs, b.seg_y0, b.seg_F, y)
+            b.y[:] = y
+            b.modes[:] = b.seg_modes
+            b.relay_state[:] = b.seg_relays
+        n_sig = net.n_signals
+        v = np.zeros(n_sig)
+        raw = np.zeros(n_sig)
+        aux = np.zeros(len(net.ops))
+        dy = np.zeros(net.n_states)
+        dr = np.zeros(net.n_states)
+        K.init_modes(net.ops, net.args, net.guards, net.relays, self.p, t, b.y, b.modes,
+                     b.relay_state, b.lamp_on, b.lamp_t, v, raw, aux, dy, dr)
+        b.f[:] = dy
+        b.fs[K.F_T] = t
+        b.fs[K.F_LAST_EV] = -np.inf
+        b.pend_t[:] = np.inf
+        b.is_[K.I_NPEND] = 0
+        b.is_[K.I_SEG_OK] = 0
+        dt = self.options.sample_dt
+        b.is_[K.I_NEXT_K] = 0 if fresh and t == 0.0 else int(math.floor(t / dt + 1e-9)) + 1
+        if fresh and t != 0.0:
+            b.is_[K.I_NEXT_K] = int(math.ceil(t / dt - 1e-9))
+        h = K.initial_step(net.ops, net.args, self.p, t, b.y, b.f, b.modes, b.relay_state,
+                           self.options.rtol, self.options.atol, self.options.max_step, v, raw,
+                           aux, dy.copy(), dr)
+        b.fs[K.F_H] = h if h > 0 else 1e-6
+
+    @property
+    def state(self) -> np.ndarray:
+        """States at ``self.t``."""
+        b = self.b
+        if b.is_[K.I_SEG_OK] == 1 and b.fs[K.F_SEG_T0] <= self.t <= b.fs[K.F_SEG_END]:
+            out = np.empty_like(b.y)
+            K.state_at(self.t, b.fs, b.seg_y0, b.seg_F, out)
+            return out
+        return b.y.copy()
+
+    def signals(self) -> np.ndarray:
+        """Every signal (volts) at ``self.t``."""
+        b = self.b
+        seg = b.is_[K.I_SEG_OK] == 1 and b.fs[K.F_SEG_T0] <= self.t <= b.fs[K.F_SEG_END]
+        modes = b.seg_modes if seg else b.modes
+        relays = b.seg_relays if seg else b.relay_state
+        v, _ = K.signals(self.net.ops, self.net.args, self.p, self.state, modes, relays,
+                         self.net.n_signals)
+        return v
+
+    @property
+    def relay_state(self) -> dict[str, bool]:
+        b = self.b
+        seg = b.is_[K.I_SEG_OK] == 1 and b.fs[K.F_SEG_T0] <= self.t <= b.fs[K.F_SEG_END]
+        rs = b.seg_relays if seg else b.relay_state
+        return {rid: bool(rs[i]) for rid, i in self.net.relay_index.items()}
+
+    @property
+    def lamps(self) -> dict[str, float | None]:
+        """Overload lamps: the computer time each lit, or None if dark."""
+        b = self.b
+        return {eid: (float(b.lamp_t[i]) if b.lamp_on[i] and b.lamp_t[i] <= self.t else None)
+                for eid, i in self.net.lamp_index.items()}
+
+    @property
+    def stats(self) -> dict[str, int]:
+        b = self.b
+        return {"steps": int(b.is_[K.I_NSTEP]), "rejected": int(b.is_[K.I_NREJ]),
+                "rhs_evaluations": int(b.is_[K.I_NRHS])}
+
+    def set_params(self, params: np.ndarray) -> None:
+        """New settings from the present time on (restarts at ``self.t``)."""
+        p = np.ascontiguousarray(params, dtype=np.float64)
+        if p.shape != self.p.shape:
+            raise SettingError("parameter vector of the wrong shape for this network")
+        self.p = p
+        self._restart(self.t)
+
+    def reset(self) -> None:
+        """Back to t = 0 at the initial conditions; lamps out (the RESET switch)."""
+        self.b.y[:] = self.net.initial_state(self.p)
+        self.b.lamp_on[:] = 0
+        self.b.lamp_t[:] = np.nan
+        self.b.relay_state[:] = 0
+        self.b.modes[:] = 0
+        self.halted = None
+        self.t = 0.0
+        self._restart(0.0, fresh=True)
+
+    # -- running -----------------------------------------------------------------
+    def advance(self, t_end: float) -> Chunk:
+        """Integrate until ``t_end`` (computer seconds); return what happened."""
+        if isinstance(t_end, bool) or not isinstance(t_end, int | float) or not math.isfinite(t_end):
+            raise SettingError(f"end time {t_end!r} is not a finite number", field="until")
+        if t_end < self.t:
+            raise SettingError(f"end time {t_end:g} s is before the present time {self.t:g} s",
+                               field="until")
+        if t_end - self.t > MAX_DURATION:
+            raise SettingError(f"a run of {t_end - self.t:g} s of computer time is more than "
+                               f"the {MAX_DURATION:g} s one call may cover", field="until")
+        dt = self.options.sample_dt
+        n_est = int((t_end - self.t) / dt) + 2
+        if n_est > MAX_SAMPLES:
+            raise SettingError(f"{n_est} samples at sample_dt={dt:g} s is more than "
+                               f"{MAX_SAMPLES}: raise sample_dt or shorten the run",
+                               field="sample_dt")
+        if self.halted:
+            raise IntegrationError(f"the machine halted ({self.halted}); RESET to run again")
+        net = self.net
+        b = self.b
+        o = self.options
+        t0 = self.t
+        out_t = np.empty(n_est)
+        out_v = np.empty((n_est, net.n_signals))
+        ev_t = np.empty(self.EVENT_CAP)
+        ev_i = np.empty((self.EVENT_CAP, 3), np.int64)
+        times: list[np.ndarray] = []
+        values: list[np.ndarray] = []
+        events: list[Event] = []
+        status = "ok"
+        message = ""
+        while True:
+            n_out, n_ev, st = K.advance(
+                net.ops, net.args, net.guards, net.relays, self.p, K.DOP_A, K.DOP_B, K.DOP_C,
+                K.DOP_E3, K.DOP_E5, K.DOP_D, b.y, b.f, b.modes, b.relay_state, b.pend_t,
+                b.pend_target, b.lamp_on, b.lamp_t, b.fs, b.is_, b.seg_y0, b.seg_y1, b.seg_f0,
+                b.seg_f1, b.seg_F, b.seg_modes, b.seg_relays, b.pend_g, float(t_end), dt,
+                o.rtol, o.atol, o.max_step, out_t, out_v, ev_t, ev_i)
+            if n_out:
+                times.append(out_t[:n_out].copy())
+                values.append(out_v[:n_out].copy())
+            events.extend(self._events(ev_t, ev_i, min(n_ev, self.EVENT_CAP)))
+            if st == K.ST_DONE:
+                break
+            if st == K.ST_EVENTS_FULL:
+                continue
+            status = "halted"
+            message = self._halt_message(st)
+            self.halted = message
+            break
+        if status == "ok":
+            self.t = float(t_end)
+        else:
+            self.t = float(b.fs[K.F_T])
+        tt = np.concatenate(times) if times else np.empty(0)
+        vv = np.concatenate(values) if values else np.empty((0, net.n_signals))
+        events.sort(key=lambda e: e.t)
+        return Chunk(t0, self.t, tt, vv, [e for e in events if e.t <= self.t], self.state,
+                     status, message)
+
+    def _events(self, ev_t: np.ndarray, ev_i: np.ndarray, n: int) -> list[Event]:
+        out = []
+        for k in range(n):
+            code = int(ev_i[k, 0])
+            idx = int(ev_i[k, 1])
+            if code == K.G_RELAY:
+                name = self._relay_names[idx]
+            elif code == K.G_WATCH:
+                name = next(w for w, j in self.net.watch_index.items() if j == idx)
+            else:
+                name = self._op_names[idx]
+            out.append(Event(float(ev_t[k]), EVENT_NAMES.get(code, str(code)), name,
+                             int(ev_i[k, 2])))
+        return out
+
+    def _halt_message(self, st: int) -> str:
+        t = float(self.b.fs[K.F_T])
+        if st == K.ST_HALT_DIVISOR:
+            el = self._op_names.get(int(self.b.is_[K.I_HALT_EL]), "?")
+            return (f"the divisor of {el} reached zero at t = {t:.6g} s: the divider's loop "
+                    "turned unstable (its divisor must stay negative, Fig. 9 note 4)")
+        if st == K.ST_HALT_STEP:
+            return f"step size underflow at t = {t:.6g} s (the solution is not smooth there)"
+        if st == K.ST_HALT_CHATTER:
+            return (f"chattering at t = {t:.6g} s: a relay or limiter switches again and again "
+                    "at one instant")
+        return f"non-finite state at t = {t:.6g} s"

@@ -1,0 +1,902 @@
+"""The compiled core: network evaluation, DOP853 steps, event location.
+
+Everything here is numba-compiled and works on flat arrays that
+:mod:`beac.engine.compile` builds from a patch, so one compiled kernel runs
+every patch (an interpreter over an operation table, not generated code):
+no per-patch compile time, and the same code runs one point or a batch.
+
+Design, following PathSim's three event phases and SciPy's ``OdeSolver``:
+
+* **step**: Dormand–Prince 8(5,3) with its 7th-order dense output
+  (Hairer, Nørsett & Wanner; the Butcher tableau is taken from SciPy at import
+  time, the stepping is written here so it can live inside the compiled loop).
+  Modes (relay positions, limiter engagements, overload clips, multiplier
+  quadrants, function-generator segments) are frozen during a step, so the
+  right-hand side is smooth inside every step.
+* **detect**: after each accepted step every guard is evaluated; a guard whose
+  value has left the side its mode expects has crossed.
+* **locate**: the crossing time is found on the dense interpolant with the
+  Illinois method to ~1e-13 of computer time; the step is truncated there.
+* **resolve**: the guard's element changes mode (state jumps: a limiter holds
+  its bound exactly, an IC relay puts its integrator at its IC); every guard is
+  then re-checked at that instant so cascades settle before the next step.
+
+Chunking never changes the step sequence: ``t_end`` only decides where the
+kernel stops and where samples are interpolated, so N chunks give the same
+states as one run (bit for bit) unless a setting changes in between.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+from scipy.integrate._ivp import dop853_coefficients as _dop
+
+# --- operation kinds -------------------------------------------------------
+OP_REF = 1
+OP_POT = 2
+OP_SUM = 3
+OP_INT = 4
+OP_HG = 5
+OP_MUL = 6
+OP_DIV = 7
+OP_SW = 8
+OP_FG = 9
+
+# op table columns
+C_KIND = 0
+C_OUT = 1
+C_A0 = 2
+C_A1 = 3
+C_MODE = 4
+C_LAMP = 5
+C_PAR = 6
+C_STATE = 7
+C_X1 = 8
+C_X2 = 9
+C_X3 = 10
+N_COLS = 11
+
+# --- guard kinds -----------------------------------------------------------
+G_AMP_HI = 1
+G_AMP_LO = 2
+G_LAMP_HI = 3
+G_LAMP_LO = 4
+G_INT_HI = 5
+G_INT_LO = 6
+G_INT_REL = 7
+G_CMP = 8
+G_QX = 9
+G_QY = 10
+G_FG_LO = 11
+G_FG_HI = 12
+G_DIV = 13
+G_WATCH = 14
+G_RELAY = 15  # not a guard: the event code of a delayed relay switching
+
+# --- status codes ------------------------------------------------------------
+ST_DONE = 0
+ST_EVENTS_FULL = 1
+ST_HALT_DIVISOR = 2
+ST_HALT_STEP = 3
+ST_HALT_NONFINITE = 4
+ST_HALT_CHATTER = 5
+
+# float state vector (``fs``) slots
+F_T = 0        # time of the integrator's current point
+F_H = 1        # next step size
+F_SEG_T0 = 2   # dense segment start
+F_SEG_H = 3    # full step length the interpolant was built on
+F_SEG_END = 4  # end of the valid part of the segment
+F_PEND_T = 5   # time of the located, not yet resolved, event
+F_LAST_EV = 6  # time of the last resolved event (chatter detection)
+N_FS = 8
+
+# int state vector (``is_``) slots
+I_NPEND = 0    # number of pending guards
+I_NEXT_K = 1   # index of the next sample time k*dt
+I_SEG_OK = 2   # a dense segment exists
+I_NSTEP = 3
+I_NREJ = 4
+I_NRHS = 5
+I_CHATTER = 6
+I_HALT_EL = 7  # op index that halted the run
+N_IS = 8
+
+LINEAR = 50.0
+SAFETY = 0.9
+MIN_FACTOR = 0.2
+MAX_FACTOR = 10.0
+MAX_CASCADE = 64
+CHATTER_LIMIT = 200
+
+DOP_A = np.ascontiguousarray(_dop.A, dtype=np.float64)
+DOP_B = np.ascontiguousarray(_dop.B, dtype=np.float64)
+DOP_C = np.ascontiguousarray(_dop.C, dtype=np.float64)
+DOP_E3 = np.ascontiguousarray(_dop.E3, dtype=np.float64)
+DOP_E5 = np.ascontiguousarray(_dop.E5, dtype=np.float64)
+DOP_D = np.ascontiguousarray(_dop.D, dtype=np.float64)
+N_STAGES = int(_dop.N_STAGES)          # 12
+N_STAGES_EXT = int(_dop.N_STAGES_EXTENDED)  # 16
+
+
+@njit(cache=True)
+def _relay_held(ops, i, relay_state):
+    r = ops[i, C_X1]
+    if r < 0:
+        return False
+    return relay_state[r] == ops[i, C_X2]
+
+
+@njit(cache=True)
+def evaluate(ops, args, p, y, modes, relay_state, v, raw, aux, dy, draw, init):
+    """Fill signal values ``v`` (and raw pre-clip values) from states ``y``.
+
+    With ``init`` true the clip/limit, comparator, quadrant and segment modes
+    are (re)chosen from the values instead of being obeyed: used only when a
+    machine starts or a setting changes, never inside a step.
+    """
+    n_ops = ops.shape[0]
+    v[0] = 0.0
+    raw[0] = 0.0
+    # states first: integrator outputs are sources of the algebraic graph
+    for i in range(n_ops):
+        if ops[i, C_KIND] == OP_INT:
+            o = ops[i, C_OUT]
+            s = ops[i, C_STATE]
+            v[o] = y[s]
+            raw[o] = y[s]
+    for i in range(n_ops):
+        k = ops[i, C_KIND]
+        if k == OP_INT:
+            continue
+        o = ops[i, C_OUT]
+        pb = ops[i, C_PAR]
+        if k == OP_REF:
+            v[o] = p[pb]
+            raw[o] = v[o]
+            continue
+        if k == OP_POT:
+            v[o] = p[pb] * v[ops[i, C_X1]]
+            raw[o] = v[o]
+            continue
+        if k == OP_SW:
+            if relay_state[ops[i, C_X1]] == 1:
+                v[o] = v[ops[i, C_X2]]
+            else:
+                v[o] = v[ops[i, C_X3]]
+            raw[o] = v[o]
+            continue
+        lo = 0.0
+        hi = 0.0
+        r = 0.0
+        if k == OP_SUM:
+            acc = 0.0
+            for a in range(ops[i, C_A0], ops[i, C_A1]):
+                acc += p[args[a, 1]] * v[args[a, 0]]
+            r = -acc + p[pb]
+            lo = p[pb + 1]
+            hi = p[pb + 2]
+        elif k == OP_HG:
+            acc = 0.0
+            for a in range(ops[i, C_A0], ops[i, C_A1]):
+                acc += p[args[a, 1]] * v[args[a, 0]]
+            aux[i] = acc
+            slot = ops[i, C_X1]
+            if init:
+                if acc > 0.0:
+                    modes[slot] = 1
+                elif acc < 0.0:
+                    modes[slot] = -1
+            if modes[slot] > 0:
+                r = -p[pb] * acc - p[pb + 1] + p[pb + 3]
+            else:
+                r = -p[pb] * acc + p[pb + 2] + p[pb + 3]
+            lo = p[pb + 4]
+            hi = p[pb + 5]
+        elif k == OP_MUL:
+            xv = v[ops[i, C_X1]]
+            yv = v[ops[i, C_X2]]
+            qs = ops[i, C_X3]
+            g = 1.0
+            if qs >= 0:
+                if init:
+                    q = 0
+                    if xv < 0.0:
+                        q += 1
+                    if yv < 0.0:
+                        q += 2
+                    modes[qs] = q
+                g = 1.0 + p[pb + 2 + modes[qs]]
+            r = p[pb] * xv * yv * g + p[pb + 1]
+            lo = p[pb + 6]
+            hi = p[pb + 7]
+        elif k == OP_DIV:
+            acc = 0.0
+            for a in range(ops[i, C_A0], ops[i, C_A1]):
+                acc += p[args[a, 1]] * v[args[a, 0]]
+            den = v[ops[i, C_X1]]
+            aux[i] = den
+            if den != 0.0:
+                r = -p[pb] * acc / den + p[pb + 1]
+            else:
+                r = p[pb + 3] if acc >= 0.0 else p[pb + 2]
+            lo = p[pb + 2]
+            hi = p[pb + 3]
+        elif k == OP_FG:
+            xin = v[ops[i, C_X1]]
+            npt = ops[i, C_X2]
+            slot = ops[i, C_X3]
+            xs0 = pb + 2
+            ys0 = pb + 2 + npt
+            if init:
+                seg = 0
+                while seg < npt - 2 and xin > p[xs0 + seg + 1]:
+                    seg += 1
+                modes[slot] = seg
+            seg = modes[slot]
+            x0 = p[xs0 + seg]
+            x1 = p[xs0 + seg + 1]
+            y0 = p[ys0 + seg]
+            y1 = p[ys0 + seg + 1]
+            r = y0 + (y1 - y0) * (xin - x0) / (x1 - x0)
+            lo = p[pb]
+            hi = p[pb + 1]
+        raw[o] = r
+        m = ops[i, C_MODE]
+        if init:
+            if r > hi:
+                modes[m] = 1
+            elif r < lo:
+                modes[m] = -1
+            else:
+                modes[m] = 0
+        mm = modes[m]
+        if mm == 1:
+            v[o] = hi
+        elif mm == -1:
+            v[o] = lo
+        else:
+            v[o] = r
+    # derivatives of the integrators
+    for i in range(n_ops):
+        if ops[i, C_KIND] != OP_INT:
+            continue
+        s = ops[i, C_STATE]
+        pb = ops[i, C_PAR]
+        acc = 0.0
+        for a in range(ops[i, C_A0], ops[i, C_A1]):
+            acc += p[args[a, 1]] * v[args[a, 0]]
+        d = -acc + p[pb + 1]
+        draw[s] = d
+        m = ops[i, C_MODE]
+        if init and not _relay_held(ops, i, relay_state):
+            ys = y[s]
+            if ys >= p[pb + 3] and d > 0.0:
+                modes[m] = 1
+            elif ys <= p[pb + 2] and d < 0.0:
+                modes[m] = -1
+            else:
+                modes[m] = 0
+        if _relay_held(ops, i, relay_state) or modes[m] != 0:
+            dy[s] = 0.0
+        else:
+            dy[s] = d
+
+
+@njit(cache=True)
+def guard_value(gd, j, ops, p, y, v, raw, aux, draw, modes):
+    kind = gd[j, 0]
+    i = gd[j, 1]
+    pb = ops[i, C_PAR] if i >= 0 else 0
+    if kind == G_AMP_HI:
+        return raw[ops[i, C_OUT]] - p[pb + gd[j, 2]]
+    if kind == G_AMP_LO:
+        return raw[ops[i, C_OUT]] - p[pb + gd[j, 2]]
+    if kind == G_LAMP_HI:
+        return raw[ops[i, C_OUT]] - LINEAR
+    if kind == G_LAMP_LO:
+        return raw[ops[i, C_OUT]] + LINEAR
+    if kind == G_INT_HI:
+        return y[ops[i, C_STATE]] - p[pb + 3]
+    if kind == G_INT_LO:
+        return y[ops[i, C_STATE]] - p[pb + 2]
+    if kind == G_INT_REL:
+        return draw[ops[i, C_STATE]] * modes[ops[i, C_MODE]]
+    if kind == G_CMP:
+        return aux[i]
+    if kind == G_QX:
+        return v[ops[i, C_X1]]
+    if kind == G_QY:
+        return v[ops[i, C_X2]]
+    if kind == G_FG_LO:
+        seg = modes[ops[i, C_X3]]
+        return v[ops[i, C_X1]] - p[pb + 2 + seg]
+    if kind == G_FG_HI:
+        seg = modes[ops[i, C_X3]]
+        return v[ops[i, C_X1]] - p[pb + 2 + seg + 1]
+    if kind == G_DIV:
+        return aux[i]
+    if kind == G_WATCH:
+        return v[gd[j, 2]]
+    return 0.0
+
+
+@njit(cache=True)
+def guard_expect(gd, j, ops, p, modes, relay_state, lamp_on):
+    """The sign the guard's value must keep in the present modes (0: inactive)."""
+    kind = gd[j, 0]
+    i = gd[j, 1]
+    if kind == G_AMP_HI:
+        return 1 if modes[ops[i, C_MODE]] == 1 else -1
+    if kind == G_AMP_LO:
+        return -1 if modes[ops[i, C_MODE]] == -1 else 1
+    if kind == G_LAMP_HI:
+        return 0 if lamp_on[ops[i, C_LAMP]] else -1
+    if kind == G_LAMP_LO:
+        return 0 if lamp_on[ops[i, C_LAMP]] else 1
+    if kind == G_INT_HI or kind == G_INT_LO or kind == G_INT_REL:
+        if _relay_held(ops, i, relay_state):
+            return 0
+        m = modes[ops[i, C_MODE]]
+        if kind == G_INT_REL:
+            return 1 if m != 0 else 0
+        if m != 0:
+            return 0
+        return -1 if kind == G_INT_HI else 1
+    if kind == G_CMP:
+        return modes[ops[i, C_X1]]
+    if kind == G_QX or kind == G_QY:
+        # quadrants matter only while the multiplier's quadrant gains differ
+        pb = ops[i, C_PAR]
+        g0 = p[pb + 2]
+        if p[pb + 3] == g0 and p[pb + 4] == g0 and p[pb + 5] == g0:
+            return 0
+    if kind == G_QX:
+        return -1 if (modes[ops[i, C_X3]] & 1) else 1
+    if kind == G_QY:
+        return -1 if (modes[ops[i, C_X3]] & 2) else 1
+    if kind == G_FG_LO:
+        return 1 if modes[ops[i, C_X3]] > 0 else 0
+    if kind == G_FG_HI:
+        return -1 if modes[ops[i, C_X3]] < ops[i, C_X2] - 2 else 0
+    if kind == G_DIV:
+        return -1
+    if kind == G_WATCH:
+        return modes[gd[j, 3]]
+    return 0
+
+
+@njit(cache=True)
+def _set_relay(ops, p, relays, r, target, y, modes, relay_state):
+    relay_state[r] = target
+    for i in range(ops.shape[0]):
+        if ops[i, C_KIND] == OP_INT and ops[i, C_X1] == r and ops[i, C_X2] == target:
+            y[ops[i, C_STATE]] = p[ops[i, C_PAR]]
+            modes[ops[i, C_MODE]] = 0
+
+
+@njit(cache=True)
+def _log(ev_t, ev_i, n_ev, t, code, index, value):
+    if n_ev < ev_t.shape[0]:
+        ev_t[n_ev] = t
+        ev_i[n_ev, 0] = code
+        ev_i[n_ev, 1] = index
+        ev_i[n_ev, 2] = value
+    return n_ev + 1
+
+
+@njit(cache=True)
+def fire(gd, j, t, ops, p, relays, y, modes, relay_state, pend_t, pend_target, lamp_on, lamp_t,
+         ev_t, ev_i, n_ev):
+    """Resolve guard ``j``'s crossing at time ``t``; returns (n_ev, halt)."""
+    kind = gd[j, 0]
+    i = gd[j, 1]
+    if kind == G_DIV:
+        n_ev = _log(ev_t, ev_i, n_ev, t, kind, i, 0)
+        return n_ev, True
+    if kind == G_AMP_HI or kind == G_AMP_LO:
+        m = ops[i, C_MODE]
+        if kind == G_AMP_HI:
+            modes[m] = 0 if modes[m] == 1 else 1
+        else:
+            modes[m] = 0 if modes[m] == -1 else -1
+        n_ev = _log(ev_t, ev_i, n_ev, t, kind, i, modes[m])
+    elif kind == G_LAMP_HI or kind == G_LAMP_LO:
+        lamp_on[ops[i, C_LAMP]] = 1
+        lamp_t[ops[i, C_LAMP]] = t
+        n_ev = _log(ev_t, ev_i, n_ev, t, kind, i, 1)
+    elif kind == G_INT_HI:
+        modes[ops[i, C_MODE]] = 1
+        y[ops[i, C_STATE]] = p[ops[i, C_PAR] + 3]
+        n_ev = _log(ev_t, ev_i, n_ev, t, kind, i, 1)
+    elif kind == G_INT_LO:
+        modes[ops[i, C_MODE]] = -1
+        y[ops[i, C_STATE]] = p[ops[i, C_PAR] + 2]
+        n_ev = _log(ev_t, ev_i, n_ev, t, kind, i, -1)
+    elif kind == G_INT_REL:
+        modes[ops[i, C_MODE]] = 0
+        n_ev = _log(ev_t, ev_i, n_ev, t, kind, i, 0)
+    elif kind == G_CMP:
+        slot = ops[i, C_X1]
+        modes[slot] = -modes[slot]
+        n_ev = _log(ev_t, ev_i, n_ev, t, kind, i, modes[slot])
+        for r in range(relays.shape[0]):
+            if relays[r, 0] != i:
+                continue
+            target = 1 if modes[slot] * relays[r, 1] > 0 else 0
+            delay = p[relays[r, 2]]
+            if delay > 0.0:
+                if target == relay_state[r]:
+                    pend_t[r] = np.inf
+                else:
+                    pend_t[r] = t + delay
+                    pend_target[r] = target
+            elif target != relay_state[r]:
+                _set_relay(ops, p, relays, r, target, y, modes, relay_state)
+                n_ev = _log(ev_t, ev_i, n_ev, t, G_RELAY, r, target)
+    elif kind == G_QX:
+        modes[ops[i, C_X3]] ^= 1
+    elif kind == G_QY:
+        modes[ops[i, C_X3]] ^= 2
+    elif kind == G_FG_LO:
+        modes[ops[i, C_X3]] -= 1
+    elif kind == G_FG_HI:
+        modes[ops[i, C_X3]] += 1
+    elif kind == G_WATCH:
+        modes[gd[j, 3]] = -modes[gd[j, 3]]
+        n_ev = _log(ev_t, ev_i, n_ev, t, kind, j, modes[gd[j, 3]])
+    return n_ev, False
+
+
+@njit(cache=True)
+def init_modes(ops, args, gd, relays, p, t, y, modes, relay_state, lamp_on, lamp_t, v, raw, aux,
+               dy, draw):
+    """Choose every mode consistently with the present state (start or restart)."""
+    n = y.shape[0]
+    for _ in range(3):
+        evaluate(ops, args, p, y, modes, relay_state, v, raw, aux, dy, draw, True)
+        for r in range(relays.shape[0]):
+            slot = ops[relays[r, 0], C_X1]
+            target = 1 if modes[slot] * relays[r, 1] > 0 else 0
+            if target != relay_state[r]:
+                relay_state[r] = target
+            for i in range(ops.shape[0]):
+                if (ops[i, C_KIND] == OP_INT and ops[i, C_X1] == r
+                        and ops[i, C_X2] == relay_state[r]):
+                    y[ops[i, C_STATE]] = p[ops[i, C_PAR]]
+    # comparators sitting exactly at zero take the side their input is heading to
+    evaluate(ops, args, p, y, modes, relay_state, v, raw, aux, dy, draw, False)
+    ytry = y.copy()
+    for s in range(n):
+        ytry[s] = y[s] + 1e-7 * dy[s]
+    aux2 = aux.copy()
+    v2 = v.copy()
+    raw2 = raw.copy()
+    dy2 = dy.copy()
+    dr2 = draw.copy()
+    m2 = modes.copy()
+    evaluate(ops, args, p, ytry, m2, relay_state, v2, raw2, aux2, dy2, dr2, False)
+    for i in range(ops.shape[0]):
+        if ops[i, C_KIND] == OP_HG and aux[i] == 0.0:
+            modes[ops[i, C_X1]] = -1 if aux2[i] < 0.0 else 1
+    for r in range(relays.shape[0]):
+        slot = ops[relays[r, 0], C_X1]
+        target = 1 if modes[slot] * relays[r, 1] > 0 else 0
+        relay_state[r] = target
+    for j in range(gd.shape[0]):
+        if gd[j, 0] == G_WATCH:
+            val = guard_value(gd, j, ops, p, y, v, raw, aux, draw, modes)
+            modes[gd[j, 3]] = -1 if val < 0.0 else 1
+    evaluate(ops, args, p, y, modes, relay_state, v, raw, aux, dy, draw, False)
+    for i in range(ops.shape[0]):
+        la = ops[i, C_LAMP]
+        if la >= 0 and not lamp_on[la] and abs(raw[ops[i, C_OUT]]) > LINEAR:
+            lamp_on[la] = 1
+            lamp_t[la] = t
+
+
+@njit(cache=True)
+def _rms_norm(x, scale):
+    acc = 0.0
+    for i in range(x.shape[0]):
+        q = x[i] / scale[i]
+        acc += q * q
+    return np.sqrt(acc / max(x.shape[0], 1))
+
+
+@njit(cache=True)
+def initial_step(ops, args, p, t, y, f, modes, relay_state, rtol, atol, max_step, v, raw, aux,
+                 dyt, dr):
+    n = y.shape[0]
+    if n == 0:
+        return max_step
+    scale = np.empty(n)
+    for i in range(n):
+        scale[i] = atol + abs(y[i]) * rtol
+    d0 = _rms_norm(y, scale)
+    d1 = _rms_norm(f, scale)
+    if d0 < 1e-5 or d1 < 1e-5:
+        h0 = 1e-6
+    else:
+        h0 = 0.01 * d0 / d1
+    h0 = min(h0, max_step)
+    y1 = y + h0 * f
+    evaluate(ops, args, p, y1, modes, relay_state, v, raw, aux, dyt, dr, False)
+    diff = np.empty(n)
+    for i in range(n):
+        diff[i] = dyt[i] - f[i]
+    d2 = _rms_norm(diff, scale) / h0
+    if d1 <= 1e-15 and d2 <= 1e-15:
+        h1 = max(1e-6, h0 * 1e-3)
+    else:
+        h1 = (0.01 / max(d1, d2)) ** (1.0 / 8.0)
+    return min(100.0 * h0, h1, max_step)
+
+
+@njit(cache=True)
+def _dense(ops, args, p, modes, relay_state, t0, h, y0, y1, f0, f1, K, F, v, raw, aux, dyt, dr,
+           A, C, D):
+    """Build the 7th-order interpolant of the step (three extra stages)."""
+    n = y0.shape[0]
+    yt = np.empty(n)
+    for s in range(N_STAGES + 1, N_STAGES_EXT):
+        for i in range(n):
+            acc = 0.0
+            for j in range(s):
+                acc += A[s, j] * K[j, i]
+            yt[i] = y0[i] + h * acc
+        evaluate(ops, args, p, yt, modes, relay_state, v, raw, aux, dyt, dr, False)
+        for i in range(n):
+            K[s, i] = dyt[i]
+    for i in range(n):
+        dyv = y1[i] - y0[i]
+        F[0, i] = dyv
+        F[1, i] = h * f0[i] - dyv
+        F[2, i] = 2.0 * dyv - h * (f1[i] + f0[i])
+        for r in range(4):
+            acc = 0.0
+            for j in range(N_STAGES_EXT):
+                acc += D[r, j] * K[j, i]
+            F[3 + r, i] = h * acc
+
+
+@njit(cache=True)
+def interp(t, t0, h, y0, F, out):
+    x = (t - t0) / h
+    n = y0.shape[0]
+    for i in range(n):
+        acc = F[6, i]
+        acc = F[5, i] + acc * x
+        acc = F[4, i] + acc * (1.0 - x)
+        acc = F[3, i] + acc * x
+        acc = F[2, i] + acc * (1.0 - x)
+        acc = F[1, i] + acc * x
+        acc = F[0, i] + acc * (1.0 - x)
+        out[i] = y0[i] + acc * x
+
+
+@njit(cache=True)
+def _guard_at(tq, j, gd, ops, args, p, t0, h, y0, F, modes, relay_state, yq, v, raw, aux, dyt,
+              dr):
+    interp(tq, t0, h, y0, F, yq)
+    evaluate(ops, args, p, yq, modes, relay_state, v, raw, aux, dyt, dr, False)
+    return guard_value(gd, j, ops, p, yq, v, raw, aux, dr, modes)
+
+
+@njit(cache=True)
+def locate(j, expect, ta, tb, gb, gd, ops, args, p, t0, h, y0, F, modes, relay_state, yq, v, raw,
+           aux, dyt, dr):
+    """Illinois root finding; returns the first time on the crossed side."""
+    ga = float(expect) * 1e-300
+    fa = _guard_at(ta, j, gd, ops, args, p, t0, h, y0, F, modes, relay_state, yq, v, raw, aux,
+                   dyt, dr)
+    if fa * expect <= 0.0:
+        fa = ga
+    fb = gb
+    side = 0
+    tol = 4e-16 * max(abs(ta), abs(tb)) + 1e-15
+    for _ in range(100):
+        if tb - ta <= tol:
+            break
+        if fb != fa:
+            tc = tb - fb * (tb - ta) / (fb - fa)
+        else:
+            tc = 0.5 * (ta + tb)
+        if not (ta < tc < tb):
+            tc = 0.5 * (ta + tb)
+        # keep the bracket shrinking: bisect when one end has not moved twice
+        fc = _guard_at(tc, j, gd, ops, args, p, t0, h, y0, F, modes, relay_state, yq, v, raw, aux,
+                       dyt, dr)
+        if fc * expect < 0.0:
+            tb = tc
+            fb = fc
+            if side == -1:
+                fa *= 0.5
+            side = -1
+        else:
+            ta = tc
+            fa = fc if fc != 0.0 else ga
+            if side == 1:
+                fb *= 0.5
+            side = 1
+    return tb
+
+
+@njit(cache=True)
+def advance(ops, args, gd, relays, p, A, B, C, E3, E5, D,
+            y, f, modes, relay_state, pend_t, pend_target, lamp_on, lamp_t,
+            fs, is_, seg_y0, seg_y1, seg_f0, seg_f1, seg_F, seg_modes, seg_relays, pend_g,
+            t_end, sample_dt, rtol, atol, max_step, out_t, out_v, ev_t, ev_i):
+    """Advance the machine until its solution covers ``t_end``.
+
+    Returns ``(n_samples, n_events, status)``.  Samples are taken at the
+    absolute times ``k * sample_dt``; events are logged with their exact time.
+    """
+    n = y.shape[0]
+    n_sig = out_v.shape[1]
+    n_ops = ops.shape[0]
+    n_g = gd.shape[0]
+    v = np.zeros(n_sig)
+    raw = np.zeros(n_sig)
+    aux = np.zeros(n_ops)
+    dyt = np.zeros(n)
+    dr = np.zeros(n)
+    yq = np.zeros(n)
+    K = np.zeros((N_STAGES_EXT, n))
+    ytmp = np.zeros(n)
+    ynew = np.zeros(n)
+    gnew = np.zeros(n_g)
+    n_out = 0
+    n_ev = 0
+    cap_out = out_t.shape[0]
+    cap_ev = ev_t.shape[0]
+
+    while True:
+        # 1. resolve an event located by the previous step (or call); one past
+        #    t_end waits for the next call, since a setting may change first
+        if is_[I_NPEND] > 0 and fs[F_PEND_T] <= t_end:
+            te = fs[F_PEND_T]
+            if te - fs[F_LAST_EV] <= 1e-12 * max(1.0, abs(te)):
+                is_[I_CHATTER] += 1
+            else:
+                is_[I_CHATTER] = 0
+            fs[F_LAST_EV] = te
+            if is_[I_CHATTER] > CHATTER_LIMIT:
+                return n_out, n_ev, ST_HALT_CHATTER
+            for q in range(is_[I_NPEND]):
+                j = pend_g[q]
+                if j < 0:
+                    r = -j - 1
+                    if pend_t[r] <= te:
+                        pend_t[r] = np.inf
+                        _set_relay(ops, p, relays, r, pend_target[r], y, modes, relay_state)
+                        n_ev = _log(ev_t, ev_i, n_ev, te, G_RELAY, r, pend_target[r])
+                    continue
+                n_ev, halt = fire(gd, j, te, ops, p, relays, y, modes, relay_state, pend_t,
+                                  pend_target, lamp_on, lamp_t, ev_t, ev_i, n_ev)
+                if halt:
+                    is_[I_HALT_EL] = gd[j, 1]
+                    is_[I_NPEND] = 0
+                    return n_out, n_ev, ST_HALT_DIVISOR
+            is_[I_NPEND] = 0
+            # cascades: anything now on the wrong side fires at the same instant
+            for _ in range(MAX_CASCADE):
+                evaluate(ops, args, p, y, modes, relay_state, v, raw, aux, dyt, dr, False)
+                fired = False
+                for j in range(n_g):
+                    e = guard_expect(gd, j, ops, p, modes, relay_state, lamp_on)
+                    if e == 0:
+                        continue
+                    gv = guard_value(gd, j, ops, p, y, v, raw, aux, dr, modes)
+                    if gv * e < 0.0:
+                        n_ev, halt = fire(gd, j, te, ops, p, relays, y, modes, relay_state,
+                                          pend_t, pend_target, lamp_on, lamp_t, ev_t, ev_i, n_ev)
+                        if halt:
+                            is_[I_HALT_EL] = gd[j, 1]
+                            return n_out, n_ev, ST_HALT_DIVISOR
+                        fired = True
+                        break
+                if not fired:
+                    break
+            evaluate(ops, args, p, y, modes, relay_state, v, raw, aux, f, dr, False)
+            is_[I_NRHS] += 1
+            if n_ev >= cap_ev:
+                return n_out, n_ev, ST_EVENTS_FULL
+
+        # 2. the segment already covers t_end: report and stop
+        if is_[I_SEG_OK] == 1 and fs[F_SEG_END] >= t_end:
+            return n_out, n_ev, ST_DONE
+        if n_ev >= cap_ev - 64 or n_out >= cap_out:
+            return n_out, n_ev, ST_EVENTS_FULL
+
+        # 3. one accepted step
+        t = fs[F_T]
+        h = min(fs[F_H], max_step)
+        # a delayed relay switching is a time event: end the step on it
+        t_relay = np.inf
+        for r in range(relays.shape[0]):
+            if pend_t[r] < t_relay:
+                t_relay = pend_t[r]
+        relay_cut = False
+        if t_relay < t + h:
+            h = t_relay - t
+            relay_cut = True
+        accepted = False
+        err_norm = 0.0
+        while not accepted:
+            if h <= 1e-14 * max(1.0, abs(t)):
+                if relay_cut and h >= 0.0:
+                    # the relay time is (numerically) now
+                    break
+                return n_out, n_ev, ST_HALT_STEP
+            for s in range(N_STAGES):
+                if s == 0:
+                    for i in range(n):
+                        K[0, i] = f[i]
+                    continue
+                for i in range(n):
+                    acc = 0.0
+                    for jj in range(s):
+                        acc += A[s, jj] * K[jj, i]
+                    ytmp[i] = y[i] + h * acc
+                evaluate(ops, args, p, ytmp, modes, relay_state, v, raw, aux, dyt, dr, False)
+                for i in range(n):
+                    K[s, i] = dyt[i]
+            finite = True
+            for i in range(n):
+                acc = 0.0
+                for jj in range(N_STAGES):
+                    acc += B[jj] * K[jj, i]
+                ynew[i] = y[i] + h * acc
+                if not np.isfinite(ynew[i]):
+                    finite = False
+            is_[I_NRHS] += N_STAGES - 1
+            if not finite:
+                h *= MIN_FACTOR
+                relay_cut = False
+                is_[I_NREJ] += 1
+                continue
+            evaluate(ops, args, p, ynew, modes, relay_state, v, raw, aux, dyt, dr, False)
+            is_[I_NRHS] += 1
+            for i in range(n):
+                K[N_STAGES, i] = dyt[i]
+            e5 = 0.0
+            e3 = 0.0
+            for i in range(n):
+                sc = atol + max(abs(y[i]), abs(ynew[i])) * rtol
+                a5 = 0.0
+                a3 = 0.0
+                for jj in range(N_STAGES + 1):
+                    a5 += E5[jj] * K[jj, i]
+                    a3 += E3[jj] * K[jj, i]
+                e5 += (a5 / sc) ** 2
+                e3 += (a3 / sc) ** 2
+            if e5 == 0.0 and e3 == 0.0:
+                err_norm = 0.0
+            else:
+                den = e5 + 0.01 * e3
+                err_norm = abs(h) * e5 / np.sqrt(den * max(n, 1))
+            if err_norm < 1.0:
+                accepted = True
+            else:
+                h *= max(MIN_FACTOR, SAFETY * err_norm ** (-1.0 / 8.0))
+                relay_cut = False
+                is_[I_NREJ] += 1
+        if not accepted:
+            # zero-length step onto a relay time: resolve it now
+            is_[I_NPEND] = 0
+            for r in range(relays.shape[0]):
+                if pend_t[r] <= t_relay:
+                    pend_g[is_[I_NPEND]] = -r - 1
+                    is_[I_NPEND] += 1
+            fs[F_PEND_T] = t
+            continue
+        is_[I_NSTEP] += 1
+        if err_norm == 0.0:
+            factor = MAX_FACTOR
+        else:
+            factor = min(MAX_FACTOR, SAFETY * err_norm ** (-1.0 / 8.0))
+        t_new = t + h
+        # detect: guards at the end of the step (v, raw, aux, dyt hold t_new values)
+        any_cross = False
+        for j in range(n_g):
+            e = guard_expect(gd, j, ops, p, modes, relay_state, lamp_on)
+            gnew[j] = guard_value(gd, j, ops, p, ynew, v, raw, aux, dr, modes)
+            if e != 0 and gnew[j] * e < 0.0:
+                any_cross = True
+        need_dense = any_cross or t_new >= t_end
+        k_next = is_[I_NEXT_K]
+        if sample_dt > 0.0 and k_next * sample_dt <= t_new:
+            need_dense = True
+        # the segment keeps the step's endpoints and modes for interpolation
+        for i in range(n):
+            seg_y0[i] = y[i]
+            seg_y1[i] = ynew[i]
+            seg_f0[i] = f[i]
+            seg_f1[i] = dyt[i]
+        for m in range(modes.shape[0]):
+            seg_modes[m] = modes[m]
+        for r in range(relay_state.shape[0]):
+            seg_relays[r] = relay_state[r]
+        fs[F_SEG_T0] = t
+        fs[F_SEG_H] = h
+        t_cut = t_new
+        if need_dense:
+            _dense(ops, args, p, modes, relay_state, t, h, y, ynew, f, dyt, K, seg_F, v, raw,
+                   aux, yq, dr, A, C, D)
+            is_[I_NRHS] += 3
+        if any_cross:
+            # locate: the earliest crossing ends the segment
+            t_first = np.inf
+            for j in range(n_g):
+                e = guard_expect(gd, j, ops, p, modes, relay_state, lamp_on)
+                if e != 0 and gnew[j] * e < 0.0:
+                    tj = locate(j, e, t, t_new, gnew[j], gd, ops, args, p, t, h, y, seg_F,
+                                modes, relay_state, yq, v, raw, aux, ytmp, dr)
+                    gnew[j] = tj  # reuse the buffer: crossing time of guard j
+                    if tj < t_first:
+                        t_first = tj
+                else:
+                    gnew[j] = np.inf
+            tol = 1e-12 * max(1.0, abs(t_first))
+            is_[I_NPEND] = 0
+            for j in range(n_g):
+                if gnew[j] <= t_first + tol:
+                    pend_g[is_[I_NPEND]] = j
+                    is_[I_NPEND] += 1
+            t_cut = t_first
+        if relay_cut and t_cut >= t_relay:
+            if not any_cross:
+                is_[I_NPEND] = 0
+                t_cut = t_relay
+            for r in range(relays.shape[0]):
+                if pend_t[r] <= t_relay:
+                    pend_g[is_[I_NPEND]] = -r - 1
+                    is_[I_NPEND] += 1
+        fs[F_SEG_END] = t_cut
+        is_[I_SEG_OK] = 1
+        # samples on the absolute grid inside (.., min(t_cut, t_end)]
+        if sample_dt > 0.0:
+            lim = min(t_cut, t_end)
+            while k_next * sample_dt <= lim and n_out < cap_out:
+                tk = k_next * sample_dt
+                interp(tk, t, h, y, seg_F, yq)
+                evaluate(ops, args, p, yq, modes, relay_state, v, raw, aux, ytmp, dr, False)
+                out_t[n_out] = tk
+                for sidx in range(n_sig):
+                    out_v[n_out, sidx] = v[sidx]
+                n_out += 1
+                k_next += 1
+            is_[I_NEXT_K] = k_next
+        # move the integrator's point to the end of the segment
+        if t_cut < t_new:
+            interp(t_cut, t, h, y, seg_F, yq)
+            for i in range(n):
+                y[i] = yq[i]
+        else:
+            for i in range(n):
+                y[i] = ynew[i]
+            for i in range(n):
+                f[i] = dyt[i]
+        fs[F_T] = t_cut
+        fs[F_H] = h * factor if not relay_cut else max(fs[F_H], h)
+        if is_[I_NPEND] > 0:
+            fs[F_PEND_T] = t_cut
+
+
+@njit(cache=True)
+def state_at(t, fs, seg_y0, seg_F, out):
+    """The state at ``t`` inside the current segment (dense output)."""
+    interp(t, fs[F_SEG_T0], fs[F_SEG_H], seg_y0, seg_F, out)
+
+
+@njit(cache=True)
+def signals(ops, args, p, y, modes, relay_state, n_sig):
+    v = np.zeros(n_sig)
+    raw = np.zeros(n_sig)
+    aux = np.zeros(ops.shape[0])
+    dy = np.zeros(y.shape[0])
+    dr = np.zeros(y.shape[0])
+    evaluate(ops, args, p, y, modes, relay_state, v, raw, aux, dy, dr, False)
+    return v, dy

@@ -1,0 +1,642 @@
+"""Patch files: the text form of a BEAC program, loaded and validated.
+
+A patch is a TOML file in ``patches/`` (see ``docs/patch-format.md``).  It
+names its elements as the thesis numbers them (amplifier ``A1``, relay
+``R3``, multiplier ``M2``), wires them, gives pot settings (numbers or
+expressions of the physical parameters and scale factors, as in Appendix IV),
+initial conditions, channels with their scale factors, and the checks and
+metrics it declares.
+
+A patch may reuse another by reference (``[include.NAME]``): the included
+part's elements, pots, channels and parameters are merged in (under an
+optional prefix), its ports (``$x``) are bound to signals of the including
+patch, and listed elements may be dropped.  The thesis builds its later
+circuits from its earlier ones in the same way.
+
+Loading checks everything it can without compiling: unknown element types and
+fields, references to missing elements, pots or relays, malformed inputs,
+pot settings outside 0..1, units.  Errors name the file, the element and the
+field.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .elements import TYPES
+from .errors import PatchError
+
+ID_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*(\.[A-Za-z][A-Za-z0-9_]*)*$")
+POT_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*(\.[A-Za-z0-9_]+)*$")
+NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+GROUND = "0"
+MAX_FILE_BYTES = 1_000_000
+MAX_INCLUDE_DEPTH = 8
+
+PATCH_DIR = Path(__file__).resolve().parents[3] / "patches"
+
+_TOP_KEYS = {"patch", "parameters", "scale", "derived", "pots", "elements", "channels",
+             "include", "ports", "errors", "checks", "metrics", "plot", "watch", "run"}
+_PATCH_KEYS = {"title", "figure", "group", "section", "description", "equations", "kind",
+               "notes"}
+_RUN_KEYS = {"until", "rtol", "atol", "max_step", "sample_dt"}
+GROUPS = ("basics", "engine", "compressor", "gas spring", "friction", "relays",
+          "whole machine", "fixes")
+
+
+@dataclass
+class InputSpec:
+    source: str
+    gain: Any = 1.0
+    pot: str | None = None
+
+
+@dataclass
+class ElementSpec:
+    id: str
+    type: str
+    fields: dict[str, Any]
+    origin: str
+
+    def signal_refs(self) -> list[tuple[str, str]]:
+        """(field, signal) pairs this element reads."""
+        refs: list[tuple[str, str]] = []
+        for i, inp in enumerate(self.fields.get("inputs", [])):
+            refs.append((f"inputs[{i}].from", inp.source))
+        for key in ("from", "x", "y", "divisor", "energized", "released"):
+            if key in self.fields:
+                refs.append((key, self.fields[key]))
+        return refs
+
+
+@dataclass
+class PotSpec:
+    name: str
+    setting: Any
+    meaning: str = ""
+
+
+@dataclass
+class ChannelSpec:
+    name: str
+    signal: str
+    scale: Any = 1.0
+    unit: str = "V"
+    sign: float = 1.0
+    label: str = ""
+
+
+@dataclass
+class ParamSpec:
+    name: str
+    value: Any
+    meaning: str = ""
+
+
+@dataclass
+class Patch:
+    """A loaded, validated patch with every include resolved."""
+
+    id: str
+    source: str
+    title: str
+    figure: str
+    group: str
+    section: str
+    description: str
+    kind: str
+    equations: list[str]
+    parameters: dict[str, ParamSpec]
+    scale: dict[str, ParamSpec]
+    derived: dict[str, ParamSpec]
+    pots: dict[str, PotSpec]
+    elements: dict[str, ElementSpec]
+    channels: dict[str, ChannelSpec]
+    ports: dict[str, str]
+    errors: dict[str, dict[str, Any]]
+    checks: dict[str, dict[str, Any]]
+    metrics: dict[str, dict[str, Any]]
+    plot: dict[str, Any]
+    watch: dict[str, str]
+    run: dict[str, Any]
+    notes: str = ""
+    includes: list[str] = field(default_factory=list)
+
+    @property
+    def relays(self) -> list[str]:
+        return [e.id for e in self.elements.values() if e.type == "relay"]
+
+    @property
+    def amplifiers(self) -> list[str]:
+        return [e.id for e in self.elements.values() if TYPES[e.type].amplifier]
+
+
+def _fail(msg: str, source: str, element: str | None = None, field: str | None = None) -> PatchError:
+    return PatchError(msg, source=source, element=element, field=field)
+
+
+def _check_keys(table: Mapping[str, Any], allowed: set[str], source: str, where: str,
+                element: str | None = None) -> None:
+    for key in table:
+        if key not in allowed:
+            raise _fail(f"unknown key '{key}' in {where} (allowed: {', '.join(sorted(allowed))})",
+                        source, element, key)
+
+
+def _expr_value(v: Any, source: str, element: str | None, fld: str) -> Any:
+    if isinstance(v, bool) or not isinstance(v, int | float | str):
+        raise _fail(f"expected a number or an expression string, got {type(v).__name__}",
+                    source, element, fld)
+    if isinstance(v, float) and not math.isfinite(v):
+        raise _fail(f"value {v} is not finite", source, element, fld)
+    return v
+
+
+def resolve_path(ref: str, base: Path | None = None) -> Path:
+    """A patch id (``fig06_mass_spring``, ``parts/engine``) or a file path."""
+    if not isinstance(ref, str) or not ref or len(ref) > 300:
+        raise PatchError(f"bad patch reference {ref!r}", field="patch")
+    p = Path(ref)
+    if p.suffix == ".toml" and p.exists():
+        return p
+    if re.fullmatch(r"[A-Za-z0-9_]+(/[A-Za-z0-9_]+)?", ref):
+        cand = PATCH_DIR / f"{ref}.toml"
+        if cand.exists():
+            return cand
+        if base is not None:
+            cand = base / f"{ref}.toml"
+            if cand.exists():
+                return cand
+    raise PatchError(f"no patch '{ref}': give a patch id from 'beac patches' or a path to "
+                     "a .toml file", field="patch")
+
+
+def patch_id_for(path: Path) -> str:
+    try:
+        rel = path.resolve().relative_to(PATCH_DIR)
+        return str(rel.with_suffix("")).replace("\\", "/")
+    except ValueError:
+        return path.stem
+
+
+def load_patch(ref: str | Path) -> Patch:
+    """Load a patch by id or path, resolving includes; validate it."""
+    path = ref if isinstance(ref, Path) else resolve_path(ref)
+    try:
+        size = path.stat().st_size
+    except OSError as exc:
+        raise PatchError(f"cannot read patch file: {exc.strerror}", source=str(path)) from None
+    if size > MAX_FILE_BYTES:
+        raise PatchError(f"patch file larger than {MAX_FILE_BYTES} bytes", source=path.name)
+    text = path.read_text(encoding="utf-8")
+    return loads_patch(text, source=path.name, patch_id=patch_id_for(path), base=path.parent)
+
+
+def loads_patch(text: str, *, source: str = "<patch>", patch_id: str | None = None,
+                base: Path | None = None) -> Patch:
+    """Load a patch from TOML text (an inline patch, or a file's content)."""
+    if len(text.encode("utf-8")) > MAX_FILE_BYTES:
+        raise PatchError(f"patch text larger than {MAX_FILE_BYTES} bytes", source=source)
+    patch = _load(text, source, patch_id or Path(source).stem, base, depth=0, stack=())
+    _validate(patch)
+    return patch
+
+
+def _parse_toml(text: str, source: str) -> dict[str, Any]:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise PatchError(f"not valid TOML: {exc}", source=source) from None
+
+
+def _load(text: str, source: str, patch_id: str, base: Path | None, depth: int,
+          stack: tuple[str, ...]) -> Patch:
+    doc = _parse_toml(text, source)
+    _check_keys(doc, _TOP_KEYS, source, "the patch file")
+    meta = doc.get("patch", {})
+    if not isinstance(meta, dict):
+        raise _fail("[patch] must be a table", source, field="patch")
+    _check_keys(meta, _PATCH_KEYS, source, "[patch]")
+    title = meta.get("title")
+    if not isinstance(title, str) or not title.strip():
+        raise _fail("every patch needs a title", source, field="patch.title")
+    group = str(meta.get("group", "basics"))
+    if group not in GROUPS:
+        raise _fail(f"group '{group}' is not one of {', '.join(GROUPS)}", source,
+                    field="patch.group")
+    kind = str(meta.get("kind", "patch"))
+    if kind not in ("patch", "part"):
+        raise _fail("kind must be 'patch' or 'part'", source, field="patch.kind")
+    equations = meta.get("equations", [])
+    if not isinstance(equations, list) or not all(isinstance(e, str) for e in equations):
+        raise _fail("equations must be a list of strings", source, field="patch.equations")
+
+    patch = Patch(
+        id=patch_id, source=source, title=title.strip(), figure=str(meta.get("figure", "")),
+        group=group, section=str(meta.get("section", "")),
+        description=str(meta.get("description", "")).strip(), kind=kind, equations=equations,
+        parameters={}, scale={}, derived={}, pots={}, elements={}, channels={}, ports={},
+        errors={}, checks={}, metrics={}, plot={}, watch={}, run={},
+        notes=str(meta.get("notes", "")).strip())
+
+    # includes first, so the including patch overrides what it names again
+    inc = doc.get("include", {})
+    if not isinstance(inc, dict):
+        raise _fail("[include] must be a table of tables", source, field="include")
+    for name, spec in inc.items():
+        _merge_include(patch, name, spec, source, base, depth, stack + (patch_id,))
+
+    for section, target in (("parameters", patch.parameters), ("scale", patch.scale),
+                            ("derived", patch.derived)):
+        tbl = doc.get(section, {})
+        if not isinstance(tbl, dict):
+            raise _fail(f"[{section}] must be a table", source, field=section)
+        for name, val in tbl.items():
+            if not NAME_RE.match(name):
+                raise _fail(f"'{name}' is not a valid name (letters, digits, _)", source,
+                            field=f"{section}.{name}")
+            meaning = ""
+            if isinstance(val, dict):
+                _check_keys(val, {"value", "meaning"}, source, f"[{section}.{name}]")
+                meaning = str(val.get("meaning", ""))
+                if "value" not in val:
+                    raise _fail("missing 'value'", source, field=f"{section}.{name}")
+                val = val["value"]
+            target[name] = ParamSpec(name, _expr_value(val, source, None, f"{section}.{name}"),
+                                     meaning)
+
+    pots = doc.get("pots", {})
+    if not isinstance(pots, dict):
+        raise _fail("[pots] must be a table", source, field="pots")
+    for name, val in pots.items():
+        if not POT_RE.match(name):
+            raise _fail(f"'{name}' is not a valid pot name", source, field=f"pots.{name}")
+        meaning = ""
+        if isinstance(val, dict):
+            _check_keys(val, {"setting", "meaning"}, source, f"[pots.\"{name}\"]")
+            if "setting" not in val:
+                raise _fail("missing 'setting'", source, field=f"pots.{name}.setting")
+            meaning = str(val.get("meaning", ""))
+            val = val["setting"]
+        patch.pots[name] = PotSpec(name, _expr_value(val, source, None, f"pots.{name}"), meaning)
+
+    ports = doc.get("ports", {})
+    if not isinstance(ports, dict) or not all(isinstance(v, str) for v in ports.values()):
+        raise _fail("[ports] must map port names to descriptions", source, field="ports")
+    for name in ports:
+        if not NAME_RE.match(name):
+            raise _fail(f"'{name}' is not a valid port name", source, field=f"ports.{name}")
+    patch.ports.update(ports)
+
+    elements = doc.get("elements", {})
+    if not isinstance(elements, dict):
+        raise _fail("[elements] must be a table of tables", source, field="elements")
+    for eid, spec in elements.items():
+        if eid in patch.elements:
+            raise _fail(f"element '{eid}' is defined twice (an include already has it; add it "
+                        "to that include's 'drop' list to replace it)", source, eid)
+        patch.elements[eid] = _element(eid, spec, source)
+
+    chans = doc.get("channels", {})
+    if not isinstance(chans, dict):
+        raise _fail("[channels] must be a table", source, field="channels")
+    for name, spec in chans.items():
+        patch.channels[name] = _channel(name, spec, source)
+
+    errs = doc.get("errors", {})
+    if not isinstance(errs, dict):
+        raise _fail("[errors] must be a table of element tables", source, field="errors")
+    for eid, spec in errs.items():
+        if not isinstance(spec, dict):
+            raise _fail("must be a table of error fields", source, eid, f"errors.{eid}")
+        patch.errors.setdefault(eid, {}).update(spec)
+
+    for section in ("checks", "metrics"):
+        tbl = doc.get(section, {})
+        if not isinstance(tbl, dict) or not all(isinstance(v, dict) for v in tbl.values()):
+            raise _fail(f"[{section}] must be a table of tables", source, field=section)
+        getattr(patch, section).update(tbl)
+    plot = doc.get("plot", {})
+    if not isinstance(plot, dict):
+        raise _fail("[plot] must be a table", source, field="plot")
+    patch.plot.update(plot)
+    watch = doc.get("watch", {})
+    if not isinstance(watch, dict) or not all(isinstance(v, str) for v in watch.values()):
+        raise _fail("[watch] must map names to signals", source, field="watch")
+    patch.watch.update(watch)
+    run = doc.get("run", {})
+    if not isinstance(run, dict):
+        raise _fail("[run] must be a table", source, field="run")
+    _check_keys(run, _RUN_KEYS, source, "[run]")
+    for k, v in run.items():
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:
+            raise _fail("must be a positive number", source, field=f"run.{k}")
+    patch.run.update(run)
+    return patch
+
+
+def _element(eid: str, spec: Any, source: str) -> ElementSpec:
+    if not ID_RE.match(eid) or len(eid) > 40:
+        raise _fail(f"'{eid}' is not a valid element id (e.g. A1, R3, M2)", source, eid)
+    if not isinstance(spec, dict):
+        raise _fail("an element must be a table", source, eid)
+    etype = spec.get("type")
+    if etype not in TYPES:
+        raise _fail(f"unknown element type {etype!r} (known: {', '.join(sorted(TYPES))})",
+                    source, eid, "type")
+    t = TYPES[etype]
+    allowed = {"type", *t.required, *t.optional}
+    _check_keys(spec, allowed, source, f"element {eid} ({etype})", eid)
+    for req in t.required:
+        if req not in spec:
+            raise _fail(f"a {etype} needs '{req}'", source, eid, req)
+    fields: dict[str, Any] = {}
+    for key, val in spec.items():
+        if key == "type":
+            continue
+        if key == "inputs":
+            if not isinstance(val, list) or not val:
+                raise _fail("'inputs' must be a non-empty list of {from=..., gain=..., pot=...}",
+                            source, eid, "inputs")
+            fields["inputs"] = [_input(v, source, eid, i) for i, v in enumerate(val)]
+        elif key in ("from", "x", "y", "divisor", "energized", "released", "relay", "driver",
+                     "pot"):
+            if not isinstance(val, str) or not val:
+                raise _fail("must be a signal or element name string", source, eid, key)
+            fields[key] = val
+        elif key in ("volts", "ic", "a", "b", "linear", "scale"):
+            fields[key] = _expr_value(val, source, eid, key)
+        elif key == "limit":
+            if not isinstance(val, dict):
+                raise _fail("limit must be {lo = ..., hi = ...}", source, eid, "limit")
+            _check_keys(val, {"lo", "hi"}, source, f"element {eid} limit", eid)
+            if not val:
+                raise _fail("limit needs lo, hi or both", source, eid, "limit")
+            fields["limit"] = {k: _expr_value(v, source, eid, f"limit.{k}") for k, v in val.items()}
+        elif key == "reset":
+            if not isinstance(val, dict) or "relay" not in val:
+                raise _fail("reset must be {relay = \"R1\", when = \"energized\"|\"released\"}",
+                            source, eid, "reset")
+            _check_keys(val, {"relay", "when"}, source, f"element {eid} reset", eid)
+            when = val.get("when", "energized")
+            if when not in ("energized", "released"):
+                raise _fail("reset.when must be 'energized' or 'released'", source, eid,
+                            "reset.when")
+            fields["reset"] = {"relay": str(val["relay"]), "when": when}
+        elif key == "when":
+            if val not in ("positive", "negative"):
+                raise _fail("when must be 'positive' or 'negative'", source, eid, "when")
+            fields["when"] = val
+        elif key == "kind":
+            allowed_kinds = ("boeing", "donner")
+            if val not in allowed_kinds:
+                raise _fail(f"kind must be one of {', '.join(allowed_kinds)}", source, eid, "kind")
+            fields["kind"] = val
+        elif key == "points":
+            fields["points"] = _points(val, source, eid)
+        elif key == "meaning":
+            fields["meaning"] = str(val)
+        else:  # pragma: no cover - guarded by _check_keys
+            raise _fail(f"unhandled field '{key}'", source, eid, key)
+    return ElementSpec(eid, etype, fields, source)
+
+
+def _input(v: Any, source: str, eid: str, i: int) -> InputSpec:
+    fld = f"inputs[{i}]"
+    if isinstance(v, str):
+        return InputSpec(v)
+    if not isinstance(v, dict):
+        raise _fail("an input must be a signal name or {from=..., gain=..., pot=...}",
+                    source, eid, fld)
+    _check_keys(v, {"from", "gain", "pot"}, source, f"element {eid} {fld}", eid)
+    if "from" not in v or not isinstance(v["from"], str):
+        raise _fail("an input needs 'from' (the signal it reads)", source, eid, f"{fld}.from")
+    pot = v.get("pot")
+    if pot is not None and not isinstance(pot, str):
+        raise _fail("pot must be a pot name", source, eid, f"{fld}.pot")
+    gain = _expr_value(v.get("gain", 1.0), source, eid, f"{fld}.gain")
+    return InputSpec(v["from"], gain, pot)
+
+
+def _points(val: Any, source: str, eid: str) -> list[tuple[float, float]]:
+    if not isinstance(val, list) or len(val) < 2:
+        raise _fail("points must be a list of at least two [x, y] pairs (volts)", source, eid,
+                    "points")
+    pts: list[tuple[float, float]] = []
+    for i, p in enumerate(val):
+        if (not isinstance(p, list) or len(p) != 2
+                or not all(isinstance(c, int | float) and not isinstance(c, bool) for c in p)
+                or not all(math.isfinite(c) for c in p)):
+            raise _fail("each point must be [x, y] with finite numbers (volts)", source, eid,
+                        f"points[{i}]")
+        pts.append((float(p[0]), float(p[1])))
+    xs = [p[0] for p in pts]
+    if any(b <= a for a, b in zip(xs, xs[1:], strict=False)):
+        raise _fail("breakpoints must have strictly increasing x", source, eid, "points")
+    return pts
+
+
+def _channel(name: str, spec: Any, source: str) -> ChannelSpec:
+    if not NAME_RE.match(name):
+        raise _fail(f"'{name}' is not a valid channel name", source, field=f"channels.{name}")
+    if isinstance(spec, str):
+        return ChannelSpec(name, spec)
+    if not isinstance(spec, dict):
+        raise _fail("a channel must be a signal name or a table", source,
+                    field=f"channels.{name}")
+    _check_keys(spec, {"signal", "scale", "unit", "sign", "label"}, source,
+                f"[channels.{name}]")
+    if "signal" not in spec or not isinstance(spec["signal"], str):
+        raise _fail("a channel needs 'signal'", source, field=f"channels.{name}.signal")
+    sign = spec.get("sign", 1)
+    if sign not in (1, -1):
+        raise _fail("sign must be 1 or -1", source, field=f"channels.{name}.sign")
+    unit = spec.get("unit", "V")
+    if not isinstance(unit, str):
+        raise _fail("unit must be a string", source, field=f"channels.{name}.unit")
+    return ChannelSpec(name, spec["signal"],
+                       _expr_value(spec.get("scale", 1.0), source, None, f"channels.{name}.scale"),
+                       unit, float(sign), str(spec.get("label", name)))
+
+
+def _merge_include(patch: Patch, name: str, spec: Any, source: str, base: Path | None,
+                   depth: int, stack: tuple[str, ...]) -> None:
+    fld = f"include.{name}"
+    if not isinstance(spec, dict):
+        raise _fail("an include must be a table {patch=..., prefix=..., ports={...}}", source,
+                    field=fld)
+    _check_keys(spec, {"patch", "prefix", "ports", "drop"}, source, f"[{fld}]")
+    if depth >= MAX_INCLUDE_DEPTH:
+        raise _fail("includes nested too deeply", source, field=fld)
+    ref = spec.get("patch")
+    if not isinstance(ref, str):
+        raise _fail("needs 'patch' (a patch id such as parts/engine)", source, field=f"{fld}.patch")
+    try:
+        path = resolve_path(ref, base)
+    except PatchError as exc:
+        raise _fail(exc.message, source, field=f"{fld}.patch") from None
+    pid = patch_id_for(path)
+    if pid in stack:
+        raise _fail(f"include cycle: {' -> '.join(stack + (pid,))}", source, field=f"{fld}.patch")
+    sub = _load(path.read_text(encoding="utf-8"), path.name, pid, path.parent, depth + 1, stack)
+    prefix = spec.get("prefix", "")
+    if not isinstance(prefix, str) or (prefix and not NAME_RE.match(prefix)):
+        raise _fail("prefix must be a name (or empty to merge)", source, field=f"{fld}.prefix")
+    binds = spec.get("ports", {})
+    if not isinstance(binds, dict) or not all(isinstance(v, str) for v in binds.values()):
+        raise _fail("ports must map the part's ports to signals", source, field=f"{fld}.ports")
+    for port in binds:
+        if port not in sub.ports:
+            raise _fail(f"'{sub.id}' has no port '{port}' (its ports: "
+                        f"{', '.join(sub.ports) or 'none'})", source, field=f"{fld}.ports.{port}")
+    drop = spec.get("drop", [])
+    if not isinstance(drop, list) or not all(isinstance(d, str) for d in drop):
+        raise _fail("drop must be a list of element ids", source, field=f"{fld}.drop")
+    for d in drop:
+        if d not in sub.elements:
+            raise _fail(f"'{sub.id}' has no element '{d}' to drop", source, field=f"{fld}.drop")
+
+    def ren(eid: str) -> str:
+        return f"{prefix}.{eid}" if prefix else eid
+
+    def sig(s: str) -> str:
+        if s.startswith("$"):
+            port = s[1:]
+            if port in binds:
+                return binds[port]
+            if port in sub.ports:
+                # leave unbound ports as ports of the including patch
+                patch.ports.setdefault(port, sub.ports[port])
+                return s
+            return s
+        if s == GROUND:
+            return s
+        return ren(s)
+
+    for pname, p in {**sub.parameters}.items():
+        patch.parameters.setdefault(pname, p)
+    for pname, p in sub.scale.items():
+        patch.scale.setdefault(pname, p)
+    for pname, p in sub.derived.items():
+        patch.derived.setdefault(pname, p)
+    for pname, pot in sub.pots.items():
+        patch.pots[ren(pname)] = PotSpec(ren(pname), pot.setting, pot.meaning)
+    for eid, el in sub.elements.items():
+        if eid in drop:
+            continue
+        new_id = ren(eid)
+        if new_id in patch.elements:
+            raise _fail(f"element '{new_id}' from include '{name}' collides with another; use a "
+                        "prefix", source, new_id, f"{fld}")
+        f = dict(el.fields)
+        if "inputs" in f:
+            f["inputs"] = [InputSpec(sig(i.source), i.gain, ren(i.pot) if i.pot else None)
+                           for i in f["inputs"]]
+        for key in ("from", "x", "y", "divisor", "energized", "released"):
+            if key in f:
+                f[key] = sig(f[key])
+        for key in ("relay", "driver"):
+            if key in f:
+                f[key] = ren(f[key])
+        if "reset" in f:
+            f["reset"] = {**f["reset"], "relay": ren(f["reset"]["relay"])}
+        if "pot" in f:
+            f["pot"] = ren(f["pot"])
+        patch.elements[new_id] = ElementSpec(new_id, el.type, f, el.origin)
+    for cname, ch in sub.channels.items():
+        if ch.signal.split(".")[0] in drop:
+            continue
+        new = f"{prefix}_{cname}" if prefix else cname
+        patch.channels.setdefault(new, ChannelSpec(new, sig(ch.signal), ch.scale, ch.unit,
+                                                   ch.sign, ch.label))
+    for eid, errs in sub.errors.items():
+        patch.errors.setdefault(ren(eid), {}).update(errs)
+    for wname, s in sub.watch.items():
+        patch.watch.setdefault(f"{prefix}_{wname}" if prefix else wname, sig(s))
+    for k, v in sub.run.items():
+        patch.run.setdefault(k, v)
+    patch.includes.append(sub.id)
+    patch.includes.extend(sub.includes)
+
+
+def _validate(patch: Patch) -> None:
+    """Cross-references: every signal, pot, relay and driver must exist."""
+    src = patch.source
+    els = patch.elements
+    for el in els.values():
+        for fld, ref in el.signal_refs():
+            if ref == GROUND:
+                continue
+            if ref.startswith("$"):
+                if patch.kind == "patch":
+                    raise _fail(f"port '{ref}' is not bound: a runnable patch must wire it",
+                                src, el.id, fld)
+                if ref[1:] not in patch.ports:
+                    raise _fail(f"unknown port '{ref}' (declare it under [ports])", src, el.id, fld)
+                continue
+            if ref not in els:
+                raise _fail(f"unknown signal '{ref}': no element has that id", src, el.id, fld)
+            if els[ref].type == "relay":
+                raise _fail(f"'{ref}' is a relay; wire its contacts through a switch", src,
+                            el.id, fld)
+        for i, inp in enumerate(el.fields.get("inputs", [])):
+            if inp.pot is not None and inp.pot not in patch.pots:
+                raise _fail(f"unknown pot '{inp.pot}' (declare it under [pots])", src, el.id,
+                            f"inputs[{i}].pot")
+        if el.type == "pot" and el.fields["pot"] not in patch.pots:
+            raise _fail(f"unknown pot '{el.fields['pot']}'", src, el.id, "pot")
+        if el.type == "switch":
+            r = el.fields["relay"]
+            if r not in els or els[r].type != "relay":
+                raise _fail(f"'{r}' is not a relay of this patch", src, el.id, "relay")
+        if el.type == "relay":
+            d = el.fields["driver"]
+            if d not in els or els[d].type != "highgain":
+                raise _fail(f"a relay is driven by a high-gain amplifier (Fig. 25); '{d}' is not "
+                            "one", src, el.id, "driver")
+        if "reset" in el.fields:
+            r = el.fields["reset"]["relay"]
+            if r not in els or els[r].type != "relay":
+                raise _fail(f"'{r}' is not a relay of this patch", src, el.id, "reset.relay")
+    for name, ch in patch.channels.items():
+        if ch.signal not in els:
+            raise _fail(f"channel reads unknown signal '{ch.signal}'", src,
+                        field=f"channels.{name}.signal")
+    for name, s in patch.watch.items():
+        if s not in els:
+            raise _fail(f"watch reads unknown signal '{s}'", src, field=f"watch.{name}")
+    for eid, errs in patch.errors.items():
+        if eid not in els:
+            raise _fail(f"hardware errors given for unknown element '{eid}'", src,
+                        field=f"errors.{eid}")
+        from .elements import error_fields
+        known = error_fields(els[eid].type)
+        for k, v in errs.items():
+            if k == "enabled":
+                if not isinstance(v, bool):
+                    raise _fail("enabled must be true or false", src, eid, f"errors.{eid}.enabled")
+                continue
+            if k not in known:
+                raise _fail(f"a {els[eid].type} has no hardware error '{k}' (it has: "
+                            f"{', '.join(known) or 'none'})", src, eid, f"errors.{eid}.{k}")
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                raise _fail("must be a finite number", src, eid, f"errors.{eid}.{k}")
+    if patch.kind == "patch" and not patch.elements:
+        raise _fail("a patch needs at least one element", src, field="elements")
+
+
+def list_patches(include_parts: bool = False) -> list[Patch]:
+    """Every patch in ``patches/``, sorted by figure order."""
+    out = []
+    for path in sorted(PATCH_DIR.rglob("*.toml")):
+        p = load_patch(path)
+        if p.kind == "part" and not include_parts:
+            continue
+        out.append(p)
+    return out

@@ -1,0 +1,146 @@
+"""Physical quantities <-> volts: evaluating a patch's numbers.
+
+A patch states physical data with units and scale factors as physical units
+per volt (Appendix IV: ``alpha_PE = 4320 psfa/volt``).  Pot settings,
+initial conditions and limits are expressions of those names, evaluated here
+into the plain floats the engine runs on.  ``alpha_t`` is the time scale,
+computer seconds per second of the real machine (100 for the Pescara runs).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import pint
+
+from .errors import ExpressionError, PatchError, SettingError, UnitError
+from .expressions import evaluate, names_in
+from .patch import Patch
+from .units import Q_, parse_quantity, to_float, ureg
+
+
+STANDARD_RC = Q_(1.0, "s")
+"""The integrators' standard time constant, 1 megohm x 1 microfarad (Appendix IV, III.A).
+
+Available in expressions as ``RC``: an integrator's pot setting is its gain
+``a/(R C)`` times ``RC``, e.g. ``alpha_xd/(alpha_x*alpha_t)*RC`` = 0.480."""
+
+
+@dataclass
+class Namespace:
+    """Every named quantity of a patch, evaluated, with settings applied."""
+
+    values: dict[str, Any]
+    alpha_t: float
+    overridden: set[str] = field(default_factory=set)
+
+    def __getitem__(self, key: str) -> Any:
+        return self.values[key]
+
+
+def _coerce_setting(name: str, value: Any, like: Any) -> Any:
+    """A user's value for parameter ``name``, in units compatible with ``like``."""
+    if isinstance(value, pint.Quantity):
+        q = value
+    else:
+        try:
+            q = parse_quantity(value, field=name)
+        except UnitError as exc:
+            raise SettingError(exc.message, field=name) from None
+    if q.dimensionless and not like.dimensionless:
+        # a bare number is taken in the unit the patch states the parameter in
+        q = Q_(float(q.magnitude), like.units)
+    if q.dimensionality != like.dimensionality:
+        raise SettingError(f"needs units of {like.units:~} (e.g. '{like:~g}'), got {q.units:~}",
+                           field=name)
+    mag = float(q.magnitude)
+    if not math.isfinite(mag):
+        raise SettingError("must be a finite number", field=name)
+    return q
+
+
+def namespace(patch: Patch, params: Mapping[str, Any] | None = None) -> Namespace:
+    """Evaluate parameters, scale factors and derived quantities of ``patch``."""
+    src = patch.source
+    params = dict(params or {})
+    values: dict[str, Any] = {"RC": STANDARD_RC}
+    for section in (patch.parameters, patch.scale):
+        for name, spec in section.items():
+            if isinstance(spec.value, str):
+                try:
+                    q = parse_quantity(spec.value, source=src, field=name)
+                except UnitError:
+                    # not a plain quantity: an expression of others, evaluated below
+                    continue
+            else:
+                q = parse_quantity(spec.value, source=src, field=name)
+            values[name] = q
+    pending: dict[str, str] = {}
+    for section in (patch.parameters, patch.scale, patch.derived):
+        for name, spec in section.items():
+            if name not in values:
+                pending[name] = str(spec.value)
+    unknown = [k for k in params if k not in values and k not in pending]
+    if unknown:
+        known = ", ".join(sorted(patch.parameters)) or "none"
+        raise SettingError(f"patch '{patch.id}' has no parameter '{unknown[0]}' (its "
+                           f"parameters: {known})", field=unknown[0])
+    overridden = set()
+    for name, val in params.items():
+        if name in patch.derived:
+            raise SettingError(f"'{name}' is derived from other parameters and cannot be set",
+                               field=name)
+        if name in values:
+            values[name] = _coerce_setting(name, val, values[name])
+        else:
+            values[name] = _coerce_setting(name, val, Q_(1.0, ureg.dimensionless))
+            pending.pop(name, None)
+        overridden.add(name)
+    # derived quantities in dependency order
+    deps = {}
+    for name, text in pending.items():
+        try:
+            deps[name] = names_in(text) & set(pending)
+        except ExpressionError as exc:
+            raise ExpressionError(exc.message, source=src, field=name) from None
+    done: set[str] = set()
+    while pending:
+        ready = [n for n in pending if deps[n] <= done]
+        if not ready:
+            raise PatchError(f"derived quantities depend on each other in a loop: "
+                             f"{', '.join(sorted(pending))}", source=src, field="derived")
+        for n in sorted(ready):
+            values[n] = evaluate(pending.pop(n), values, source=src, field=n)
+            done.add(n)
+    alpha_t = 1.0
+    if "alpha_t" in values:
+        alpha_t = to_float(values["alpha_t"], "", source=src, field="scale.alpha_t")
+        if alpha_t <= 0:
+            raise PatchError("alpha_t must be positive", source=src, field="scale.alpha_t")
+    return Namespace(values, alpha_t, overridden)
+
+
+def number(expr: Any, ns: Namespace, unit: str, *, source: str, element: str | None,
+           field: str, dimensionless_as: str | None = None) -> float:
+    """Evaluate ``expr`` to a float in ``unit``.
+
+    With ``dimensionless_as`` a bare number is read in that unit (volts for an
+    IC written as ``-2.15``).
+    """
+    q = evaluate(expr, ns.values, source=source, element=element, field=field)
+    if dimensionless_as is not None and q.dimensionless:
+        return to_float(q, "", source=source, element=element, field=field)
+    return to_float(q, unit, source=source, element=element, field=field)
+
+
+def channel_factor(scale: Any, unit: str, ns: Namespace, source: str, name: str) -> float:
+    """Physical units (``unit``) per volt of a channel."""
+    q = evaluate(scale, ns.values, source=source, field=f"channels.{name}.scale")
+    if unit == "V":
+        return to_float(q, "", source=source, field=f"channels.{name}.scale")
+    if q.dimensionless:
+        return float(q.magnitude)
+    return to_float(q, f"{unit}/V", source=source, field=f"channels.{name}.scale")

@@ -25,6 +25,9 @@ from .units import Q_, parse_quantity, to_float, ureg
 STANDARD_RC = Q_(1.0, "s")
 """The integrators' standard time constant, 1 megohm x 1 microfarad (Appendix IV, III.A).
 
+``V`` (one volt) is a name in expressions too, for settings such as
+``x_p/alpha_x/(50*V)``: a pot on the 50 V reference.
+
 Available in expressions as ``RC``: an integrator's pot setting is its gain
 ``a/(R C)`` times ``RC``, e.g. ``alpha_xd/(alpha_x*alpha_t)*RC`` = 0.480."""
 
@@ -66,7 +69,7 @@ def namespace(patch: Patch, params: Mapping[str, Any] | None = None) -> Namespac
     """Evaluate parameters, scale factors and derived quantities of ``patch``."""
     src = patch.source
     params = dict(params or {})
-    values: dict[str, Any] = {"RC": STANDARD_RC}
+    values: dict[str, Any] = {"RC": STANDARD_RC, "V": Q_(1.0, "V")}
     for section in (patch.parameters, patch.scale):
         for name, spec in section.items():
             if isinstance(spec.value, str):

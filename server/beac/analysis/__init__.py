@@ -1,0 +1,1 @@
+"""Results worked out from runs: metrics, cycles, the thesis's Appendix V."""

@@ -1,0 +1,112 @@
+"""One batch run of a patch: what ``beac run`` prints and the API returns."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..engine.compile import Settings
+from ..engine.errors import SettingError
+from ..engine.integrate import MAX_DURATION, Chunk
+from ..engine.machine import Machine
+from ..engine.patch import Patch
+from . import metrics as _metrics
+
+
+@dataclass
+class RunResult:
+    machine: Machine
+    chunk: Chunk
+    until: float
+
+    @property
+    def times(self) -> np.ndarray:
+        return self.chunk.times
+
+    def channel(self, name: str) -> np.ndarray:
+        return self.machine.physical(self.chunk.values, name)
+
+    def channel_volts(self, name: str) -> np.ndarray:
+        return self.chunk.values[:, self.machine.channels[name].signal]
+
+    def metrics(self) -> dict[str, Any]:
+        m = self.machine
+        chans = {n: self.channel(n) for n in m.channels}
+        units = {n: c.unit for n, c in m.channels.items()}
+        return _metrics.compute(m.patch.metrics, self.times, chans, units, self.chunk.events,
+                                m.alpha_t, m.patch.source)
+
+    def to_json(self) -> dict[str, Any]:
+        m = self.machine
+        final_v = m.sim.signals()
+        ns = m.net.namespace(m.settings)
+        params = {}
+        for name in m.patch.parameters:
+            q = ns[name]
+            params[name] = f"{q:~g}" if hasattr(q, "units") else q
+        overloads = [e.to_dict() for e in self.chunk.events if e.kind == "overload"]
+        return {
+            "patch": m.patch.id,
+            "title": m.patch.title,
+            "status": self.chunk.status,
+            "message": self.chunk.message,
+            "until_computer_s": self.chunk.t1,
+            "until_real_s": self.chunk.t1 / m.alpha_t,
+            "alpha_t": m.alpha_t,
+            "settings": {
+                "pots": m.pot_values(),
+                "parameters": params,
+                "hardware_errors": {eid: f for eid, f in m.net.error_values(m.settings).items()
+                                    if any(v != 0 for v in f.values())},
+            },
+            "final": {
+                "volts": {eid: float(final_v[i]) for eid, i in m.net.signal_index.items()
+                          if eid != "0"},
+                "channels": {n: {"value": float(final_v[c.signal] * c.factor), "unit": c.unit}
+                             for n, c in m.channels.items()},
+                "relays": m.relays,
+            },
+            "overloads": overloads,
+            "lamps": {k: v for k, v in m.lamps.items() if v is not None},
+            "events": len(self.chunk.events),
+            "metrics": self.metrics(),
+            "solver": m.sim.stats,
+        }
+
+
+def duration_from(patch: Patch, until: float | None, until_real: float | None,
+                  alpha_t: float) -> float:
+    if until is not None and until_real is not None:
+        raise SettingError("give --until (computer time) or --until-real, not both",
+                           field="until")
+    if until_real is not None:
+        until = until_real * alpha_t
+    if until is None:
+        until = float(patch.run.get("until", 10.0))
+    if isinstance(until, bool) or not isinstance(until, int | float) or not math.isfinite(until):
+        raise SettingError(f"duration {until!r} is not a finite number", field="until")
+    if until <= 0:
+        raise SettingError(f"duration must be positive, got {until:g} s", field="until")
+    if until > MAX_DURATION:
+        raise SettingError(f"duration {until:g} s of computer time is more than the "
+                           f"{MAX_DURATION:g} s allowed", field="until")
+    return float(until)
+
+
+def run_patch(patch: Patch | str, assignments: dict[str, Any] | None = None, *,
+              until: float | None = None, until_real: float | None = None,
+              settings: Settings | None = None, sample_dt: float | None = None) -> RunResult:
+    m = Machine(patch, settings)
+    if assignments:
+        m.assign(assignments)
+    if sample_dt is not None:
+        m.options.sample_dt = sample_dt
+        m.options.validate()
+        m.sim.options = m.options
+        m.sim.reset()
+    t_end = duration_from(m.patch, until, until_real, m.alpha_t)
+    chunk = m.run_until(t_end)
+    return RunResult(m, chunk, t_end)

@@ -1,0 +1,106 @@
+"""``beac``: the command line of the BEAC console.
+
+``beac patches`` lists the patches; ``beac run PATCH`` runs one and prints its
+metrics (``--json`` for one JSON object).  Errors print one line that says
+what to fix and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+from .engine.errors import BeacError
+
+
+def _assignments(items: Sequence[str]) -> dict[str, str]:
+    out: dict[str, str] = {}
+    for item in items:
+        if "=" not in item:
+            raise BeacError(f"--set takes NAME=VALUE, got {item!r}", field="--set")
+        name, value = item.split("=", 1)
+        name = name.strip()
+        if not name:
+            raise BeacError(f"--set takes NAME=VALUE, got {item!r}", field="--set")
+        out[name] = value.strip()
+    return out
+
+
+def cmd_patches(args: argparse.Namespace) -> int:
+    from .engine.patch import list_patches
+    patches = list_patches(include_parts=args.parts)
+    if args.json:
+        print(json.dumps([{"id": p.id, "title": p.title, "figure": p.figure, "group": p.group,
+                           "kind": p.kind} for p in patches], indent=2))
+        return 0
+    width = max((len(p.id) for p in patches), default=10)
+    for p in patches:
+        fig = f"Fig. {p.figure}" if p.figure else ""
+        print(f"{p.id:<{width}}  {fig:<14} {p.title}")
+    return 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .analysis.runs import run_patch
+    assignments: dict[str, Any] = _assignments(args.set or [])
+    if args.errors is not None:
+        assignments["errors"] = args.errors
+    result = run_patch(args.patch, assignments, until=args.until, until_real=args.until_real,
+                       sample_dt=args.sample_dt)
+    data = result.to_json()
+    if args.json:
+        print(json.dumps(data, indent=2, default=str))
+    else:
+        print(f"{data['title']} ({data['patch']}): {data['status']} at t = "
+              f"{data['until_computer_s']:g} s computer time ({data['until_real_s']:g} s real)")
+        if data["message"]:
+            print(f"  {data['message']}")
+        for name, v in data["final"]["channels"].items():
+            print(f"  {name:>12} = {v['value']:.6g} {v['unit']}")
+        for name, v in data["metrics"].items():
+            print(f"  metric {name}: {json.dumps(v, default=str)}")
+        if data["lamps"]:
+            lit = ", ".join(f"{k} at {v:.4g} s" for k, v in data["lamps"].items())
+            print(f"  overload lamps lit: {lit}")
+    return 0 if data["status"] == "ok" else 1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="beac", description="The BEAC console: a virtual Boeing "
+                                 "Electronic Analog Computer.")
+    sub = ap.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("patches", help="list the patches")
+    p.add_argument("--parts", action="store_true", help="also list the sub-circuits")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_patches)
+    r = sub.add_parser("run", help="run a patch and print its metrics")
+    r.add_argument("patch", help="a patch id (see 'beac patches') or a path to a .toml file")
+    r.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="a pot (P14.1=0.654), a parameter with units "
+                        "(fuel_energy='44000 ft*lbf') or a hardware error (M2.gain_pn=0.01, "
+                        "M2.errors=on); repeatable")
+    g = r.add_mutually_exclusive_group()
+    g.add_argument("--until", type=float, metavar="SECONDS", help="computer time to run")
+    g.add_argument("--until-real", type=float, metavar="SECONDS",
+                   help="the real machine's time to run (computer time / alpha_t)")
+    r.add_argument("--errors", choices=["on", "off"], help="switch every hardware error")
+    r.add_argument("--sample-dt", type=float, help="sample interval, computer seconds")
+    r.add_argument("--json", action="store_true", help="print one JSON object")
+    r.set_defaults(func=cmd_run)
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except BeacError as exc:
+        print(f"beac: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -72,20 +72,9 @@ def namespace(patch: Patch, params: Mapping[str, Any] | None = None) -> Namespac
     values: dict[str, Any] = {"RC": STANDARD_RC, "V": Q_(1.0, "V")}
     for section in (patch.parameters, patch.scale):
         for name, spec in section.items():
-            if isinstance(spec.value, str):
-                try:
-                    q = parse_quantity(spec.value, source=src, field=name)
-                except UnitError:
-                    # not a plain quantity: an expression of others, evaluated below
-                    continue
-            else:
-                q = parse_quantity(spec.value, source=src, field=name)
-            values[name] = q
-    pending: dict[str, str] = {}
-    for section in (patch.parameters, patch.scale, patch.derived):
-        for name, spec in section.items():
-            if name not in values:
-                pending[name] = str(spec.value)
+            # parameters and scale factors are quantities; expressions go to [derived]
+            values[name] = parse_quantity(spec.value, source=src, field=name)
+    pending = {name: str(spec.value) for name, spec in patch.derived.items()}
     unknown = [k for k in params if k not in values and k not in pending]
     if unknown:
         known = ", ".join(sorted(patch.parameters)) or "none"

@@ -1,0 +1,126 @@
+"""Every class of bad input gets an error that names the field to fix."""
+
+from __future__ import annotations
+
+import pytest
+
+from beac.engine.compile import compile_patch
+from beac.engine.errors import BeacError, PatchError, SettingError
+from beac.engine.machine import Machine
+from beac.engine.patch import PATCH_DIR, loads_patch
+from beac.analysis.runs import run_patch
+
+GOOD = '''[patch]
+title = "t"
+[parameters]
+g = "2 ft/s**2"
+[scale]
+alpha_x = "0.1 ft/V"
+[pots]
+P1 = { setting = "0.5" }
+[elements.A1]
+type = "integrator"
+inputs = [{ from = "A2", pot = "P1" }]
+ic = 1
+[elements.A2]
+type = "summer"
+inputs = ["A1"]
+'''
+
+
+def load(text: str):
+    return compile_patch(loads_patch(text, source="bad.toml", base=PATCH_DIR))
+
+
+def test_the_reference_patch_is_good() -> None:
+    assert load(GOOD).n_states == 1
+
+
+@pytest.mark.parametrize("text, field, words", [
+    ("[patch\ntitle = 'x'", None, "not valid TOML"),
+    (GOOD.replace('type = "summer"', 'type = "amplifyer"'), "type", "unknown element type"),
+    (GOOD.replace('inputs = ["A1"]', 'inputs = ["A9"]'), "inputs[0].from", "unknown signal 'A9'"),
+    (GOOD.replace('inputs = ["A1"]', 'inputs = ["$x"]'), "inputs[0].from", "not bound"),
+    (GOOD.replace('inputs = ["A1"]', 'inputs = []'), "inputs", "non-empty list"),
+    (GOOD.replace('setting = "0.5"', 'setting = "1.7"'), "pots.P1", "outside 0..1"),
+    (GOOD.replace('setting = "0.5"', 'setting = "g"'), "pots.P1", "dimensionless"),
+    (GOOD.replace('ic = 1', 'ic = nan'), "ic", "not finite"),
+    (GOOD.replace('ic = 1', 'ic = inf'), "ic", "not finite"),
+    (GOOD.replace('"2 ft/s**2"', '"2 zorks/s"'), "g", "unknown unit"),
+    (GOOD.replace('setting = "0.5"', 'setting = "__import__(\'os\').getcwd()"'), "pots.P1",
+     "not allowed"),
+    (GOOD.replace('setting = "0.5"', 'setting = "g.__class__"'), "pots.P1", "not allowed"),
+    (GOOD.replace('setting = "0.5"', 'setting = "(lambda: 1)()"'), "pots.P1", "not allowed"),
+    (GOOD.replace('setting = "0.5"', 'setting = "2**2**2**2**2"'), "pots.P1", "exponent"),
+    (GOOD.replace('setting = "0.5"', 'setting = "zz/2"'), "pots.P1", "unknown name 'zz'"),
+    (GOOD.replace('ic = 1', 'ic = 1\nbias = 3'), "bias", "unknown key 'bias'"),
+    (GOOD.replace('pot = "P1"', 'pot = "P7"'), "inputs[0].pot", "unknown pot 'P7'"),
+    (GOOD + '[errors.A2]\ndrift = 1.0\n', "errors.A2.drift", "no hardware error 'drift'"),
+])
+def test_malformed_patches_name_the_field(text: str, field: str | None, words: str) -> None:
+    with pytest.raises(PatchError) as exc:
+        load(text)
+    assert words in str(exc.value)
+    assert exc.value.source == "bad.toml"
+    if field is not None:
+        assert exc.value.field == field
+
+
+def test_an_unknown_element_names_the_element() -> None:
+    with pytest.raises(PatchError) as exc:
+        load(GOOD.replace('type = "summer"', 'type = "amplifyer"'))
+    assert exc.value.element == "A2"
+    assert "known: " in exc.value.message
+
+
+@pytest.mark.parametrize("assign, field, words", [
+    ({"P1": 1.5}, "P1", "outside 0..1"),
+    ({"P1": -0.1}, "P1", "outside 0..1"),
+    ({"P1": "nan"}, "P1", "not a finite number"),
+    ({"P1": "inf"}, "P1", "not a finite number"),
+    ({"P1": "abc"}, "P1", "expected a number"),
+    ({"v": "2 furlong"}, "v", "needs units of"),
+    ({"v": "2 zorks"}, "v", "unknown unit"),
+    ({"v": "nan lbf*s/ft"}, "v", "finite"),
+    ({"P99": 0.5}, "P99", "not a pot, parameter or hardware error"),
+    ({"A1.gain_pn": 0.1}, "A1.gain_pn", "no hardware error 'gain_pn'"),
+    ({"A1.errors": "maybe"}, "A1.errors", "expected on or off"),
+])
+def test_bad_settings_name_the_field(assign: dict, field: str, words: str) -> None:
+    m = Machine("fig06_mass_spring")
+    before = m.pot_values()
+    with pytest.raises(SettingError) as exc:
+        m.assign(assign)
+    assert words in str(exc.value)
+    assert exc.value.field == field
+    assert m.pot_values() == before          # nothing changed
+
+
+@pytest.mark.parametrize("kw, words", [
+    ({"until": -1.0}, "must be positive"),
+    ({"until": 0.0}, "must be positive"),
+    ({"until": float("nan")}, "not a finite number"),
+    ({"until": float("inf")}, "not a finite number"),
+    ({"until": 1e12}, "more than"),
+    ({"until_real": 1e12}, "more than"),
+    ({"until": 1.0, "until_real": 1.0}, "not both"),
+])
+def test_bad_durations_are_refused_before_running(kw: dict, words: str) -> None:
+    with pytest.raises(SettingError, match=words) as exc:
+        run_patch("fig06_mass_spring", **kw)
+    assert exc.value.field == "until"
+
+
+def test_too_many_samples_is_refused() -> None:
+    with pytest.raises(SettingError, match="samples") as exc:
+        run_patch("fig06_mass_spring", until=1e5, sample_dt=1e-5)
+    assert exc.value.field == "sample_dt"
+
+
+def test_unknown_patch_and_parts() -> None:
+    with pytest.raises(PatchError, match="no patch 'nope'"):
+        Machine("nope")
+    with pytest.raises(BeacError, match="is a part"):
+        Machine("parts/engine")
+    with pytest.raises(PatchError, match="no patch"):
+        Machine("../../etc/passwd")

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import pytest
 
+from beac.analysis.runs import run_patch
 from beac.engine.compile import compile_patch
 from beac.engine.errors import BeacError, PatchError, SettingError
 from beac.engine.machine import Machine
 from beac.engine.patch import PATCH_DIR, loads_patch
-from beac.analysis.runs import run_patch
 
 GOOD = '''[patch]
 title = "t"

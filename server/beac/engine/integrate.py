@@ -226,7 +226,8 @@ class Simulation:
     # -- running -----------------------------------------------------------------
     def advance(self, t_end: float) -> Chunk:
         """Integrate until ``t_end`` (computer seconds); return what happened."""
-        if isinstance(t_end, bool) or not isinstance(t_end, int | float) or not math.isfinite(t_end):
+        if (isinstance(t_end, bool) or not isinstance(t_end, int | float)
+                or not math.isfinite(t_end)):
             raise SettingError(f"end time {t_end!r} is not a finite number", field="until")
         if t_end < self.t:
             raise SettingError(f"end time {t_end:g} s is before the present time {self.t:g} s",

@@ -701,6 +701,12 @@ def advance(ops, args, gd, relays, p, A, B, C, E3, E5, D,
                     break
             evaluate(ops, args, p, y, modes, relay_state, v, raw, aux, f, dr, False)
             is_[I_NRHS] += 1
+            # the derivatives jumped: a fresh step-size estimate avoids rejected steps
+            h0 = initial_step(ops, args, p, te, y, f, modes, relay_state, rtol, atol, max_step,
+                              v, raw, aux, dyt, dr)
+            is_[I_NRHS] += 1
+            if h0 < fs[F_H]:
+                fs[F_H] = h0
             if n_ev >= cap_ev:
                 return n_out, n_ev, ST_EVENTS_FULL
 

@@ -137,7 +137,8 @@ class Patch:
         return [e.id for e in self.elements.values() if TYPES[e.type].amplifier]
 
 
-def _fail(msg: str, source: str, element: str | None = None, field: str | None = None) -> PatchError:
+def _fail(msg: str, source: str, element: str | None = None,
+          field: str | None = None) -> PatchError:
     return PatchError(msg, source=source, element=element, field=field)
 
 

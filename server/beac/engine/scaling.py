@@ -21,7 +21,6 @@ from .expressions import evaluate, names_in
 from .patch import Patch
 from .units import Q_, parse_quantity, to_float, ureg
 
-
 STANDARD_RC = Q_(1.0, "s")
 """The integrators' standard time constant, 1 megohm x 1 microfarad (Appendix IV, III.A).
 

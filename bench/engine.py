@@ -1,0 +1,170 @@
+"""Engine against a plain ``solve_ivp`` baseline, in one process.
+
+For each patch the same physics is solved twice: by the BEAC engine (the
+patch, in volts) and by ``scipy.integrate.solve_ivp`` written directly in
+physical units with terminal events and restarts (the way one would write it
+without this project).  Both run at the same tolerance; each one's error is
+measured against the closed form.  Prints a table and one ``RESULT`` line.
+
+    python bench/engine.py [--cycles 50]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import best_of, result  # noqa: E402
+from beac.engine.integrate import SolverOptions  # noqa: E402
+from beac.engine.machine import Machine, options_for  # noqa: E402
+
+W = 2 * np.pi
+X0, A = 10.5 / 12, 8.5 / 12          # ft, the artificial stroke
+K, P_P, X_P = 1.4, 30.0 * 144, 15.0 / 12
+C_F, V_F = 50.0, 5.0                 # friction patch: lbf, lbf·s/ft
+
+
+def stroke(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return X0 + A * np.cos(W * t), -A * W * np.sin(W * t)
+
+
+# -- baselines ------------------------------------------------------------------
+def baseline_isentropic(T: float, rtol: float, dt: float) -> tuple[np.ndarray, np.ndarray, int]:
+    """[xi, v, P] with the IC relay as a terminal event and a restart."""
+    held = [True]
+
+    def rhs(t: float, y: np.ndarray) -> list[float]:
+        x = X0 + y[0]
+        dP = 0.0 if held[0] else -K * y[2] * y[1] / x
+        return [y[1], -W * W * y[0], dP]
+
+    def ev(t: float, y: np.ndarray) -> float:
+        return X0 + y[0] - X_P
+    ev.terminal = True  # type: ignore[attr-defined]
+
+    t0, y0 = 0.0, np.array([A, 0.0, P_P])
+    held[0] = X0 + A > X_P
+    ts, ps = [], []
+    n_ev = 0
+    grid = np.arange(0.0, T + dt / 2, dt)
+    while t0 < T:
+        # held while x > x_p: the next crossing is downwards, and vice versa
+        ev.direction = -1.0 if held[0] else 1.0  # type: ignore[attr-defined]
+        sol = solve_ivp(rhs, (t0, T), y0, method="DOP853", rtol=rtol, atol=rtol * 1e-3,
+                        events=ev, dense_output=True)
+        t1 = float(sol.t[-1])
+        sel = grid[(grid >= t0) & (grid <= t1)]
+        if sel.size:
+            ts.append(sel)
+            ps.append(sol.sol(sel)[2])
+        grid = grid[grid > t1]
+        if sol.status != 1:
+            break
+        n_ev += 1
+        y0 = sol.y_events[0][0].copy()
+        held[0] = not held[0]
+        if held[0]:
+            y0[2] = P_P
+        # restart just past the event so it is not found again at once
+        t0 = float(np.nextafter(t1, np.inf))
+    return np.concatenate(ts), np.concatenate(ps), n_ev
+
+
+def baseline_friction(T: float, rtol: float, dt: float) -> tuple[np.ndarray, np.ndarray, list]:
+    """[xi, v] with the friction force's sign as a mode, switched by events."""
+    sign = [-1.0]
+
+    def rhs(t: float, y: np.ndarray) -> list[float]:
+        return [y[1], -W * W * y[0]]
+
+    def ev(t: float, y: np.ndarray) -> float:
+        return y[1]
+    ev.terminal = True  # type: ignore[attr-defined]
+
+    t0, y0 = 0.0, np.array([A, 0.0])
+    ts, fs, sw = [], [], []
+    grid = np.arange(0.0, T + dt / 2, dt)
+    while t0 < T:
+        # moving inwards (v < 0) the next reversal is upwards, and vice versa
+        ev.direction = 1.0 if sign[0] < 0 else -1.0  # type: ignore[attr-defined]
+        sol = solve_ivp(rhs, (t0, T), y0, method="DOP853", rtol=rtol, atol=rtol * 1e-3,
+                        events=ev, dense_output=True)
+        t1 = float(sol.t[-1])
+        sel = grid[(grid >= t0) & (grid <= t1)]
+        if sel.size:
+            ts.append(sel)
+            fs.append(-C_F * sign[0] - V_F * sol.sol(sel)[1])
+        grid = grid[grid > t1]
+        if sol.status != 1:
+            break
+        sw.append(t1)
+        y0 = sol.y_events[0][0].copy()
+        sign[0] = -sign[0]
+        t0 = float(np.nextafter(t1, np.inf))
+    return np.concatenate(ts), np.concatenate(fs), sw
+
+
+# -- engine runs ------------------------------------------------------------------
+def engine_run(patch: str, T: float, rtol: float, dt: float, assign: dict | None = None):
+    m = Machine(patch, options=SolverOptions(rtol=rtol, atol=rtol, sample_dt=dt))
+    if assign:
+        m.assign(assign)
+    return m, m.run_until(T)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--cycles", type=int, default=50)
+    ap.add_argument("--rtol", type=float, default=1e-10)
+    args = ap.parse_args()
+    T = float(args.cycles)      # the artificial stroke runs at 1 cycle per computer second
+    dt = 0.01
+    rows = []
+
+    # isentropic: error of P against the closed form P_p (x_p/x)^k in the free phase
+    def iso_engine():
+        return engine_run("fig09_isentropic", T, args.rtol, dt)
+
+    t_e, (m, ch) = best_of(iso_engine)
+    x_e, _ = stroke(ch.times)
+    P_e = m.physical(ch.values, "P_E") * 144
+    free = x_e < X_P - 1e-9
+    exact = P_P * (X_P / x_e[free]) ** K
+    err_e = float(np.max(np.abs(P_e[free] - exact)) / np.max(exact))
+    t_b, (tb, Pb, _) = best_of(lambda: baseline_isentropic(T, args.rtol, dt))
+    xb, _ = stroke(tb)
+    freeb = xb < X_P - 1e-9
+    err_b = float(np.max(np.abs(Pb[freeb] - P_P * (X_P / xb[freeb]) ** K)) / np.max(exact))
+    rows.append(("fig09_isentropic", T / t_e, T / t_b, err_e, err_b))
+
+    # friction: error of the switching times against the velocity reversals k/2
+    t_e2, (m2, ch2) = best_of(lambda: engine_run("fig23_friction", T, args.rtol, dt))
+    sw_e = np.array([e.t for e in ch2.events if e.element == "A13" and e.kind == "comparator"])
+    err_e2 = float(np.max(np.abs(sw_e - 0.5 * np.arange(1, len(sw_e) + 1))))
+    t_b2, (_, _, sw_b) = best_of(lambda: baseline_friction(T, args.rtol, dt))
+    sw_b = np.array(sw_b)
+    err_b2 = float(np.max(np.abs(sw_b - 0.5 * np.arange(1, len(sw_b) + 1))))
+    rows.append(("fig23_friction", T / t_e2, T / t_b2, err_e2, err_b2))
+
+    print(f"{'patch':<20} {'engine cyc/s':>13} {'solve_ivp cyc/s':>16} {'speedup':>8} "
+          f"{'engine err':>11} {'baseline err':>13}")
+    for name, ce, cb, ee, eb in rows:
+        print(f"{name:<20} {ce:>13.1f} {cb:>16.1f} {ce / cb:>8.1f} {ee:>11.2e} {eb:>13.2e}")
+    print("errors: isentropic = max |P − P_p (x_p/x)^k| / max P; friction = max switching-time "
+          "error, s")
+    result(isentropic_engine_cycles_per_s=rows[0][1], isentropic_baseline_cycles_per_s=rows[0][2],
+           isentropic_speedup=rows[0][1] / rows[0][2], isentropic_engine_err=rows[0][3],
+           isentropic_baseline_err=rows[0][4], friction_engine_cycles_per_s=rows[1][1],
+           friction_baseline_cycles_per_s=rows[1][2], friction_speedup=rows[1][1] / rows[1][2],
+           friction_engine_err=rows[1][3], friction_baseline_err=rows[1][4], rtol=args.rtol,
+           cycles=args.cycles)
+    _ = options_for
+
+
+if __name__ == "__main__":
+    main()

@@ -12,6 +12,9 @@ Kinds:
     max/min/mean to the last complete cycle of the ``frequency`` metric.
 ``events``
     How many events an element had (relay switchings, limiter hits …).
+``free_piston``
+    The free-piston metrics of :mod:`beac.analysis.freepiston`, merged into
+    the top level (frequency_cpm, stroke_in, clearances, state …).
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ import numpy as np
 from ..engine.errors import PatchError
 from ..engine.integrate import Event
 
-KINDS = ("frequency", "final", "max", "min", "mean", "events")
+KINDS = ("frequency", "final", "max", "min", "mean", "events", "free_piston")
 
 
 def upward_crossings(t: np.ndarray, x: np.ndarray, level: float) -> np.ndarray:
@@ -39,7 +42,8 @@ def upward_crossings(t: np.ndarray, x: np.ndarray, level: float) -> np.ndarray:
 
 def compute(declared: Mapping[str, Mapping[str, Any]], times: np.ndarray,
             channels: Mapping[str, np.ndarray], units: Mapping[str, str],
-            events: list[Event], alpha_t: float, source: str = "") -> dict[str, Any]:
+            events: list[Event], alpha_t: float, source: str = "",
+            run: Any = None) -> dict[str, Any]:
     out: dict[str, Any] = {}
     cycle: tuple[float, float] | None = None
     for name, spec in declared.items():
@@ -47,6 +51,10 @@ def compute(declared: Mapping[str, Mapping[str, Any]], times: np.ndarray,
         if kind not in KINDS:
             raise PatchError(f"unknown metric kind {kind!r} (known: {', '.join(KINDS)})",
                              source=source, field=f"metrics.{name}.kind")
+        if kind == "free_piston":
+            from .freepiston import from_run
+            out.update(from_run(run.machine, run.chunk, dict(spec)))
+            continue
         if kind == "events":
             el = spec.get("element")
             out[name] = sum(1 for e in events if e.element == el)

@@ -37,7 +37,7 @@ class RunResult:
         chans = {n: self.channel(n) for n in m.channels}
         units = {n: c.unit for n, c in m.channels.items()}
         return _metrics.compute(m.patch.metrics, self.times, chans, units, self.chunk.events,
-                                m.alpha_t, m.patch.source)
+                                m.alpha_t, m.patch.source, run=self)
 
     def to_json(self) -> dict[str, Any]:
         m = self.machine

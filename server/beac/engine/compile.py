@@ -222,7 +222,11 @@ class Network:
                 pts = el.fields["points"] if el else []
                 j = int(fld or 0)
                 n = len(pts)
-                p[idx] = pts[j][0] if j < n else pts[j - n][1]
+                if j < n:
+                    p[idx] = pts[j][0]
+                else:
+                    p[idx] = number(pts[j - n][1], ns, "V", source=src, element=eid,
+                                    field=f"points[{j - n}]", dimensionless_as="V")
             else:  # pragma: no cover
                 raise AssertionError(kind)
         self._check_limits(p, src)

@@ -38,12 +38,17 @@ MAX_SAMPLES = 5_000_000
 
 @dataclass(frozen=True)
 class Event:
-    """A switching of the machine at an exact computer time."""
+    """A switching of the machine at an exact computer time.
+
+    ``signals`` holds every signal (volts) at that instant, just before the
+    switching: a stroke's end or a burn's end is read exactly from it.
+    """
 
     t: float
     kind: str
     element: str
     value: int
+    signals: np.ndarray | None = field(default=None, compare=False, repr=False)
 
     def to_dict(self) -> dict[str, object]:
         return {"t": self.t, "kind": self.kind, "element": self.element, "value": self.value}
@@ -251,6 +256,7 @@ class Simulation:
         out_v = np.empty((n_est, net.n_signals))
         ev_t = np.empty(self.EVENT_CAP)
         ev_i = np.empty((self.EVENT_CAP, 3), np.int64)
+        ev_v = np.empty((self.EVENT_CAP, net.n_signals))
         times: list[np.ndarray] = []
         values: list[np.ndarray] = []
         events: list[Event] = []
@@ -262,11 +268,11 @@ class Simulation:
                 K.DOP_E3, K.DOP_E5, K.DOP_D, b.y, b.f, b.modes, b.relay_state, b.pend_t,
                 b.pend_target, b.lamp_on, b.lamp_t, b.fs, b.is_, b.seg_y0, b.seg_y1, b.seg_f0,
                 b.seg_f1, b.seg_F, b.seg_modes, b.seg_relays, b.pend_g, float(t_end), dt,
-                o.rtol, o.atol, o.max_step, out_t, out_v, ev_t, ev_i)
+                o.rtol, o.atol, o.max_step, out_t, out_v, ev_t, ev_i, ev_v)
             if n_out:
                 times.append(out_t[:n_out].copy())
                 values.append(out_v[:n_out].copy())
-            events.extend(self._events(ev_t, ev_i, min(n_ev, self.EVENT_CAP)))
+            events.extend(self._events(ev_t, ev_i, ev_v, min(n_ev, self.EVENT_CAP)))
             if st == K.ST_DONE:
                 break
             if st == K.ST_EVENTS_FULL:
@@ -285,7 +291,8 @@ class Simulation:
         return Chunk(t0, self.t, tt, vv, [e for e in events if e.t <= self.t], self.state,
                      status, message)
 
-    def _events(self, ev_t: np.ndarray, ev_i: np.ndarray, n: int) -> list[Event]:
+    def _events(self, ev_t: np.ndarray, ev_i: np.ndarray, ev_v: np.ndarray,
+                n: int) -> list[Event]:
         out = []
         for k in range(n):
             code = int(ev_i[k, 0])
@@ -297,7 +304,7 @@ class Simulation:
             else:
                 name = self._op_names[idx]
             out.append(Event(float(ev_t[k]), EVENT_NAMES.get(code, str(code)), name,
-                             int(ev_i[k, 2])))
+                             int(ev_i[k, 2]), ev_v[k].copy()))
         return out
 
     def _halt_message(self, st: int) -> str:

@@ -627,7 +627,7 @@ def locate(j, expect, ta, tb, gb, gd, ops, args, p, t0, h, y0, F, modes, relay_s
 def advance(ops, args, gd, relays, p, A, B, C, E3, E5, D,
             y, f, modes, relay_state, pend_t, pend_target, lamp_on, lamp_t,
             fs, is_, seg_y0, seg_y1, seg_f0, seg_f1, seg_F, seg_modes, seg_relays, pend_g,
-            t_end, sample_dt, rtol, atol, max_step, out_t, out_v, ev_t, ev_i):
+            t_end, sample_dt, rtol, atol, max_step, out_t, out_v, ev_t, ev_i, ev_v):
     """Advance the machine until its solution covers ``t_end``.
 
     Returns ``(n_samples, n_events, status)``.  Samples are taken at the
@@ -664,6 +664,10 @@ def advance(ops, args, gd, relays, p, A, B, C, E3, E5, D,
             fs[F_LAST_EV] = te
             if is_[I_CHATTER] > CHATTER_LIMIT:
                 return n_out, n_ev, ST_HALT_CHATTER
+            # every event of this instant carries the signals just before it
+            evaluate(ops, args, p, y, modes, relay_state, v, raw, aux, dyt, dr, False)
+            snap = v.copy()
+            n_ev0 = n_ev
             for q in range(is_[I_NPEND]):
                 j = pend_g[q]
                 if j < 0:
@@ -680,6 +684,10 @@ def advance(ops, args, gd, relays, p, A, B, C, E3, E5, D,
                     is_[I_NPEND] = 0
                     return n_out, n_ev, ST_HALT_DIVISOR
             is_[I_NPEND] = 0
+            for q in range(n_ev0, min(n_ev, cap_ev)):
+                for sidx in range(n_sig):
+                    ev_v[q, sidx] = snap[sidx]
+            n_ev0 = n_ev
             # cascades: anything now on the wrong side fires at the same instant
             for _ in range(MAX_CASCADE):
                 evaluate(ops, args, p, y, modes, relay_state, v, raw, aux, dyt, dr, False)
@@ -699,6 +707,9 @@ def advance(ops, args, gd, relays, p, A, B, C, E3, E5, D,
                         break
                 if not fired:
                     break
+            for q in range(n_ev0, min(n_ev, cap_ev)):
+                for sidx in range(n_sig):
+                    ev_v[q, sidx] = snap[sidx]
             evaluate(ops, args, p, y, modes, relay_state, v, raw, aux, f, dr, False)
             is_[I_NRHS] += 1
             # the derivatives jumped: a fresh step-size estimate avoids rejected steps

@@ -44,7 +44,7 @@ PATCH_DIR = Path(__file__).resolve().parents[3] / "patches"
 _TOP_KEYS = {"patch", "parameters", "scale", "derived", "pots", "elements", "channels",
              "include", "ports", "errors", "checks", "metrics", "plot", "watch", "run"}
 _PATCH_KEYS = {"title", "figure", "group", "section", "description", "equations", "kind",
-               "notes"}
+               "notes", "keep_parameters"}
 _RUN_KEYS = {"until", "rtol", "atol", "max_step", "sample_dt"}
 GROUPS = ("basics", "engine", "compressor", "gas spring", "friction", "relays",
           "whole machine", "fixes")
@@ -127,6 +127,7 @@ class Patch:
     run: dict[str, Any]
     notes: str = ""
     includes: list[str] = field(default_factory=list)
+    keep_parameters: list[str] = field(default_factory=list)
 
     @property
     def relays(self) -> list[str]:
@@ -205,8 +206,60 @@ def loads_patch(text: str, *, source: str = "<patch>", patch_id: str | None = No
     if len(text.encode("utf-8")) > MAX_FILE_BYTES:
         raise PatchError(f"patch text larger than {MAX_FILE_BYTES} bytes", source=source)
     patch = _load(text, source, patch_id or Path(source).stem, base, depth=0, stack=())
+    _prune_pots(patch)
     _validate(patch)
     return patch
+
+
+def _prune_pots(patch: Patch) -> None:
+    """Drop the pots and parameters nothing reads (an include may leave some behind).
+
+    A name the patch derives is no longer a parameter a user could set.
+    """
+    from .expressions import names_in
+    for name in patch.derived:
+        patch.parameters.pop(name, None)
+        patch.scale.pop(name, None)
+    if patch.kind != "patch":
+        return
+    used: set[str] = set()
+    for el in patch.elements.values():
+        used.update(i.pot for i in el.fields.get("inputs", []) if i.pot)
+        if el.type == "pot":
+            used.add(el.fields["pot"])
+    patch.pots = {k: v for k, v in patch.pots.items() if k in used}
+    texts: list[Any] = [p.setting for p in patch.pots.values()]
+    texts += [c.scale for c in patch.channels.values()]
+    for el in patch.elements.values():
+        f = el.fields
+        texts += [f[k] for k in ("volts", "ic", "a", "b", "linear", "scale") if k in f]
+        texts += list(f.get("limit", {}).values())
+        texts += [i.gain for i in f.get("inputs", [])]
+        texts += [pt[1] for pt in f.get("points", [])]
+    check = patch.plot.get("check")
+    if isinstance(check, dict):
+        texts += [v for k, v in check.items() if k in ("exponent", "x0", "y0")]
+    names: set[str] = set()
+    for t in texts:
+        if isinstance(t, str):
+            try:
+                names |= names_in(t)
+            except PatchError:
+                continue      # reported when the expression is evaluated
+    # names the derived quantities need, transitively
+    frontier = set(names)
+    while frontier:
+        nxt: set[str] = set()
+        for n in frontier:
+            if n in patch.derived:
+                try:
+                    nxt |= names_in(str(patch.derived[n].value)) - names
+                except PatchError:
+                    pass
+        names |= nxt
+        frontier = nxt
+    keep = names | set(patch.keep_parameters)
+    patch.parameters = {k: v for k, v in patch.parameters.items() if k in keep}
 
 
 def _parse_toml(text: str, source: str) -> dict[str, Any]:
@@ -244,7 +297,8 @@ def _load(text: str, source: str, patch_id: str, base: Path | None, depth: int,
         description=str(meta.get("description", "")).strip(), kind=kind, equations=equations,
         parameters={}, scale={}, derived={}, pots={}, elements={}, channels={}, ports={},
         errors={}, checks={}, metrics={}, plot={}, watch={}, run={},
-        notes=str(meta.get("notes", "")).strip())
+        notes=str(meta.get("notes", "")).strip(),
+        keep_parameters=[str(k) for k in meta.get("keep_parameters", [])])
 
     # includes first, so the including patch overrides what it names again
     inc = doc.get("include", {})
@@ -271,6 +325,9 @@ def _load(text: str, source: str, patch_id: str, base: Path | None, depth: int,
                 val = val["value"]
             target[name] = ParamSpec(name, _expr_value(val, source, None, f"{section}.{name}"),
                                      meaning)
+            if section != "derived":
+                from .units import parse_quantity
+                parse_quantity(val, source=source, field=name)   # units checked now
 
     pots = doc.get("pots", {})
     if not isinstance(pots, dict):
@@ -425,18 +482,18 @@ def _input(v: Any, source: str, eid: str, i: int) -> InputSpec:
     return InputSpec(v["from"], gain, pot)
 
 
-def _points(val: Any, source: str, eid: str) -> list[tuple[float, float]]:
+def _points(val: Any, source: str, eid: str) -> list[tuple[float, Any]]:
+    """Breakpoints [x, y]: x in volts (numbers), y a number or an expression (volts)."""
     if not isinstance(val, list) or len(val) < 2:
         raise _fail("points must be a list of at least two [x, y] pairs (volts)", source, eid,
                     "points")
-    pts: list[tuple[float, float]] = []
+    pts: list[tuple[float, Any]] = []
     for i, p in enumerate(val):
-        if (not isinstance(p, list) or len(p) != 2
-                or not all(isinstance(c, int | float) and not isinstance(c, bool) for c in p)
-                or not all(math.isfinite(c) for c in p)):
-            raise _fail("each point must be [x, y] with finite numbers (volts)", source, eid,
+        if (not isinstance(p, list) or len(p) != 2 or isinstance(p[0], bool)
+                or not isinstance(p[0], int | float) or not math.isfinite(p[0])):
+            raise _fail("each point must be [x, y] with x a finite number of volts", source, eid,
                         f"points[{i}]")
-        pts.append((float(p[0]), float(p[1])))
+        pts.append((float(p[0]), _expr_value(p[1], source, eid, f"points[{i}]")))
     xs = [p[0] for p in pts]
     if any(b <= a for a, b in zip(xs, xs[1:], strict=False)):
         raise _fail("breakpoints must have strictly increasing x", source, eid, "points")

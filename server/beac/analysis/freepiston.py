@@ -113,7 +113,8 @@ def from_run(machine: Any, chunk: Any, spec: dict[str, Any]) -> dict[str, Any]:
     revs = []
     for e in chunk.events:
         if e.element == driver and e.kind == "comparator" and e.signals is not None:
-            revs.append(Reversal(e.t / alpha_t, e.value < 0, float(e.signals[xi.signal] * xi.factor),
+            revs.append(Reversal(e.t / alpha_t, e.value < 0,
+                                 float(e.signals[xi.signal] * xi.factor),
                                  float(e.signals[pe.signal] * pe.factor)))
     over = [e.t / alpha_t for e in chunk.events if e.kind == "overload"]
 

@@ -15,6 +15,7 @@ Times here are *computer* time (the BEAC's seconds) unless a name says
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -132,6 +133,8 @@ class Simulation:
             pend_g=np.zeros(len(net.guards) + nr + 1, np.int64))
         self.t = float(t0)
         self.halted: str | None = None
+        self.kernel_seconds = 0.0
+        """Wall time spent inside the compiled kernel (for benchmarks)."""
         self._op_names = {i: eid for eid, i in net.op_index.items()}
         self._relay_names = {i: rid for rid, i in net.relay_index.items()}
         self._restart(self.t, fresh=True)
@@ -263,12 +266,14 @@ class Simulation:
         status = "ok"
         message = ""
         while True:
+            tk = time.perf_counter()
             n_out, n_ev, st = K.advance(
                 net.ops, net.args, net.guards, net.relays, self.p, K.DOP_A, K.DOP_B, K.DOP_C,
                 K.DOP_E3, K.DOP_E5, K.DOP_D, b.y, b.f, b.modes, b.relay_state, b.pend_t,
                 b.pend_target, b.lamp_on, b.lamp_t, b.fs, b.is_, b.seg_y0, b.seg_y1, b.seg_f0,
                 b.seg_f1, b.seg_F, b.seg_modes, b.seg_relays, b.pend_g, float(t_end), dt,
                 o.rtol, o.atol, o.max_step, out_t, out_v, ev_t, ev_i, ev_v)
+            self.kernel_seconds += time.perf_counter() - tk
             if n_out:
                 times.append(out_t[:n_out].copy())
                 values.append(out_v[:n_out].copy())

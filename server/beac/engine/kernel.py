@@ -270,7 +270,9 @@ def evaluate(ops, args, p, y, modes, relay_state, v, raw, aux, dy, draw, init):
         d = -acc + p[pb + 1]
         draw[s] = d
         m = ops[i, C_MODE]
-        if init and not _relay_held(ops, i, relay_state):
+        rr = ops[i, C_X1]
+        held = rr >= 0 and relay_state[rr] == ops[i, C_X2]
+        if init and not held:
             ys = y[s]
             if ys >= p[pb + 3] and d > 0.0:
                 modes[m] = 1
@@ -278,93 +280,92 @@ def evaluate(ops, args, p, y, modes, relay_state, v, raw, aux, dy, draw, init):
                 modes[m] = -1
             else:
                 modes[m] = 0
-        if _relay_held(ops, i, relay_state) or modes[m] != 0:
+        if held or modes[m] != 0:
             dy[s] = 0.0
         else:
             dy[s] = d
 
 
 @njit(cache=True)
-def guard_value(gd, j, ops, p, y, v, raw, aux, draw, modes):
-    kind = gd[j, 0]
-    i = gd[j, 1]
-    pb = ops[i, C_PAR] if i >= 0 else 0
-    if kind == G_AMP_HI:
-        return raw[ops[i, C_OUT]] - p[pb + gd[j, 2]]
-    if kind == G_AMP_LO:
-        return raw[ops[i, C_OUT]] - p[pb + gd[j, 2]]
-    if kind == G_LAMP_HI:
-        return raw[ops[i, C_OUT]] - LINEAR
-    if kind == G_LAMP_LO:
-        return raw[ops[i, C_OUT]] + LINEAR
-    if kind == G_INT_HI:
-        return y[ops[i, C_STATE]] - p[pb + 3]
-    if kind == G_INT_LO:
-        return y[ops[i, C_STATE]] - p[pb + 2]
-    if kind == G_INT_REL:
-        return draw[ops[i, C_STATE]] * modes[ops[i, C_MODE]]
-    if kind == G_CMP:
-        return aux[i]
-    if kind == G_QX:
-        return v[ops[i, C_X1]]
-    if kind == G_QY:
-        return v[ops[i, C_X2]]
-    if kind == G_FG_LO:
-        seg = modes[ops[i, C_X3]]
-        return v[ops[i, C_X1]] - p[pb + 2 + seg]
-    if kind == G_FG_HI:
-        seg = modes[ops[i, C_X3]]
-        return v[ops[i, C_X1]] - p[pb + 2 + seg + 1]
-    if kind == G_DIV:
-        return aux[i]
-    if kind == G_WATCH:
-        return v[gd[j, 2]]
-    return 0.0
+def guards(j0, j1, gd, ops, p, y, v, raw, aux, draw, modes, relay_state, lamp_on, gval, gexp):
+    """Values and expected signs of guards ``j0 .. j1-1`` (0: inactive).
 
-
-@njit(cache=True)
-def guard_expect(gd, j, ops, p, modes, relay_state, lamp_on):
-    """The sign the guard's value must keep in the present modes (0: inactive)."""
-    kind = gd[j, 0]
-    i = gd[j, 1]
-    if kind == G_AMP_HI:
-        return 1 if modes[ops[i, C_MODE]] == 1 else -1
-    if kind == G_AMP_LO:
-        return -1 if modes[ops[i, C_MODE]] == -1 else 1
-    if kind == G_LAMP_HI:
-        return 0 if lamp_on[ops[i, C_LAMP]] else -1
-    if kind == G_LAMP_LO:
-        return 0 if lamp_on[ops[i, C_LAMP]] else 1
-    if kind == G_INT_HI or kind == G_INT_LO or kind == G_INT_REL:
-        if _relay_held(ops, i, relay_state):
-            return 0
-        m = modes[ops[i, C_MODE]]
-        if kind == G_INT_REL:
-            return 1 if m != 0 else 0
-        if m != 0:
-            return 0
-        return -1 if kind == G_INT_HI else 1
-    if kind == G_CMP:
-        return modes[ops[i, C_X1]]
-    if kind == G_QX or kind == G_QY:
-        # quadrants matter only while the multiplier's quadrant gains differ
-        pb = ops[i, C_PAR]
-        g0 = p[pb + 2]
-        if p[pb + 3] == g0 and p[pb + 4] == g0 and p[pb + 5] == g0:
-            return 0
-    if kind == G_QX:
-        return -1 if (modes[ops[i, C_X3]] & 1) else 1
-    if kind == G_QY:
-        return -1 if (modes[ops[i, C_X3]] & 2) else 1
-    if kind == G_FG_LO:
-        return 1 if modes[ops[i, C_X3]] > 0 else 0
-    if kind == G_FG_HI:
-        return -1 if modes[ops[i, C_X3]] < ops[i, C_X2] - 2 else 0
-    if kind == G_DIV:
-        return -1
-    if kind == G_WATCH:
-        return modes[gd[j, 3]]
-    return 0
+    A guard has crossed when ``gval * gexp < 0``.  The bodies are written out
+    here rather than called per guard: a numba call that passes a dozen
+    arrays costs more than the guard itself.
+    """
+    for j in range(j0, j1):
+        kind = gd[j, 0]
+        i = gd[j, 1]
+        val = 0.0
+        e = 0
+        if kind == G_AMP_HI or kind == G_AMP_LO:
+            m = modes[ops[i, C_MODE]]
+            val = raw[ops[i, C_OUT]] - p[ops[i, C_PAR] + gd[j, 2]]
+            if kind == G_AMP_HI:
+                e = 1 if m == 1 else -1
+            else:
+                e = -1 if m == -1 else 1
+        elif kind == G_LAMP_HI or kind == G_LAMP_LO:
+            if lamp_on[ops[i, C_LAMP]] == 0:
+                if kind == G_LAMP_HI:
+                    val = raw[ops[i, C_OUT]] - LINEAR
+                    e = -1
+                else:
+                    val = raw[ops[i, C_OUT]] + LINEAR
+                    e = 1
+        elif kind == G_INT_HI or kind == G_INT_LO or kind == G_INT_REL:
+            rr = ops[i, C_X1]
+            held = rr >= 0 and relay_state[rr] == ops[i, C_X2]
+            if not held:
+                m = modes[ops[i, C_MODE]]
+                st = ops[i, C_STATE]
+                pb = ops[i, C_PAR]
+                if kind == G_INT_REL:
+                    if m != 0:
+                        e = 1
+                        val = draw[st] * m
+                elif m == 0:
+                    if kind == G_INT_HI:
+                        e = -1
+                        val = y[st] - p[pb + 3]
+                    else:
+                        e = 1
+                        val = y[st] - p[pb + 2]
+        elif kind == G_CMP:
+            e = modes[ops[i, C_X1]]
+            val = aux[i]
+        elif kind == G_QX or kind == G_QY:
+            # quadrants matter only while the multiplier's quadrant gains differ
+            pb = ops[i, C_PAR]
+            g0 = p[pb + 2]
+            if not (p[pb + 3] == g0 and p[pb + 4] == g0 and p[pb + 5] == g0):
+                q = modes[ops[i, C_X3]]
+                if kind == G_QX:
+                    e = -1 if (q & 1) else 1
+                    val = v[ops[i, C_X1]]
+                else:
+                    e = -1 if (q & 2) else 1
+                    val = v[ops[i, C_X2]]
+        elif kind == G_FG_LO or kind == G_FG_HI:
+            seg = modes[ops[i, C_X3]]
+            pb = ops[i, C_PAR]
+            xin = v[ops[i, C_X1]]
+            if kind == G_FG_LO:
+                if seg > 0:
+                    e = 1
+                    val = xin - p[pb + 2 + seg]
+            elif seg < ops[i, C_X2] - 2:
+                e = -1
+                val = xin - p[pb + 2 + seg + 1]
+        elif kind == G_DIV:
+            e = -1
+            val = aux[i]
+        elif kind == G_WATCH:
+            e = modes[gd[j, 3]]
+            val = v[gd[j, 2]]
+        gval[j] = val
+        gexp[j] = e
 
 
 @njit(cache=True)
@@ -484,10 +485,15 @@ def init_modes(ops, args, gd, relays, p, t, y, modes, relay_state, lamp_on, lamp
         slot = ops[relays[r, 0], C_X1]
         target = 1 if modes[slot] * relays[r, 1] > 0 else 0
         relay_state[r] = target
+    gv = np.zeros(gd.shape[0])
+    ge = np.zeros(gd.shape[0], np.int64)
     for j in range(gd.shape[0]):
         if gd[j, 0] == G_WATCH:
-            val = guard_value(gd, j, ops, p, y, v, raw, aux, draw, modes)
-            modes[gd[j, 3]] = -1 if val < 0.0 else 1
+            modes[gd[j, 3]] = 1
+    guards(0, gd.shape[0], gd, ops, p, y, v, raw, aux, draw, modes, relay_state, lamp_on, gv, ge)
+    for j in range(gd.shape[0]):
+        if gd[j, 0] == G_WATCH:
+            modes[gd[j, 3]] = -1 if gv[j] < 0.0 else 1
     evaluate(ops, args, p, y, modes, relay_state, v, raw, aux, dy, draw, False)
     for i in range(ops.shape[0]):
         la = ops[i, C_LAMP]
@@ -577,20 +583,21 @@ def interp(t, t0, h, y0, F, out):
 
 
 @njit(cache=True)
-def _guard_at(tq, j, gd, ops, args, p, t0, h, y0, F, modes, relay_state, yq, v, raw, aux, dyt,
-              dr):
+def _guard_at(tq, j, gd, ops, args, p, t0, h, y0, F, modes, relay_state, lamp_on, yq, v, raw,
+              aux, dyt, dr, gv, ge):
     interp(tq, t0, h, y0, F, yq)
     evaluate(ops, args, p, yq, modes, relay_state, v, raw, aux, dyt, dr, False)
-    return guard_value(gd, j, ops, p, yq, v, raw, aux, dr, modes)
+    guards(j, j + 1, gd, ops, p, yq, v, raw, aux, dr, modes, relay_state, lamp_on, gv, ge)
+    return gv[j]
 
 
 @njit(cache=True)
-def locate(j, expect, ta, tb, gb, gd, ops, args, p, t0, h, y0, F, modes, relay_state, yq, v, raw,
-           aux, dyt, dr):
+def locate(j, expect, ta, tb, gb, gd, ops, args, p, t0, h, y0, F, modes, relay_state, lamp_on, yq,
+           v, raw, aux, dyt, dr, gv, ge):
     """Illinois root finding; returns the first time on the crossed side."""
     ga = float(expect) * 1e-300
-    fa = _guard_at(ta, j, gd, ops, args, p, t0, h, y0, F, modes, relay_state, yq, v, raw, aux,
-                   dyt, dr)
+    fa = _guard_at(ta, j, gd, ops, args, p, t0, h, y0, F, modes, relay_state, lamp_on, yq, v,
+                   raw, aux, dyt, dr, gv, ge)
     if fa * expect <= 0.0:
         fa = ga
     fb = gb
@@ -606,8 +613,8 @@ def locate(j, expect, ta, tb, gb, gd, ops, args, p, t0, h, y0, F, modes, relay_s
         if not (ta < tc < tb):
             tc = 0.5 * (ta + tb)
         # keep the bracket shrinking: bisect when one end has not moved twice
-        fc = _guard_at(tc, j, gd, ops, args, p, t0, h, y0, F, modes, relay_state, yq, v, raw, aux,
-                       dyt, dr)
+        fc = _guard_at(tc, j, gd, ops, args, p, t0, h, y0, F, modes, relay_state, lamp_on, yq, v,
+                       raw, aux, dyt, dr, gv, ge)
         if fc * expect < 0.0:
             tb = tc
             fb = fc
@@ -647,6 +654,9 @@ def advance(ops, args, gd, relays, p, A, B, C, E3, E5, D,
     ytmp = np.zeros(n)
     ynew = np.zeros(n)
     gnew = np.zeros(n_g)
+    gexp = np.zeros(n_g, np.int64)
+    gv1 = np.zeros(n_g)
+    ge1 = np.zeros(n_g, np.int64)
     n_out = 0
     n_ev = 0
     cap_out = out_t.shape[0]
@@ -691,13 +701,11 @@ def advance(ops, args, gd, relays, p, A, B, C, E3, E5, D,
             # cascades: anything now on the wrong side fires at the same instant
             for _ in range(MAX_CASCADE):
                 evaluate(ops, args, p, y, modes, relay_state, v, raw, aux, dyt, dr, False)
+                guards(0, n_g, gd, ops, p, y, v, raw, aux, dr, modes, relay_state, lamp_on, gv1,
+                       ge1)
                 fired = False
                 for j in range(n_g):
-                    e = guard_expect(gd, j, ops, p, modes, relay_state, lamp_on)
-                    if e == 0:
-                        continue
-                    gv = guard_value(gd, j, ops, p, y, v, raw, aux, dr, modes)
-                    if gv * e < 0.0:
+                    if gv1[j] * ge1[j] < 0.0:
                         n_ev, halt = fire(gd, j, te, ops, p, relays, y, modes, relay_state,
                                           pend_t, pend_target, lamp_on, lamp_t, ev_t, ev_i, n_ev)
                         if halt:
@@ -740,6 +748,7 @@ def advance(ops, args, gd, relays, p, A, B, C, E3, E5, D,
             h = t_relay - t
             relay_cut = True
         accepted = False
+        rejected = False
         err_norm = 0.0
         while not accepted:
             if h <= 1e-14 * max(1.0, abs(t)):
@@ -799,6 +808,7 @@ def advance(ops, args, gd, relays, p, A, B, C, E3, E5, D,
             else:
                 h *= max(MIN_FACTOR, SAFETY * err_norm ** (-1.0 / 8.0))
                 relay_cut = False
+                rejected = True
                 is_[I_NREJ] += 1
         if not accepted:
             # zero-length step onto a relay time: resolve it now
@@ -814,13 +824,15 @@ def advance(ops, args, gd, relays, p, A, B, C, E3, E5, D,
             factor = MAX_FACTOR
         else:
             factor = min(MAX_FACTOR, SAFETY * err_norm ** (-1.0 / 8.0))
+        if rejected:
+            # do not grow right after a rejection (as SciPy's RK solvers do)
+            factor = min(1.0, factor)
         t_new = t + h
         # detect: guards at the end of the step (v, raw, aux, dyt hold t_new values)
         any_cross = False
+        guards(0, n_g, gd, ops, p, ynew, v, raw, aux, dr, modes, relay_state, lamp_on, gnew, gexp)
         for j in range(n_g):
-            e = guard_expect(gd, j, ops, p, modes, relay_state, lamp_on)
-            gnew[j] = guard_value(gd, j, ops, p, ynew, v, raw, aux, dr, modes)
-            if e != 0 and gnew[j] * e < 0.0:
+            if gnew[j] * gexp[j] < 0.0:
                 any_cross = True
         need_dense = any_cross or t_new >= t_end
         k_next = is_[I_NEXT_K]
@@ -847,10 +859,23 @@ def advance(ops, args, gd, relays, p, A, B, C, E3, E5, D,
             # locate: the earliest crossing ends the segment
             t_first = np.inf
             for j in range(n_g):
-                e = guard_expect(gd, j, ops, p, modes, relay_state, lamp_on)
-                if e != 0 and gnew[j] * e < 0.0:
-                    tj = locate(j, e, t, t_new, gnew[j], gd, ops, args, p, t, h, y, seg_F,
-                                modes, relay_state, yq, v, raw, aux, ytmp, dr)
+                e = gexp[j]
+                if gnew[j] * e < 0.0:
+                    t_hi = t_new
+                    g_hi = gnew[j]
+                    if t_first < np.inf:
+                        # a crossing already found: this guard matters only if it has
+                        # crossed by then, and then its root lies in [t, t_first]
+                        g_hi = _guard_at(t_first, j, gd, ops, args, p, t, h, y, seg_F, modes,
+                                         relay_state, lamp_on, yq, v, raw, aux, ytmp, dr, gv1,
+                                         ge1)
+                        if g_hi * e >= 0.0:
+                            gnew[j] = np.inf
+                            continue
+                        t_hi = t_first
+                    tj = locate(j, e, t, t_hi, g_hi, gd, ops, args, p, t, h, y, seg_F,
+                                modes, relay_state, lamp_on, yq, v, raw, aux, ytmp, dr, gv1,
+                                ge1)
                     gnew[j] = tj  # reuse the buffer: crossing time of guard j
                     if tj < t_first:
                         t_first = tj
@@ -917,3 +942,18 @@ def signals(ops, args, p, y, modes, relay_state, n_sig):
     dr = np.zeros(y.shape[0])
     evaluate(ops, args, p, y, modes, relay_state, v, raw, aux, dy, dr, False)
     return v, dy
+
+
+@njit(cache=True)
+def time_rhs(ops, args, p, y, modes, relay_state, n_sig, repeat):
+    """Evaluate the right-hand side ``repeat`` times (benchmarks: cost of one)."""
+    v = np.zeros(n_sig)
+    raw = np.zeros(n_sig)
+    aux = np.zeros(ops.shape[0])
+    dy = np.zeros(y.shape[0])
+    dr = np.zeros(y.shape[0])
+    acc = 0.0
+    for _ in range(repeat):
+        evaluate(ops, args, p, y, modes, relay_state, v, raw, aux, dy, dr, False)
+        acc += dy[0]
+    return acc

@@ -21,6 +21,7 @@ field.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import re
 import tomllib
@@ -252,10 +253,8 @@ def _prune_pots(patch: Patch) -> None:
         nxt: set[str] = set()
         for n in frontier:
             if n in patch.derived:
-                try:
+                with contextlib.suppress(PatchError):
                     nxt |= names_in(str(patch.derived[n].value)) - names
-                except PatchError:
-                    pass
         names |= nxt
         frontier = nxt
     keep = names | set(patch.keep_parameters)

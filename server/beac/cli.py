@@ -68,6 +68,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0 if data["status"] == "ok" else 1
 
 
+def cmd_serve(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from .api.app import create_app
+    from .api.settings import ServerSettings
+    overrides = {k: v for k, v in (("host", args.host), ("port", args.port)) if v is not None}
+    cfg = ServerSettings(**overrides)
+    uvicorn.run(create_app(cfg), host=cfg.host, port=cfg.port, log_level="info")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="beac", description="The BEAC console: a virtual Boeing "
                                  "Electronic Analog Computer.")
@@ -90,6 +101,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--sample-dt", type=float, help="sample interval, computer seconds")
     r.add_argument("--json", action="store_true", help="print one JSON object")
     r.set_defaults(func=cmd_run)
+    s = sub.add_parser("serve", help="start the console server")
+    s.add_argument("--host", help="address to bind (default 127.0.0.1, or BEAC_HOST)")
+    s.add_argument("--port", type=int, help="port (default 8000, or BEAC_PORT)")
+    s.set_defaults(func=cmd_serve)
     return ap
 
 

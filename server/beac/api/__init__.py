@@ -1,0 +1,1 @@
+"""The console server: FastAPI routes over the engine (which never imports this)."""

@@ -1,0 +1,156 @@
+"""The FastAPI application: health, patches, synchronous runs, sessions.
+
+Errors the engine raises on purpose (:class:`~beac.engine.errors.BeacError`)
+become 422 responses naming the field; an unknown patch or session is 404.
+Nothing from a request is evaluated as code or used as a file path: a patch
+is named by its id and looked up among the files of ``patches/``.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from typing import Any
+
+import numpy as np
+from fastapi import FastAPI, HTTPException, Request
+from fastapi.responses import JSONResponse
+
+from .. import __version__
+from ..analysis.runs import duration_from, run_patch
+from ..engine.compile import compile_patch
+from ..engine.errors import BeacError, PatchError
+from ..engine.machine import Machine
+from ..engine.patch import Patch, list_patches, load_patch
+from .schemas import RunRequest, SessionCreated, SessionRequest
+from .sessions import SessionStore
+from .settings import ServerSettings
+
+PATCH_ID = re.compile(r"^[A-Za-z0-9_]{1,80}$")
+
+
+def _patch(patch_id: str) -> Patch:
+    if not PATCH_ID.match(patch_id):
+        raise HTTPException(404, f"no patch '{patch_id}'")
+    try:
+        p = load_patch(patch_id)
+    except PatchError as exc:
+        if exc.field == "patch":
+            raise HTTPException(404, f"no patch '{patch_id}'") from None
+        raise
+    if p.kind != "patch":
+        raise HTTPException(404, f"'{patch_id}' is a sub-circuit, not a runnable patch")
+    return p
+
+
+def _decimate(n: int, points: int) -> np.ndarray:
+    if n <= points:
+        return np.arange(n)
+    return np.unique(np.linspace(0, n - 1, points).round().astype(int))
+
+
+def _finite(x: float | None) -> float | None:
+    return None if x is None or not math.isfinite(x) else x
+
+
+def create_app(settings: ServerSettings | None = None) -> FastAPI:
+    cfg = settings or ServerSettings()
+    app = FastAPI(title="BEAC console", version=__version__,
+                  description="A virtual Boeing Electronic Analog Computer running the "
+                              "circuits of Plow (1959).")
+    store = SessionStore(cfg.max_sessions, cfg.session_idle_s)
+    app.state.settings = cfg
+    app.state.sessions = store
+
+    @app.exception_handler(BeacError)
+    async def beac_error(_: Request, exc: BeacError) -> JSONResponse:
+        loc = ["body"] + [x for x in (exc.element, exc.field) if x]
+        return JSONResponse(status_code=422, content={"detail": [
+            {"loc": loc, "msg": exc.message, "type": type(exc).__name__, "source": exc.source}]})
+
+    @app.get("/healthz")
+    def healthz() -> dict[str, Any]:
+        return {"status": "ok", "version": __version__, "sessions": len(store)}
+
+    @app.get("/api/patches")
+    def patches() -> list[dict[str, str]]:
+        return [{"id": p.id, "title": p.title, "figure": p.figure, "group": p.group,
+                 "section": p.section, "description": p.description} for p in list_patches()]
+
+    @app.get("/api/patches/{patch_id}")
+    def patch_detail(patch_id: str) -> dict[str, Any]:
+        p = _patch(patch_id)
+        net = compile_patch(p)
+        ns = net.namespace()
+        pots = net.pot_values()
+        chans = net.channels()
+        return {
+            "id": p.id, "title": p.title, "figure": p.figure, "group": p.group,
+            "section": p.section, "description": p.description, "equations": p.equations,
+            "alpha_t": ns.alpha_t,
+            "elements": [{"id": e.id, "type": e.type, "meaning": e.fields.get("meaning", "")}
+                         for e in p.elements.values()],
+            "pots": [{"name": k, "setting": pots[k], "meaning": v.meaning,
+                      "expression": v.setting if isinstance(v.setting, str) else None}
+                     for k, v in p.pots.items()],
+            "parameters": [{"name": k, "value": f"{ns[k]:~g}", "meaning": v.meaning}
+                           for k, v in p.parameters.items()],
+            "channels": [{"name": c.name, "element": c.element, "unit": c.unit,
+                          "per_volt": c.factor, "label": c.label} for c in chans.values()],
+            "relays": p.relays, "amplifiers": p.amplifiers,
+            "hardware_errors": {eid: f for eid, f in net.error_values().items()},
+            "plot": p.plot, "checks": p.checks, "metrics": list(p.metrics),
+        }
+
+    @app.post("/api/runs")
+    def run(req: RunRequest) -> dict[str, Any]:
+        p = _patch(req.patch)
+        m = Machine(p)
+        t_end = duration_from(p, req.until, req.until_real, m.alpha_t)
+        if t_end > cfg.max_run_computer_s:
+            raise BeacError(f"{t_end:g} s of computer time is more than the "
+                            f"{cfg.max_run_computer_s:g} s a synchronous run may take",
+                            field="until")
+        dt = req.sample_dt or m.options.sample_dt
+        if t_end / dt > cfg.max_run_samples:
+            raise BeacError(f"{int(t_end / dt)} samples is more than the "
+                            f"{cfg.max_run_samples} a run may compute: raise sample_dt",
+                            field="sample_dt")
+        res = run_patch(p, dict(req.settings), until=t_end, sample_dt=dt)
+        data = res.to_json()
+        idx = _decimate(len(res.times), min(req.points, cfg.max_trace_points))
+        data["traces"] = {
+            "t_computer": res.times[idx].tolist(),
+            **{name: {"unit": c.unit, "values": res.channel(name)[idx].tolist()}
+               for name, c in res.machine.channels.items()},
+        }
+        data["relay_events"] = [e.to_dict() for e in res.chunk.events if e.kind == "relay"][:2000]
+        return data
+
+    @app.post("/api/sessions", status_code=201)
+    def create_session(req: SessionRequest) -> SessionCreated:
+        p = _patch(req.patch)
+        m = Machine(p, mode="RESET")
+        if req.settings:
+            m.assign(dict(req.settings))
+        s = store.add(m)
+        if s is None:
+            raise HTTPException(503, f"all {cfg.max_sessions} sessions are in use; try later")
+        return SessionCreated(id=s.id, token=s.token, patch=p.id, mode=m.mode)
+
+    @app.get("/api/sessions/{sid}")
+    def get_session(sid: str) -> dict[str, Any]:
+        s = store.get(sid)
+        if s is None:
+            raise HTTPException(404, f"no session '{sid}' (it may have expired)")
+        with s.lock:
+            st = s.state()
+        st["lamps"] = {k: _finite(v) for k, v in st["lamps"].items()}
+        return st
+
+    @app.delete("/api/sessions/{sid}", status_code=204)
+    def delete_session(sid: str) -> None:
+        if not store.remove(sid):
+            raise HTTPException(404, f"no session '{sid}'")
+
+    return app

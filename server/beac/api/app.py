@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import math
 import re
+import secrets
 from typing import Any
 
 import numpy as np
-from fastapi import FastAPI, HTTPException, Request
+from fastapi import FastAPI, HTTPException, Request, WebSocket
 from fastapi.responses import JSONResponse
 
 from .. import __version__
@@ -25,6 +26,7 @@ from ..engine.patch import Patch, list_patches, load_patch
 from .schemas import RunRequest, SessionCreated, SessionRequest
 from .sessions import SessionStore
 from .settings import ServerSettings
+from .stream import Live, serve_client
 
 PATCH_ID = re.compile(r"^[A-Za-z0-9_]{1,80}$")
 
@@ -41,6 +43,16 @@ def _patch(patch_id: str) -> Patch:
     if p.kind != "patch":
         raise HTTPException(404, f"'{patch_id}' is a sub-circuit, not a runnable patch")
     return p
+
+
+def _patch_or_error(patch_id: Any) -> Patch:
+    """_patch for the websocket: a BeacError instead of an HTTP error."""
+    if not isinstance(patch_id, str):
+        raise BeacError("'patch' must be a patch id", field="patch")
+    try:
+        return _patch(patch_id)
+    except HTTPException as exc:
+        raise BeacError(str(exc.detail), field="patch") from None
 
 
 def _decimate(n: int, points: int) -> np.ndarray:
@@ -149,8 +161,37 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
         return st
 
     @app.delete("/api/sessions/{sid}", status_code=204)
-    def delete_session(sid: str) -> None:
-        if not store.remove(sid):
+    async def delete_session(sid: str) -> None:
+        s = store.remove(sid)
+        if s is None:
             raise HTTPException(404, f"no session '{sid}'")
+        if s.live is not None:
+            await s.live.stop()
+
+    @app.websocket("/ws/sessions/{sid}")
+    async def session_socket(ws: WebSocket, sid: str) -> None:
+        origin = ws.headers.get("origin")
+        if origin is not None:
+            host = ws.headers.get("host", "")
+            same = origin.split("://", 1)[-1] == host
+            if not same and origin not in cfg.allowed_origins:
+                await ws.close(code=1008, reason="origin not allowed")
+                return
+        s = store.get(sid)
+        if s is None:
+            await ws.close(code=4404, reason=f"no session '{sid}'")
+            return
+        if s.live is None:
+            s.live = Live(s, cfg)
+        if len(s.live.clients) >= cfg.max_clients_per_session:
+            await ws.close(code=1013, reason="too many clients on this session")
+            return
+        token = ws.query_params.get("token")
+        controller = token is not None and secrets.compare_digest(token, s.token)
+        if token is not None and not controller:
+            await ws.close(code=1008, reason="wrong token")
+            return
+        await ws.accept()
+        await serve_client(s.live, ws, controller, cfg)
 
     return app

@@ -19,6 +19,7 @@ class Session:
     created: float = field(default_factory=time.monotonic)
     touched: float = field(default_factory=time.monotonic)
     lock: threading.Lock = field(default_factory=threading.Lock)
+    live: Any = None
 
     def state(self) -> dict[str, Any]:
         m = self.machine
@@ -26,6 +27,10 @@ class Session:
             "id": self.id, "patch": m.patch.id, "mode": m.mode, "t_computer": m.t,
             "t_real": m.t_real, "alpha_t": m.alpha_t, "pots": m.pot_values(),
             "relays": m.relays, "lamps": m.lamps, "halted": m.sim.halted,
+            "clients": [] if self.live is None else [
+                {"controller": c.controller, "queued_bytes": c.queued_bytes,
+                 "frames_dropped": c.dropped} for c in self.live.clients],
+            "streaming": self.live is not None and self.live.task is not None,
         }
 
 
@@ -39,8 +44,12 @@ class SessionStore:
     def expire(self) -> None:
         now = time.monotonic()
         with self._lock:
-            for sid in [s.id for s in self._sessions.values() if now - s.touched > self.idle_s]:
-                del self._sessions[sid]
+            for s in list(self._sessions.values()):
+                watched = s.live is not None and s.live.clients
+                if watched:
+                    s.touched = now
+                elif now - s.touched > self.idle_s:
+                    del self._sessions[s.id]
 
     def add(self, machine: Machine) -> Session | None:
         self.expire()
@@ -58,9 +67,9 @@ class SessionStore:
             s.touched = time.monotonic()
         return s
 
-    def remove(self, sid: str) -> bool:
+    def remove(self, sid: str) -> Session | None:
         with self._lock:
-            return self._sessions.pop(sid, None) is not None
+            return self._sessions.pop(sid, None)
 
     def __len__(self) -> int:
         return len(self._sessions)

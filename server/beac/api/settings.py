@@ -19,3 +19,15 @@ class ServerSettings(BaseSettings):
                                       description="longest synchronous run, computer seconds")
     max_run_samples: int = Field(200_000, ge=100, description="samples one run may compute")
     max_trace_points: int = Field(5000, ge=10, description="points per returned trace")
+    max_clients_per_session: int = Field(64, ge=1)
+    allowed_origins: list[str] = Field(default_factory=list,
+                                       description="browser origins allowed on the websocket "
+                                                   "besides the server's own")
+    stream_fps: float = Field(30.0, gt=0, le=240, description="chunks streamed per second")
+    state_hz: float = Field(5.0, gt=0, le=60, description="state messages per second")
+    display_rate: float = Field(600.0, gt=0, description="samples per wall second per client")
+    max_chunk_computer_s: float = Field(20.0, gt=0, description="computer time in one chunk")
+    max_session_computer_s: float = Field(1e6, gt=0, description="a session stops here")
+    client_queue_bytes: int = Field(1 << 20, ge=4096, description="queued bytes per client")
+    max_message_bytes: int = Field(16384, ge=256)
+    max_controls_per_s: float = Field(20.0, gt=0)

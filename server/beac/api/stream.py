@@ -1,0 +1,459 @@
+"""Live sessions over websockets: pacing, broadcast, backpressure, controls.
+
+One runner task per session advances its machine in chunks paced against the
+wall clock (``speed`` computer seconds per wall second: 1 is the BEAC's own
+pace, alpha_t the real machine's, ``max`` as fast as the clients take it) and
+broadcasts what each chunk produced.  The machine is computed once, whatever
+the number of watchers.  Wall-clock pacing is a thin layer over a simulation
+that knows nothing of wall clocks (SimPy's RealtimeEnvironment): when the
+machine cannot keep up, the lag is reported, and the clock is never slowed
+silently.
+
+Per client, a bounded queue: when a client reads too slowly, its oldest
+sample frames are dropped (for that client only) and a ``gap`` message tells
+its plot what is missing; events and acks are never dropped, states are
+merged to the latest.  The runner stops when the last client leaves, so a
+disconnect leaves no task running; the machine keeps its state for the next
+connection.  The message formats are in ``docs/protocol.md``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import math
+import struct
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from starlette.websockets import WebSocket, WebSocketDisconnect
+
+from ..engine.errors import BeacError
+from ..engine.machine import MODES, Machine
+from .settings import ServerSettings
+
+FRAME = struct.Struct("<4sBBHIIIdd")
+"""magic b'BEAC', version, kind (1 = samples), flags (bit 0: a gap precedes), sequence,
+samples, channels, t0 (computer s of the first sample), dt (computer s between samples)."""
+FRAME_VERSION = 1
+KIND_SAMPLES = 1
+EVENT_BYTES = 96
+"""What one queued event is counted as against a client's cap (its JSON size)."""
+MESSAGE_BYTES = 512
+"""What one queued control message (hello, ack, error, state) is counted as."""
+EVENT_KINDS = ("relay", "overload", "limit_hi", "limit_lo", "limit_release", "divisor")
+
+
+def encode_samples(seq: int, t0: float, dt: float, values: np.ndarray, gap: bool) -> bytes:
+    """Header + float32 array (samples x channels, row-major), little-endian."""
+    n, c = values.shape
+    head = FRAME.pack(b"BEAC", FRAME_VERSION, KIND_SAMPLES, 1 if gap else 0, seq, n, c, t0, dt)
+    return head + np.ascontiguousarray(values, dtype="<f4").tobytes()
+
+
+def decode_samples(buf: bytes) -> tuple[dict[str, Any], np.ndarray]:
+    magic, ver, kind, flags, seq, n, c, t0, dt = FRAME.unpack_from(buf)
+    if magic != b"BEAC" or kind != KIND_SAMPLES:
+        raise ValueError("not a BEAC samples frame")
+    data = np.frombuffer(buf, dtype="<f4", offset=FRAME.size).reshape(n, c)
+    return {"version": ver, "seq": seq, "gap": bool(flags & 1), "t0": t0, "dt": dt}, data
+
+
+@dataclass(eq=False)
+class Client:
+    ws: WebSocket
+    controller: bool
+    cap_bytes: int
+    queue: deque[tuple[str, Any]] = field(default_factory=deque)
+    queued_bytes: int = 0
+    wake: asyncio.Event = field(default_factory=asyncio.Event)
+    gap_from: float | None = None
+    gap_to: float | None = None
+    dropped: int = 0
+    events_dropped: int = 0
+    controls: deque[float] = field(default_factory=deque)
+    closed: bool = False
+
+    def push(self, kind: str, payload: Any, t_range: tuple[float, float] | None = None) -> None:
+        """Queue a message within the byte cap.
+
+        A state replaces the queued one; events merge into the queued events
+        message; when the cap is reached the oldest sample frames give way,
+        then the oldest events, and the gap message counts what was lost.
+        Hellos, acks and errors are small and always kept.
+        """
+        if self.closed:
+            return
+        if kind == "state":
+            for i, (k, _) in enumerate(self.queue):
+                if k == "state":
+                    self.queue[i] = (kind, payload)
+                    self.wake.set()
+                    return
+        if kind == "events":
+            size = EVENT_BYTES * len(payload["events"])
+            for k, p in reversed(self.queue):
+                if k == "events":
+                    p["events"].extend(payload["events"])
+                    self.queued_bytes += size
+                    self._shed()
+                    self.wake.set()
+                    return
+            payload = {"type": "events", "events": list(payload["events"])}
+        elif kind == "samples":
+            size = len(payload)
+            payload = (payload, t_range)
+        else:
+            size = MESSAGE_BYTES
+        self.queue.append((kind, payload))
+        self.queued_bytes += size
+        self._shed(keep_last_samples=kind == "samples")
+        self.wake.set()
+
+    def _shed(self, keep_last_samples: bool = False) -> None:
+        while self.queued_bytes > self.cap_bytes:
+            frames = [i for i, (k, _) in enumerate(self.queue) if k == "samples"]
+            if keep_last_samples and frames:
+                frames = frames[:-1] if len(frames) > 1 else []
+            if frames:
+                _, (old, rng) = self.queue[frames[0]]
+                del self.queue[frames[0]]
+                self.queued_bytes -= len(old)
+                self.dropped += 1
+                self.gap_from = rng[0] if self.gap_from is None else min(self.gap_from, rng[0])
+                self.gap_to = rng[1] if self.gap_to is None else max(self.gap_to, rng[1])
+                continue
+            evs = next((p for k, p in self.queue if k == "events" and p["events"]), None)
+            if evs is None:
+                break
+            n = min(len(evs["events"]),
+                    1 + (self.queued_bytes - self.cap_bytes) // EVENT_BYTES)
+            del evs["events"][:n]
+            self.queued_bytes -= n * EVENT_BYTES
+            self.events_dropped += n
+
+    def allow_control(self, per_second: float) -> bool:
+        now = time.monotonic()
+        while self.controls and now - self.controls[0] > 1.0:
+            self.controls.popleft()
+        if len(self.controls) >= per_second:
+            return False
+        self.controls.append(now)
+        return True
+
+
+async def sender(client: Client) -> None:
+    """Drain one client's queue; only this task waits on a slow socket."""
+    try:
+        while not client.closed:
+            await client.wake.wait()
+            client.wake.clear()
+            while client.queue:
+                if client.gap_from is not None or client.events_dropped:
+                    gap = {"type": "gap", "t_from": client.gap_from, "t_to": client.gap_to,
+                           "frames_dropped": client.dropped,
+                           "events_dropped": client.events_dropped}
+                    client.gap_from = client.gap_to = None
+                    client.events_dropped = 0
+                    await client.ws.send_text(json.dumps(gap))
+                kind, payload = client.queue.popleft()
+                if kind == "samples":
+                    data, _ = payload
+                    client.queued_bytes -= len(data)
+                    await client.ws.send_bytes(data)
+                else:
+                    client.queued_bytes -= (EVENT_BYTES * len(payload["events"])
+                                            if kind == "events" else MESSAGE_BYTES)
+                    await client.ws.send_text(json.dumps(payload))
+    except (WebSocketDisconnect, RuntimeError, ConnectionError):
+        client.closed = True
+
+
+def _speed_value(speed: Any, machine: Machine) -> float:
+    """'beac'/1, 'real'/alpha_t, 'max' (inf), or a positive number."""
+    if isinstance(speed, str):
+        key = speed.strip().lower()
+        if key in ("max", "inf"):
+            return math.inf
+        if key == "beac":
+            return 1.0
+        if key == "real":
+            return machine.alpha_t
+        try:
+            speed = float(key)
+        except ValueError:
+            raise BeacError(f"speed must be 'beac', 'real', 'max' or a number, got {speed!r}",
+                            field="speed") from None
+    if isinstance(speed, bool) or not isinstance(speed, int | float) or not math.isfinite(speed) \
+            or speed <= 0 or speed > 1e6:
+        raise BeacError("speed must be a positive number of computer seconds per wall second "
+                        "(up to 1e6), or 'beac', 'real', 'max'", field="speed")
+    return float(speed)
+
+
+class Live:
+    """The streaming side of one session."""
+
+    def __init__(self, session: Any, cfg: ServerSettings) -> None:
+        self.session = session
+        self.cfg = cfg
+        self.clients: set[Client] = set()
+        self.controls: asyncio.Queue[tuple[Client, dict[str, Any]]] = asyncio.Queue()
+        self.task: asyncio.Task[None] | None = None
+        self.speed = session.machine.alpha_t
+        self.seq = 0
+        self.lag = 0.0
+        self._ref: tuple[float, float] | None = None     # (wall, computer) pacing origin
+        self._last_state = 0.0
+
+    @property
+    def machine(self) -> Machine:
+        return self.session.machine
+
+    # -- messages --------------------------------------------------------------
+    def hello(self, client: Client) -> dict[str, Any]:
+        m = self.machine
+        p = m.patch
+        ns = m.net.namespace(m.settings)
+        chans = list(m.channels.values())
+        return {
+            "type": "hello", "protocol": 1, "session": self.session.id,
+            "role": "controller" if client.controller else "viewer",
+            "patch": {"id": p.id, "title": p.title, "figure": p.figure, "group": p.group,
+                      "description": p.description},
+            "channels": [{"index": i, "name": c.name, "element": c.element, "unit": c.unit,
+                          "per_volt": c.factor, "label": c.label} for i, c in enumerate(chans)],
+            "pots": [{"name": k, "setting": v, "meaning": p.pots[k].meaning}
+                     for k, v in m.pot_values().items()],
+            "parameters": [{"name": k, "value": f"{ns[k]:~g}", "meaning": s.meaning}
+                           for k, s in p.parameters.items()],
+            "relays": p.relays, "amplifiers": p.amplifiers,
+            "hardware_errors": m.net.error_values(m.settings),
+            "plot": p.plot,
+            "time_bases": {"computer": "s", "real": "computer time / alpha_t",
+                           "alpha_t": m.alpha_t},
+            "sample_dt": m.options.sample_dt, "mode": m.mode, "speed": self._speed_out(),
+            "frame": {"header": "<4sBBHIIIdd", "header_bytes": FRAME.size,
+                      "dtype": "<f4", "order": "samples x channels"},
+        }
+
+    def _speed_out(self) -> float | str:
+        return "max" if math.isinf(self.speed) else self.speed
+
+    def state(self) -> dict[str, Any]:
+        m = self.machine
+        v = m.sim.signals()
+        idx = m.net.signal_index
+        return {"type": "state", "mode": m.mode, "t_computer": m.t, "t_real": m.t_real,
+                "speed": self._speed_out(), "lag_s": self.lag,
+                "lamps": {k: t for k, t in m.lamps.items() if t is not None},
+                "relays": m.relays, "halted": m.sim.halted,
+                "volts": {a: float(v[idx[a]]) for a in m.patch.amplifiers}}
+
+    def broadcast(self, kind: str, payload: Any, rng: tuple[float, float] | None = None) -> None:
+        for c in list(self.clients):
+            c.push(kind, payload, rng)
+
+    # -- clients ---------------------------------------------------------------
+    def attach(self, client: Client) -> None:
+        self.clients.add(client)
+        client.push("hello", self.hello(client))
+        client.push("state", self.state())
+        if self.task is None or self.task.done():
+            self._ref = None
+            self.task = asyncio.get_running_loop().create_task(self.run())
+
+    async def detach(self, client: Client) -> None:
+        self.clients.discard(client)
+        client.closed = True
+        client.wake.set()
+        if not self.clients and self.task is not None:
+            self.task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self.task
+            self.task = None
+
+    async def stop(self) -> None:
+        for c in list(self.clients):
+            with contextlib.suppress(Exception):
+                await c.ws.close(1001, "session deleted")
+            await self.detach(c)
+
+    # -- controls --------------------------------------------------------------
+    def _apply(self, client: Client, msg: dict[str, Any]) -> None:
+        m = self.machine
+        kind = msg.get("type")
+        mid = msg.get("id")
+        try:
+            if kind == "set":
+                values = msg.get("values")
+                if not isinstance(values, dict) or not values or len(values) > 64:
+                    raise BeacError("'values' must be an object of 1 to 64 NAME: VALUE pairs",
+                                    field="values")
+                m.assign(values)
+            elif kind == "mode":
+                mode = msg.get("mode")
+                if mode not in MODES:
+                    raise BeacError(f"mode must be one of {', '.join(MODES)}", field="mode")
+                m.set_mode(str(mode))
+                self._ref = None
+            elif kind == "speed":
+                self.speed = _speed_value(msg.get("speed"), m)
+                self._ref = None
+            elif kind == "patch":
+                from .app import _patch_or_error
+                p = _patch_or_error(msg.get("patch"))
+                new = Machine(p, mode="RESET")
+                settings = msg.get("settings") or {}
+                if not isinstance(settings, dict):
+                    raise BeacError("'settings' must be an object", field="settings")
+                if settings:
+                    new.assign(settings)
+                self.session.machine = new
+                self.speed = new.alpha_t
+                self._ref = None
+                for c in self.clients:
+                    c.push("hello", self.hello(c))
+            client.push("ack", {"type": "ack", "id": mid, "of": kind, "applies_from": m.t
+                                if kind != "patch" else 0.0})
+            self.broadcast("state", self.state())
+        except BeacError as exc:
+            client.push("error", {"type": "error", "id": mid, "message": exc.message,
+                                  "field": exc.field, "element": exc.element})
+
+    # -- the runner --------------------------------------------------------------
+    async def run(self) -> None:
+        cfg = self.cfg
+        tick = 1.0 / cfg.stream_fps
+        loop = asyncio.get_running_loop()
+        while self.clients:
+            while not self.controls.empty():
+                client, msg = self.controls.get_nowait()
+                self._apply(client, msg)
+            m = self.machine
+            now = loop.time()
+            if m.mode == "OPERATE" and not m.sim.halted and m.t < cfg.max_session_computer_s:
+                if self._ref is None:
+                    self._ref = (now, m.t)
+                if math.isinf(self.speed):
+                    # as fast as the clients take it: only while someone has room
+                    if not any(c.queued_bytes < c.cap_bytes // 2 for c in self.clients):
+                        await asyncio.sleep(tick / 4)
+                        continue
+                    target = m.t + self._max_chunk()
+                else:
+                    target = self._ref[1] + self.speed * (now - self._ref[0])
+                    target = min(target, m.t + cfg.max_chunk_computer_s)
+                target = min(target, cfg.max_session_computer_s)
+                if target > m.t:
+                    t_start = m.t
+                    chunk = await asyncio.to_thread(m.run_until, target)
+                    self._publish(chunk, t_start)
+                if not math.isinf(self.speed):
+                    self.lag = max(0.0, self._ref[1] + self.speed * (loop.time() - self._ref[0])
+                                   - m.t)
+                else:
+                    self.lag = 0.0
+            else:
+                self._ref = None
+                self.lag = 0.0
+            if loop.time() - self._last_state > 1.0 / cfg.state_hz:
+                self._last_state = loop.time()
+                self.broadcast("state", self.state())
+            await asyncio.sleep(0 if math.isinf(self.speed) else
+                                max(0.0, tick - (loop.time() - now)))
+
+    def _max_chunk(self) -> float:
+        """Computer time of one max-speed chunk: a frame fits a quarter of a client queue."""
+        m = self.machine
+        per_sample = 4 * max(len(m.channels), 1)
+        n = max(16, self.cfg.client_queue_bytes // 4 // per_sample)
+        return min(self.cfg.max_chunk_computer_s, n * m.options.sample_dt)
+
+    def _stride(self) -> int:
+        m = self.machine
+        rate = self.cfg.display_rate
+        if math.isinf(self.speed):
+            return 1
+        return max(1, math.ceil(self.speed / m.options.sample_dt / rate))
+
+    def _publish(self, chunk: Any, t_start: float) -> None:
+        m = self.machine
+        if chunk.times.size:
+            dt = m.options.sample_dt
+            stride = self._stride()
+            k = np.rint(chunk.times / dt).astype(np.int64)
+            keep = (k % stride) == 0
+            if keep.any():
+                idx = [c.signal for c in m.channels.values()]
+                vals = chunk.values[keep][:, idx]
+                t0 = float(chunk.times[keep][0])
+                self.seq += 1
+                frame = encode_samples(self.seq, t0, dt * stride, vals, False)
+                self.broadcast("samples", frame, (t0, float(chunk.times[keep][-1])))
+        evs = [e.to_dict() for e in chunk.events if e.kind in EVENT_KINDS]
+        if evs:
+            self.broadcast("events", {"type": "events", "events": evs})
+        if chunk.status != "ok":
+            self.broadcast("state", self.state())
+
+
+async def serve_client(live: Live, ws: WebSocket, controller: bool, cfg: ServerSettings) -> None:
+    """One websocket connection: read controls, let the sender write."""
+    client = Client(ws, controller, cfg.client_queue_bytes)
+    send_task = asyncio.get_running_loop().create_task(sender(client))
+    live.attach(client)
+    try:
+        while True:
+            msg = await ws.receive()
+            if msg["type"] == "websocket.disconnect":
+                break
+            text = msg.get("text")
+            if text is None:
+                client.push("error", {"type": "error", "message": "send controls as JSON text "
+                                      "messages, not binary"})
+                continue
+            if len(text) > cfg.max_message_bytes:
+                client.push("error", {"type": "error", "message": f"message longer than "
+                                      f"{cfg.max_message_bytes} bytes"})
+                continue
+            try:
+                data = json.loads(text)
+            except ValueError:
+                client.push("error", {"type": "error", "message": "not JSON: a control is "
+                                      "{\"type\": \"set\"|\"mode\"|\"speed\"|\"patch\", ...}"})
+                continue
+            if not isinstance(data, dict) or not isinstance(data.get("type"), str):
+                client.push("error", {"type": "error", "message": "a message is a JSON object "
+                                      "with a string 'type'"})
+                continue
+            kind = data["type"]
+            if kind == "ping":
+                client.push("pong", {"type": "pong", "id": data.get("id")})
+                continue
+            if kind not in ("set", "mode", "speed", "patch"):
+                client.push("error", {"type": "error", "id": data.get("id"), "message":
+                                      f"unknown message type {kind!r} (set, mode, speed, "
+                                      "patch, ping)"})
+                continue
+            if not client.controller:
+                client.push("error", {"type": "error", "id": data.get("id"), "message":
+                                      "this connection only watches: controls need the "
+                                      "session's token"})
+                continue
+            if not client.allow_control(cfg.max_controls_per_s):
+                client.push("error", {"type": "error", "id": data.get("id"), "message":
+                                      f"more than {cfg.max_controls_per_s} controls a second"})
+                continue
+            await live.controls.put((client, data))
+    except WebSocketDisconnect:
+        pass
+    finally:
+        await live.detach(client)
+        send_task.cancel()
+        with contextlib.suppress(asyncio.CancelledError, Exception):
+            await send_task

@@ -1,0 +1,156 @@
+"""The websocket protocol, in process (Starlette's TestClient)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from beac.api.app import create_app
+from beac.api.settings import ServerSettings
+from beac.api.stream import decode_samples
+
+
+@pytest.fixture()
+def client() -> TestClient:
+    return TestClient(create_app(ServerSettings()))
+
+
+def _session(client: TestClient, patch: str, **settings: object) -> dict:
+    r = client.post("/api/sessions", json={"patch": patch, "settings": settings})
+    assert r.status_code == 201, r.text
+    return r.json()
+
+
+def _until(ws, pred, limit: int = 5000):
+    """Read messages until ``pred(msg)`` is true; binary frames are decoded."""
+    for _ in range(limit):
+        m = ws.receive()
+        if m.get("bytes") is not None:
+            msg = {"type": "samples", "frame": decode_samples(m["bytes"])}
+        else:
+            msg = json.loads(m["text"])
+        if pred(msg):
+            return msg
+    raise AssertionError("message not seen")
+
+
+def test_hello_describes_the_session(client: TestClient) -> None:
+    s = _session(client, "pescara")
+    with client.websocket_connect(f"/ws/sessions/{s['id']}?token={s['token']}") as ws:
+        hello = json.loads(ws.receive_text())
+        assert hello["type"] == "hello" and hello["role"] == "controller"
+        assert hello["patch"]["id"] == "pescara"
+        names = [c["name"] for c in hello["channels"]]
+        assert {"x", "P_E", "P_C", "P_b"} <= set(names)
+        assert hello["time_bases"]["alpha_t"] == 100
+        pots = {p["name"]: p["setting"] for p in hello["pots"]}
+        assert pots["P14.1"] == pytest.approx(0.6542, abs=1e-4)
+        assert hello["frame"]["header_bytes"] == 36 and "R1" in hello["relays"]
+        state = _until(ws, lambda m: m["type"] == "state")
+        assert state["mode"] == "RESET" and state["t_computer"] == 0.0
+    with client.websocket_connect(f"/ws/sessions/{s['id']}") as ws:
+        assert json.loads(ws.receive_text())["role"] == "viewer"
+
+
+def test_samples_stream_and_a_pot_change_applies_from_its_ack(client: TestClient) -> None:
+    """fig09: after P_p is raised the held pressure (x > x_p) is the new P_p."""
+    s = _session(client, "fig09_isentropic")
+    with client.websocket_connect(f"/ws/sessions/{s['id']}?token={s['token']}") as ws:
+        hello = json.loads(ws.receive_text())
+        idx = {c["name"]: c for c in hello["channels"]}
+        ws.send_text(json.dumps({"type": "speed", "id": 1, "speed": "max"}))
+        ws.send_text(json.dumps({"type": "mode", "id": 2, "mode": "OPERATE"}))
+        _until(ws, lambda m: m.get("type") == "ack" and m["id"] == 2)
+        first = _until(ws, lambda m: m["type"] == "samples")
+        meta, data = first["frame"]
+        assert data.shape[1] == len(hello["channels"]) and meta["dt"] > 0
+        ws.send_text(json.dumps({"type": "set", "id": 3, "values": {"P_p": "45 psi"}}))
+        ack = _until(ws, lambda m: m.get("type") == "ack" and m["id"] == 3)
+        t_a = ack["applies_from"]
+        P = idx["P_E"]
+        x = idx["x"]
+        seen = []
+        while not seen or seen[-1][0] < t_a + 2.5:
+            meta, data = _until(ws, lambda m: m["type"] == "samples")["frame"]
+            t = meta["t0"] + meta["dt"] * np.arange(len(data))
+            seen.append((t[-1], t, data))
+        t = np.concatenate([a[1] for a in seen])
+        d = np.concatenate([a[2] for a in seen])
+        pe = d[:, P["index"]] * P["per_volt"]
+        xx = d[:, x["index"]] * x["per_volt"]
+        late = (t > t_a + 1.0) & (xx > 15.5)       # held by the IC relay after the change
+        assert late.any() and np.allclose(pe[late], 45.0, rtol=1e-6)
+        before = (t <= t_a) & (xx > 15.5)
+        if before.any():
+            assert np.allclose(pe[before], 30.0, rtol=1e-6)
+
+
+def test_a_viewer_cannot_control_and_garbage_gets_errors(client: TestClient) -> None:
+    s = _session(client, "fig06_mass_spring")
+    with client.websocket_connect(f"/ws/sessions/{s['id']}") as ws:
+        ws.receive_text()
+        ws.send_text(json.dumps({"type": "set", "id": 7, "values": {"P1": 0.9}}))
+        err = _until(ws, lambda m: m["type"] == "error")
+        assert err["id"] == 7 and "only watches" in err["message"]
+        for bad, words in [("{nope", "not JSON"), ("[1, 2]", "JSON object"),
+                           (json.dumps({"type": 5}), "JSON object"),
+                           ("x" * 20000, "longer than"),
+                           (json.dumps({"type": "launch"}), "unknown message type")]:
+            ws.send_text(bad)
+            assert words in _until(ws, lambda m: m["type"] == "error")["message"]
+        ws.send_bytes(b"\x00\x01")
+        assert "JSON text" in _until(ws, lambda m: m["type"] == "error")["message"]
+        ws.send_text(json.dumps({"type": "ping", "id": 9}))
+        assert _until(ws, lambda m: m["type"] == "pong")["id"] == 9
+    assert client.get(f"/api/sessions/{s['id']}").json()["pots"]["P1"] == pytest.approx(0.4)
+
+
+def test_bad_controls_are_refused_with_the_field(client: TestClient) -> None:
+    s = _session(client, "fig06_mass_spring")
+    with client.websocket_connect(f"/ws/sessions/{s['id']}?token={s['token']}") as ws:
+        ws.receive_text()
+        for msg, field in [({"type": "set", "id": 1, "values": {"P1": 3}}, "P1"),
+                           ({"type": "set", "id": 2, "values": {"v": "nan lbf*s/ft"}}, "v"),
+                           ({"type": "set", "id": 3, "values": []}, "values"),
+                           ({"type": "mode", "id": 4, "mode": "RUN"}, "mode"),
+                           ({"type": "speed", "id": 5, "speed": -3}, "speed"),
+                           ({"type": "speed", "id": 6, "speed": "fast"}, "speed"),
+                           ({"type": "patch", "id": 7, "patch": "../etc"}, "patch")]:
+            ws.send_text(json.dumps(msg))
+            err = _until(ws, lambda m: m["type"] == "error")
+            assert err["id"] == msg["id"] and err["field"] == field, err
+        ws.send_text(json.dumps({"type": "patch", "id": 8, "patch": "fig25_relay_driver"}))
+        hello = _until(ws, lambda m: m["type"] == "hello")
+        assert hello["patch"]["id"] == "fig25_relay_driver"
+
+
+def test_wrong_token_and_unknown_session_are_refused(client: TestClient) -> None:
+    s = _session(client, "fig06_mass_spring")
+    from starlette.websockets import WebSocketDisconnect
+    with pytest.raises(WebSocketDisconnect) as exc, \
+            client.websocket_connect(f"/ws/sessions/{s['id']}?token=forged") as ws:
+        ws.receive_text()
+    assert exc.value.code == 1008
+    with pytest.raises(WebSocketDisconnect) as exc, \
+            client.websocket_connect("/ws/sessions/nope") as ws:
+        ws.receive_text()
+    assert exc.value.code == 4404
+    with pytest.raises(WebSocketDisconnect) as exc, client.websocket_connect(
+            f"/ws/sessions/{s['id']}", headers={"origin": "http://evil.example"}) as ws:
+        ws.receive_text()
+    assert exc.value.code == 1008
+
+
+def test_disconnect_mid_stream_leaves_no_task_running(client: TestClient) -> None:
+    s = _session(client, "pescara")
+    with client.websocket_connect(f"/ws/sessions/{s['id']}?token={s['token']}") as ws:
+        ws.receive_text()
+        ws.send_text(json.dumps({"type": "mode", "id": 1, "mode": "OPERATE"}))
+        _until(ws, lambda m: m["type"] == "samples")
+        assert client.get(f"/api/sessions/{s['id']}").json()["streaming"] is True
+    st = client.get(f"/api/sessions/{s['id']}").json()
+    assert st["streaming"] is False and st["clients"] == []
+    assert st["t_computer"] > 0          # the machine keeps its state for the next client

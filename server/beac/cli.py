@@ -75,7 +75,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
     from .api.settings import ServerSettings
     overrides = {k: v for k, v in (("host", args.host), ("port", args.port)) if v is not None}
     cfg = ServerSettings(**overrides)
-    uvicorn.run(create_app(cfg), host=cfg.host, port=cfg.port, log_level="info")
+    # float32 sample frames do not compress: per-message deflate would only burn CPU
+    uvicorn.run(create_app(cfg), host=cfg.host, port=cfg.port, log_level="info",
+                ws_per_message_deflate=False)
     return 0
 
 

@@ -9,13 +9,16 @@ is named by its id and looked up among the files of ``patches/``.
 from __future__ import annotations
 
 import math
+import os
 import re
 import secrets
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from fastapi import FastAPI, HTTPException, Request, WebSocket
 from fastapi.responses import JSONResponse
+from fastapi.staticfiles import StaticFiles
 
 from .. import __version__
 from ..analysis.runs import duration_from, run_patch
@@ -194,4 +197,8 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
         await ws.accept()
         await serve_client(s.live, ws, controller, cfg)
 
+    web = Path(os.environ.get("BEAC_WEB_DIR") or Path(__file__).resolve().parents[3] / "web")
+    if web.is_dir():
+        # last, so that every route above wins over a file of the same name
+        app.mount("/", StaticFiles(directory=web, html=True), name="web")
     return app

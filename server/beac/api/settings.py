@@ -23,7 +23,7 @@ class ServerSettings(BaseSettings):
     allowed_origins: list[str] = Field(default_factory=list,
                                        description="browser origins allowed on the websocket "
                                                    "besides the server's own")
-    stream_fps: float = Field(30.0, gt=0, le=240, description="chunks streamed per second")
+    stream_fps: float = Field(25.0, gt=0, le=240, description="chunks streamed per second")
     state_hz: float = Field(5.0, gt=0, le=60, description="state messages per second")
     display_rate: float = Field(600.0, gt=0, description="samples per wall second per client")
     max_chunk_computer_s: float = Field(20.0, gt=0, description="computer time in one chunk")

@@ -37,8 +37,12 @@ from ..engine.machine import MODES, Machine
 from .settings import ServerSettings
 
 FRAME = struct.Struct("<4sBBHIIIdd")
-"""magic b'BEAC', version, kind (1 = samples), flags (bit 0: a gap precedes), sequence,
-samples, channels, t0 (computer s of the first sample), dt (computer s between samples)."""
+"""magic b'BEAC', version, kind (1 = samples), flags (bit 0: a gap precedes; bit 1: events
+follow the values), sequence, samples, channels, t0 (computer s of the first sample), dt
+(computer s between samples).  With bit 1 the values are followed by a uint32 length and
+that many bytes of UTF-8 JSON: the chunk's events, as in an ``events`` message."""
+FLAG_GAP = 1
+FLAG_EVENTS = 2
 FRAME_VERSION = 1
 KIND_SAMPLES = 1
 EVENT_BYTES = 96
@@ -48,19 +52,49 @@ MESSAGE_BYTES = 512
 EVENT_KINDS = ("relay", "overload", "limit_hi", "limit_lo", "limit_release", "divisor")
 
 
-def encode_samples(seq: int, t0: float, dt: float, values: np.ndarray, gap: bool) -> bytes:
-    """Header + float32 array (samples x channels, row-major), little-endian."""
+def encode_samples(seq: int, t0: float, dt: float, values: np.ndarray, gap: bool,
+                   events: list[dict[str, Any]] | None = None) -> bytes:
+    """Header + float32 array (samples x channels, row-major), little-endian,
+    then the chunk's events as length-prefixed JSON when there are any."""
     n, c = values.shape
-    head = FRAME.pack(b"BEAC", FRAME_VERSION, KIND_SAMPLES, 1 if gap else 0, seq, n, c, t0, dt)
-    return head + np.ascontiguousarray(values, dtype="<f4").tobytes()
+    flags = (FLAG_GAP if gap else 0) | (FLAG_EVENTS if events else 0)
+    head = FRAME.pack(b"BEAC", FRAME_VERSION, KIND_SAMPLES, flags, seq, n, c, t0, dt)
+    body = np.ascontiguousarray(values, dtype="<f4").tobytes()
+    if not events:
+        return head + body
+    js = json.dumps(events).encode()
+    return head + body + struct.pack("<I", len(js)) + js
 
 
 def decode_samples(buf: bytes) -> tuple[dict[str, Any], np.ndarray]:
+    """(header fields with ``events``, values) of a samples frame."""
     magic, ver, kind, flags, seq, n, c, t0, dt = FRAME.unpack_from(buf)
     if magic != b"BEAC" or kind != KIND_SAMPLES:
         raise ValueError("not a BEAC samples frame")
-    data = np.frombuffer(buf, dtype="<f4", offset=FRAME.size).reshape(n, c)
-    return {"version": ver, "seq": seq, "gap": bool(flags & 1), "t0": t0, "dt": dt}, data
+    data = np.frombuffer(buf, dtype="<f4", count=n * c, offset=FRAME.size).reshape(n, c)
+    events: list[dict[str, Any]] = []
+    if flags & FLAG_EVENTS:
+        at = FRAME.size + 4 * n * c
+        (length,) = struct.unpack_from("<I", buf, at)
+        events = json.loads(bytes(buf[at + 4:at + 4 + length]))
+    return {"version": ver, "seq": seq, "gap": bool(flags & FLAG_GAP), "t0": t0, "dt": dt,
+            "events": events}, data
+
+
+@dataclass(frozen=True)
+class Encoded:
+    """A message already encoded as JSON text (shared by every client)."""
+
+    text: str
+    count: int = 0          # events it carries
+
+
+@dataclass(frozen=True)
+class Framed:
+    """A samples frame and the events it carries (kept if the frame is dropped)."""
+
+    data: bytes
+    events: list[dict[str, Any]]
 
 
 @dataclass(eq=False)
@@ -81,9 +115,10 @@ class Client:
     def push(self, kind: str, payload: Any, t_range: tuple[float, float] | None = None) -> None:
         """Queue a message within the byte cap.
 
-        A state replaces the queued one; events merge into the queued events
-        message; when the cap is reached the oldest sample frames give way,
-        then the oldest events, and the gap message counts what was lost.
+        A state replaces the queued one; when the cap is reached the oldest
+        sample frames give way, then the oldest events messages, and the gap
+        message counts what was lost.  State and events are encoded once for
+        every client.
         Hellos, acks and errors are small and always kept.
         """
         if self.closed:
@@ -95,17 +130,13 @@ class Client:
                     self.wake.set()
                     return
         if kind == "events":
-            size = EVENT_BYTES * len(payload["events"])
-            for k, p in reversed(self.queue):
-                if k == "events":
-                    p["events"].extend(payload["events"])
-                    self.queued_bytes += size
-                    self._shed()
-                    self.wake.set()
-                    return
-            payload = {"type": "events", "events": list(payload["events"])}
+            size = EVENT_BYTES * payload.count
         elif kind == "samples":
-            size = len(payload)
+            if isinstance(payload, Framed):
+                size = len(payload.data)
+            else:
+                payload = Framed(payload, [])
+                size = len(payload.data)
             payload = (payload, t_range)
         else:
             size = MESSAGE_BYTES
@@ -122,19 +153,24 @@ class Client:
             if frames:
                 _, (old, rng) = self.queue[frames[0]]
                 del self.queue[frames[0]]
-                self.queued_bytes -= len(old)
+                self.queued_bytes -= len(old.data)
+                if old.events:
+                    # the events must still arrive: as a message in the frame's place
+                    msg = Encoded(json.dumps({"type": "events", "events": old.events}),
+                                  len(old.events))
+                    self.queue.insert(frames[0], ("events", msg))
+                    self.queued_bytes += EVENT_BYTES * msg.count
                 self.dropped += 1
                 self.gap_from = rng[0] if self.gap_from is None else min(self.gap_from, rng[0])
                 self.gap_to = rng[1] if self.gap_to is None else max(self.gap_to, rng[1])
                 continue
-            evs = next((p for k, p in self.queue if k == "events" and p["events"]), None)
-            if evs is None:
+            idx = next((i for i, (k, _) in enumerate(self.queue) if k == "events"), None)
+            if idx is None:
                 break
-            n = min(len(evs["events"]),
-                    1 + (self.queued_bytes - self.cap_bytes) // EVENT_BYTES)
-            del evs["events"][:n]
-            self.queued_bytes -= n * EVENT_BYTES
-            self.events_dropped += n
+            _, evs = self.queue[idx]
+            del self.queue[idx]
+            self.queued_bytes -= EVENT_BYTES * evs.count
+            self.events_dropped += evs.count
 
     def allow_control(self, per_second: float) -> bool:
         now = time.monotonic()
@@ -162,13 +198,14 @@ async def sender(client: Client) -> None:
                     await client.ws.send_text(json.dumps(gap))
                 kind, payload = client.queue.popleft()
                 if kind == "samples":
-                    data, _ = payload
-                    client.queued_bytes -= len(data)
-                    await client.ws.send_bytes(data)
+                    framed, _ = payload
+                    client.queued_bytes -= len(framed.data)
+                    await client.ws.send_bytes(framed.data)
                 else:
-                    client.queued_bytes -= (EVENT_BYTES * len(payload["events"])
+                    client.queued_bytes -= (EVENT_BYTES * payload.count
                                             if kind == "events" else MESSAGE_BYTES)
-                    await client.ws.send_text(json.dumps(payload))
+                    text = payload.text if isinstance(payload, Encoded) else json.dumps(payload)
+                    await client.ws.send_text(text)
     except (WebSocketDisconnect, RuntimeError, ConnectionError):
         client.closed = True
 
@@ -255,6 +292,8 @@ class Live:
                 "volts": {a: float(v[idx[a]]) for a in m.patch.amplifiers}}
 
     def broadcast(self, kind: str, payload: Any, rng: tuple[float, float] | None = None) -> None:
+        if kind == "state":
+            payload = Encoded(json.dumps(payload))       # encoded once for every client
         for c in list(self.clients):
             c.push(kind, payload, rng)
 
@@ -383,6 +422,8 @@ class Live:
 
     def _publish(self, chunk: Any, t_start: float) -> None:
         m = self.machine
+        evs = [e.to_dict() for e in chunk.events if e.kind in EVENT_KINDS]
+        sent = False
         if chunk.times.size:
             dt = m.options.sample_dt
             stride = self._stride()
@@ -393,11 +434,14 @@ class Live:
                 vals = chunk.values[keep][:, idx]
                 t0 = float(chunk.times[keep][0])
                 self.seq += 1
-                frame = encode_samples(self.seq, t0, dt * stride, vals, False)
-                self.broadcast("samples", frame, (t0, float(chunk.times[keep][-1])))
-        evs = [e.to_dict() for e in chunk.events if e.kind in EVENT_KINDS]
-        if evs:
-            self.broadcast("events", {"type": "events", "events": evs})
+                # the events ride in the frame; a client that drops the frame gets them
+                # in an events message (Client.push), so none is lost
+                frame = encode_samples(self.seq, t0, dt * stride, vals, False, evs)
+                self.broadcast("samples", Framed(frame, evs), (t0, float(chunk.times[keep][-1])))
+                sent = True
+        if evs and not sent:
+            self.broadcast("events", Encoded(json.dumps({"type": "events", "events": evs}),
+                                             len(evs)))
         if chunk.status != "ok":
             self.broadcast("state", self.state())
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
 import re
 import tomllib
 from collections.abc import Mapping
@@ -40,7 +41,9 @@ GROUND = "0"
 MAX_FILE_BYTES = 1_000_000
 MAX_INCLUDE_DEPTH = 8
 
-PATCH_DIR = Path(__file__).resolve().parents[3] / "patches"
+PATCH_DIR = Path(os.environ.get("BEAC_PATCH_DIR") or
+                 Path(__file__).resolve().parents[3] / "patches")
+"""The patches of the checkout (``BEAC_PATCH_DIR`` points elsewhere)."""
 
 _TOP_KEYS = {"patch", "parameters", "scale", "derived", "pots", "elements", "channels",
              "include", "ports", "errors", "checks", "metrics", "plot", "watch", "run"}

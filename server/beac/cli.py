@@ -11,6 +11,7 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 from .engine.errors import BeacError
@@ -110,8 +111,22 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _warn_if_cold() -> None:
+    """The compiled kernel is cached on first use; say so when that first use is now."""
+    import importlib.util
+    spec = importlib.util.find_spec("beac.engine.kernel")
+    if spec is None or spec.origin is None:
+        return
+    cache = Path(spec.origin).parent / "__pycache__"
+    if not any(cache.glob("kernel.advance-*.nbi")):
+        print("beac: compiling the engine's kernel once (about half a minute)...",
+              file=sys.stderr, flush=True)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.command in ("run", "serve"):
+        _warn_if_cold()
     try:
         return int(args.func(args))
     except BeacError as exc:

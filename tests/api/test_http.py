@@ -93,3 +93,9 @@ def test_sessions_create_get_delete_and_the_cap(client: TestClient) -> None:
 
 def test_serve_binds_loopback_by_default() -> None:
     assert ServerSettings().host == "127.0.0.1"
+
+
+def test_the_web_folder_is_served_at_the_root(client: TestClient) -> None:
+    r = client.get("/")
+    assert r.status_code == 200 and "BEAC console" in r.text and "/api/patches" in r.text
+    assert client.get("/healthz").json()["status"] == "ok"     # routes win over files

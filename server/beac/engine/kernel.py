@@ -541,20 +541,27 @@ def initial_step(ops, args, p, t, y, f, modes, relay_state, rtol, atol, max_step
 
 
 @njit(cache=True)
+def _stage(s, y0, h, A, K, ytmp, ops, args, p, modes, relay_state, v, raw, aux, dyt, dr):
+    """Runge–Kutta stage ``s``: K[s] = f(y0 + h * sum_j A[s, j] K[j])."""
+    n = y0.shape[0]
+    for i in range(n):
+        acc = 0.0
+        for j in range(s):
+            acc += A[s, j] * K[j, i]
+        ytmp[i] = y0[i] + h * acc
+    evaluate(ops, args, p, ytmp, modes, relay_state, v, raw, aux, dyt, dr, False)
+    for i in range(n):
+        K[s, i] = dyt[i]
+
+
+@njit(cache=True)
 def _dense(ops, args, p, modes, relay_state, t0, h, y0, y1, f0, f1, K, F, v, raw, aux, dyt, dr,
            A, C, D):
     """Build the 7th-order interpolant of the step (three extra stages)."""
     n = y0.shape[0]
     yt = np.empty(n)
     for s in range(N_STAGES + 1, N_STAGES_EXT):
-        for i in range(n):
-            acc = 0.0
-            for j in range(s):
-                acc += A[s, j] * K[j, i]
-            yt[i] = y0[i] + h * acc
-        evaluate(ops, args, p, yt, modes, relay_state, v, raw, aux, dyt, dr, False)
-        for i in range(n):
-            K[s, i] = dyt[i]
+        _stage(s, y0, h, A, K, yt, ops, args, p, modes, relay_state, v, raw, aux, dyt, dr)
     for i in range(n):
         dyv = y1[i] - y0[i]
         F[0, i] = dyv
@@ -761,14 +768,8 @@ def advance(ops, args, gd, relays, p, A, B, C, E3, E5, D,
                     for i in range(n):
                         K[0, i] = f[i]
                     continue
-                for i in range(n):
-                    acc = 0.0
-                    for jj in range(s):
-                        acc += A[s, jj] * K[jj, i]
-                    ytmp[i] = y[i] + h * acc
-                evaluate(ops, args, p, ytmp, modes, relay_state, v, raw, aux, dyt, dr, False)
-                for i in range(n):
-                    K[s, i] = dyt[i]
+                _stage(s, y, h, A, K, ytmp, ops, args, p, modes, relay_state, v, raw, aux, dyt,
+                       dr)
             finite = True
             for i in range(n):
                 acc = 0.0

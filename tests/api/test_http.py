@@ -97,5 +97,7 @@ def test_serve_binds_loopback_by_default() -> None:
 
 def test_the_web_folder_is_served_at_the_root(client: TestClient) -> None:
     r = client.get("/")
-    assert r.status_code == 200 and "BEAC console" in r.text and "/api/patches" in r.text
+    assert r.status_code == 200 and "BEAC console" in r.text and "console.js" in r.text
+    js = client.get("/vendor/plotly.min.js")
+    assert js.status_code == 200 and len(js.content) > 1_000_000      # from the package
     assert client.get("/healthz").json()["status"] == "ok"     # routes win over files

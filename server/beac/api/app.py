@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 from fastapi import FastAPI, HTTPException, Request, WebSocket
-from fastapi.responses import JSONResponse
+from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 
 from .. import __version__
@@ -196,6 +196,14 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
             return
         await ws.accept()
         await serve_client(s.live, ws, controller, cfg)
+
+    @app.get("/vendor/plotly.min.js", include_in_schema=False)
+    def plotly_js() -> FileResponse:
+        """plotly.js from the plotly Python package: the console loads nothing from a CDN."""
+        import plotly
+        path = Path(plotly.__file__).parent / "package_data" / "plotly.min.js"
+        return FileResponse(path, media_type="text/javascript",
+                            headers={"Cache-Control": "public, max-age=86400"})
 
     web = Path(os.environ.get("BEAC_WEB_DIR") or Path(__file__).resolve().parents[3] / "web")
     if web.is_dir():

@@ -1,8 +1,8 @@
 // The BEAC console: one session's machine over its websocket (docs/protocol.md).
 // No build step and nothing from a CDN: plotly.js comes from /vendor/plotly.min.js.
 
-const XY_POINTS = 20000;      // ink on the plotter before the oldest is recycled
-const REC_POINTS = 12000;     // samples per recorder channel kept
+const XY_POINTS = 8000;       // ink on the plotter before the oldest is recycled
+const REC_POINTS = 5000;      // samples per recorder channel kept
 const FRAME_HEADER = 36;
 
 const $ = (sel) => document.querySelector(sel);
@@ -174,7 +174,7 @@ function clearXY() {
   const cx = h.channels[channelIndex(ui.xyX.value)];
   const cy = h.channels[channelIndex(ui.xyY.value)];
   st.xyNew = { x: [], y: [] };
-  const traces = [{ x: [], y: [], type: "scattergl", mode: "lines", name: "pen",
+  const traces = [{ x: [], y: [], type: "scatter", mode: "lines", name: "pen",
                     line: { color: "#1f3b99", width: 2 } }];
   const check = h.plot?.check;
   Plotly.react("xy", traces, {
@@ -196,7 +196,7 @@ function resetRecorder() {
   st.recNew = chans.map(() => ({ x: [], y: [] }));
   const traces = chans.map((name) => {
     const c = st.hello.channels[channelIndex(name)];
-    return { x: [], y: [], type: "scattergl", mode: "lines", name: channelLabel(c) };
+    return { x: [], y: [], type: "scatter", mode: "lines", name: channelLabel(c) };
   });
   Plotly.react("recorder", traces, {
     margin: { l: 60, r: 20, t: 10, b: 50 }, paper_bgcolor: "#fffdf7", plot_bgcolor: "#fffdf7",
@@ -211,6 +211,7 @@ function onFrame(buf) {
   const magic = String.fromCharCode(dv.getUint8(0), dv.getUint8(1), dv.getUint8(2), dv.getUint8(3));
   if (magic !== "BEAC" || dv.getUint8(5) !== 1) return;
   const flags = dv.getUint16(6, true);
+  st.seq = dv.getUint32(8, true);
   const n = dv.getUint32(12, true);
   const c = dv.getUint32(16, true);
   const t0 = dv.getFloat64(20, true);
@@ -250,6 +251,10 @@ function onFrame(buf) {
 function draw() {
   if (st.dirty && st.hello) {
     st.dirty = false;
+    // tell the server what has been drawn: at max speed it waits for slow pages
+    if (st.ws && st.ws.readyState === WebSocket.OPEN) {
+      st.ws.send(JSON.stringify({ type: "seen", seq: st.seq }));
+    }
     if (st.xyNew.x.length) {
       Plotly.extendTraces("xy", { x: [st.xyNew.x], y: [st.xyNew.y] }, [0], XY_POINTS);
       st.xyNew = { x: [], y: [] };
@@ -261,7 +266,7 @@ function draw() {
       st.recNew = st.recNew.map(() => ({ x: [], y: [] }));
       const span = 10 * Number(ui.tdiv.value);
       const t1 = Math.max(st.lastT, span);
-      const shapes = st.relayTimes.filter((t) => t > t1 - span).slice(-200).map((t) => ({
+      const shapes = st.relayTimes.filter((t) => t > t1 - span).slice(-40).map((t) => ({
         type: "line", x0: t, x1: t, yref: "paper", y0: 0, y1: 1,
         line: { color: "rgba(217,164,0,0.6)", width: 1 },
       }));

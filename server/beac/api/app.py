@@ -171,6 +171,17 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
         if s.live is not None:
             await s.live.stop()
 
+    @app.post("/api/sessions/{sid}/disconnect", status_code=204)
+    async def disconnect_session(sid: str, token: str) -> None:
+        """Close every websocket of the session (its clients reconnect); needs its token."""
+        s = store.get(sid)
+        if s is None:
+            raise HTTPException(404, f"no session '{sid}'")
+        if not secrets.compare_digest(token, s.token):
+            raise HTTPException(403, "wrong token")
+        if s.live is not None:
+            await s.live.stop(code=1012, reason="closed by the server; reconnect")
+
     @app.websocket("/ws/sessions/{sid}")
     async def session_socket(ws: WebSocket, sid: str) -> None:
         origin = ws.headers.get("origin")

@@ -49,6 +49,8 @@ EVENT_BYTES = 96
 """What one queued event is counted as against a client's cap (its JSON size)."""
 MESSAGE_BYTES = 512
 """What one queued control message (hello, ack, error, state) is counted as."""
+MAX_IN_FLIGHT = 8
+"""At max speed, frames a reporting client may have been sent but not yet drawn."""
 EVENT_KINDS = ("relay", "overload", "limit_hi", "limit_lo", "limit_release", "divisor")
 
 
@@ -111,6 +113,7 @@ class Client:
     events_dropped: int = 0
     controls: deque[float] = field(default_factory=deque)
     closed: bool = False
+    last_seen: int | None = None      # last frame the client reported drawn ("seen")
 
     def push(self, kind: str, payload: Any, t_range: tuple[float, float] | None = None) -> None:
         """Queue a message within the byte cap.
@@ -316,10 +319,10 @@ class Live:
                 await self.task
             self.task = None
 
-    async def stop(self) -> None:
+    async def stop(self, code: int = 1001, reason: str = "session deleted") -> None:
         for c in list(self.clients):
             with contextlib.suppress(Exception):
-                await c.ws.close(1001, "session deleted")
+                await c.ws.close(code, reason)
             await self.detach(c)
 
     # -- controls --------------------------------------------------------------
@@ -379,8 +382,11 @@ class Live:
                 if self._ref is None:
                     self._ref = (now, m.t)
                 if math.isinf(self.speed):
-                    # as fast as the clients take it: only while someone has room
-                    if not any(c.queued_bytes < c.cap_bytes // 2 for c in self.clients):
+                    # as fast as the clients take it: only while someone has room and,
+                    # if it reports what it has drawn, is not too far behind
+                    if not any(c.queued_bytes < c.cap_bytes // 2 and
+                               (c.last_seen is None or self.seq - c.last_seen < MAX_IN_FLIGHT)
+                               for c in self.clients):
                         await asyncio.sleep(tick / 4)
                         continue
                     target = m.t + self._max_chunk()
@@ -476,13 +482,18 @@ async def serve_client(live: Live, ws: WebSocket, controller: bool, cfg: ServerS
                                       "with a string 'type'"})
                 continue
             kind = data["type"]
+            if kind == "seen":
+                seq = data.get("seq")
+                if isinstance(seq, int) and not isinstance(seq, bool):
+                    client.last_seen = seq
+                continue
             if kind == "ping":
                 client.push("pong", {"type": "pong", "id": data.get("id")})
                 continue
             if kind not in ("set", "mode", "speed", "patch"):
                 client.push("error", {"type": "error", "id": data.get("id"), "message":
                                       f"unknown message type {kind!r} (set, mode, speed, "
-                                      "patch, ping)"})
+                                      "patch, ping, seen)"})
                 continue
             if not client.controller:
                 client.push("error", {"type": "error", "id": data.get("id"), "message":

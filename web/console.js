@@ -248,23 +248,30 @@ function onFrame(buf) {
   st.dirty = true;
 }
 
+// One plot is redrawn per animation frame, in turn, so that a frame stays short.
+let turn = 0;
+
 function draw() {
   if (st.dirty && st.hello) {
-    st.dirty = false;
     // tell the server what has been drawn: at max speed it waits for slow pages
     if (st.ws && st.ws.readyState === WebSocket.OPEN) {
       st.ws.send(JSON.stringify({ type: "seen", seq: st.seq }));
     }
-    if (st.xyNew.x.length) {
+    turn ^= 1;
+    const recPending = st.recNew && st.recNew.some((r) => r.x.length);
+    if (st.xyNew.x.length && (turn === 0 || !recPending)) {
       Plotly.extendTraces("xy", { x: [st.xyNew.x], y: [st.xyNew.y] }, [0], XY_POINTS);
       st.xyNew = { x: [], y: [] };
-    }
-    if (st.recNew && st.recNew.some((r) => r.x.length)) {
+    } else if (recPending) {
       const idx = st.recNew.map((_, k) => k);
-      Plotly.extendTraces("recorder", { x: st.recNew.map((r) => r.x), y: st.recNew.map((r) => r.y) },
-                          idx, REC_POINTS);
-      st.recNew = st.recNew.map(() => ({ x: [], y: [] }));
       const span = 10 * Number(ui.tdiv.value);
+      // keep only what the paper shows: points in the window, and a margin
+      const r0 = st.recNew[0].x;
+      const dt = r0.length > 1 ? (r0[r0.length - 1] - r0[0]) / (r0.length - 1) : 0.01;
+      const keep = Math.min(REC_POINTS, Math.ceil(1.2 * span / Math.max(dt, 1e-9)) + 2);
+      Plotly.extendTraces("recorder", { x: st.recNew.map((r) => r.x), y: st.recNew.map((r) => r.y) },
+                          idx, keep);
+      st.recNew = st.recNew.map(() => ({ x: [], y: [] }));
       const t1 = Math.max(st.lastT, span);
       const shapes = st.relayTimes.filter((t) => t > t1 - span).slice(-40).map((t) => ({
         type: "line", x0: t, x1: t, yref: "paper", y0: 0, y1: 1,
@@ -272,6 +279,7 @@ function draw() {
       }));
       Plotly.relayout("recorder", { "xaxis.range": [t1 - span, t1], shapes });
     }
+    st.dirty = st.xyNew.x.length > 0 || (st.recNew && st.recNew.some((r) => r.x.length));
   }
   requestAnimationFrame(draw);
 }

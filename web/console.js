@@ -176,14 +176,18 @@ function clearXY() {
   st.xyNew = { x: [], y: [] };
   const traces = [{ x: [], y: [], type: "scatter", mode: "lines", name: "pen",
                     line: { color: "#1f3b99", width: 2 } }];
-  const check = h.plot?.check;
+  const check = h.check_curve;
+  if (check) {
+    traces.push({ x: check.x, y: check.y, type: "scatter", mode: "markers", name: check.label,
+                  marker: { color: "#b04a00", size: 7, symbol: "circle-open" } });
+  }
   Plotly.react("xy", traces, {
     margin: { l: 70, r: 20, t: 10, b: 60 }, paper_bgcolor: "#fffdf7", plot_bgcolor: "#fffdf7",
     xaxis: { title: { text: cx ? channelLabel(cx) : "" }, zeroline: true },
     yaxis: { title: { text: cy ? channelLabel(cy) : "" }, zeroline: true },
-    showlegend: false, font: { size: document.body.classList.contains("large") ? 20 : 13 },
+    showlegend: !!check, legend: { x: 0.55, y: 0.95 },
+    font: { size: document.body.classList.contains("large") ? 20 : 13 },
   }, plotCfg);
-  void check;
 }
 
 function recorderChannels() {

@@ -55,6 +55,17 @@ def test_hello_describes_the_session(client: TestClient) -> None:
         assert json.loads(ws.receive_text())["role"] == "viewer"
 
 
+def test_hello_carries_the_declared_check_curve(client: TestClient) -> None:
+    """fig09 declares P_E x^k = P_p x_p^k (Fig. 10's plotted points), sent in volts."""
+    s = _session(client, "fig09_isentropic")
+    with client.websocket_connect(f"/ws/sessions/{s['id']}") as ws:
+        check = json.loads(ws.receive_text())["check_curve"]
+    x = np.array(check["x"]) * 0.5            # in (0.5 in/V)
+    p = np.array(check["y"]) * 30.0           # psi (30 psi/V)
+    assert np.allclose(p * x ** 1.4, 30.0 * 15.0 ** 1.4, rtol=1e-12)
+    assert len(x) > 20
+
+
 def test_samples_stream_and_a_pot_change_applies_from_its_ack(client: TestClient) -> None:
     """fig09: after P_p is raised the held pressure (x > x_p) is the new P_p."""
     s = _session(client, "fig09_isentropic")

@@ -235,6 +235,33 @@ def _speed_value(speed: Any, machine: Machine) -> float:
     return float(speed)
 
 
+def check_curve(m: Machine) -> dict[str, Any] | None:
+    """The curve a patch declares under ``[plot] check``, in volts of the plotted sign.
+
+    ``kind = "polytropic"``: ``y = y0 (x0/x)^exponent`` (P x^k = const, Fig. 10), over
+    x from a tenth of x0 to 1.3 x0.
+    """
+    spec = m.patch.plot.get("check")
+    if not isinstance(spec, dict) or spec.get("kind") != "polytropic":
+        return None
+    chans = m.channels
+    cx, cy = chans.get(str(spec.get("x"))), chans.get(str(spec.get("y")))
+    if cx is None or cy is None:
+        return None
+    ns = m.net.namespace(m.settings)
+    try:
+        n = float(ns[spec["exponent"]].to("").magnitude)
+        x0 = float(ns[spec["x0"]].to(cx.unit).magnitude)
+        y0 = float(ns[spec["y0"]].to(cy.unit).magnitude)
+    except Exception:     # a malformed declaration draws nothing rather than failing
+        return None
+    xs = np.linspace(0.1 * x0, 1.3 * x0, 60)
+    ys = y0 * (x0 / xs) ** n
+    keep = ys / abs(cy.factor) <= 60.0
+    return {"label": f"{spec['y']} {spec['x']}^{n:g} = const",
+            "x": (xs[keep] / abs(cx.factor)).tolist(), "y": (ys[keep] / abs(cy.factor)).tolist()}
+
+
 class Live:
     """The streaming side of one session."""
 
@@ -274,6 +301,7 @@ class Live:
             "relays": p.relays, "amplifiers": p.amplifiers,
             "hardware_errors": m.net.error_values(m.settings),
             "plot": p.plot,
+            "check_curve": check_curve(m),
             "time_bases": {"computer": "s", "real": "computer time / alpha_t",
                            "alpha_t": m.alpha_t},
             "sample_dt": m.options.sample_dt, "mode": m.mode, "speed": self._speed_out(),

@@ -11,17 +11,15 @@ after a forced garbage collection, so that growth means memory kept).
 from __future__ import annotations
 
 import argparse
-import socket
-import subprocess
 import sys
 import time
 from pathlib import Path
 
-import httpx
 from playwright.sync_api import sync_playwright
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import result  # noqa: E402
+from beac.api.local import running_server  # noqa: E402
 
 PROBE = """() => {
   window.__bench = { frames: 0, longest: 0, last: performance.now() };
@@ -40,41 +38,26 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=60.0)
     args = ap.parse_args()
-    with socket.socket() as sk:
-        sk.bind(("127.0.0.1", 0))
-        port = sk.getsockname()[1]
-    proc = subprocess.Popen([sys.executable, "-m", "beac.cli", "serve", "--port", str(port)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    base = f"http://127.0.0.1:{port}"
-    try:
-        for _ in range(300):
-            try:
-                if httpx.get(f"{base}/healthz", timeout=0.5).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                time.sleep(0.1)
-        with sync_playwright() as p:
-            b = p.chromium.launch(executable_path="/usr/bin/chromium", args=[
-                "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                "--enable-precise-memory-info", "--js-flags=--expose-gc"])
-            page = b.new_page(viewport={"width": 1920, "height": 1080})
-            page.goto(f"{base}/?patch=pescara")
-            page.wait_for_function("window.beacConsole && window.beacConsole.hello")
-            page.select_option("#speed", "real")
-            page.click("#mode-OPERATE")
-            page.wait_for_timeout(3000)          # past the first frames and plot set-up
-            page.evaluate(PROBE)
-            heap0 = page.evaluate("(gc(), performance.memory.usedJSHeapSize)") / 2**20
-            t0 = time.monotonic()
-            page.wait_for_timeout(args.seconds * 1000)
-            wall = time.monotonic() - t0
-            bench = page.evaluate("window.__bench")
-            heap1 = page.evaluate("(gc(), performance.memory.usedJSHeapSize)") / 2**20
-            t_comp = page.evaluate("window.beacConsole.lastT")
-            b.close()
-    finally:
-        proc.terminate()
-        proc.wait(timeout=10)
+    with running_server() as (host, _), sync_playwright() as p:
+        base = f"http://{host}"
+        b = p.chromium.launch(executable_path="/usr/bin/chromium", args=[
+            "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+            "--enable-precise-memory-info", "--js-flags=--expose-gc"])
+        page = b.new_page(viewport={"width": 1920, "height": 1080})
+        page.goto(f"{base}/?patch=pescara")
+        page.wait_for_function("window.beacConsole && window.beacConsole.hello")
+        page.select_option("#speed", "real")
+        page.click("#mode-OPERATE")
+        page.wait_for_timeout(3000)          # past the first frames and plot set-up
+        page.evaluate(PROBE)
+        heap0 = page.evaluate("(gc(), performance.memory.usedJSHeapSize)") / 2**20
+        t0 = time.monotonic()
+        page.wait_for_timeout(args.seconds * 1000)
+        wall = time.monotonic() - t0
+        bench = page.evaluate("window.__bench")
+        heap1 = page.evaluate("(gc(), performance.memory.usedJSHeapSize)") / 2**20
+        t_comp = page.evaluate("window.beacConsole.lastT")
+        b.close()
     fps = bench["frames"] / wall
     print(f"frames drawn per second  {fps:.1f}")
     print(f"longest frame            {bench['longest']:.1f} ms")

@@ -16,8 +16,6 @@ import argparse
 import asyncio
 import json
 import os
-import socket
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -28,6 +26,7 @@ import websockets
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import result  # noqa: E402
+from beac.api.local import running_server  # noqa: E402
 from beac.api.stream import decode_samples  # noqa: E402
 
 TICK = os.sysconf("SC_CLK_TCK")
@@ -125,25 +124,10 @@ def main() -> None:
     ap.add_argument("--viewers", type=int, default=30)
     ap.add_argument("--seconds", type=float, default=30.0)
     args = ap.parse_args()
-    with socket.socket() as sk:
-        sk.bind(("127.0.0.1", 0))
-        port = sk.getsockname()[1]
-    proc = subprocess.Popen([sys.executable, "-m", "beac.cli", "serve", "--port", str(port)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    base = f"127.0.0.1:{port}"
-    try:
-        for _ in range(300):
-            try:
-                if httpx.get(f"http://{base}/healthz", timeout=0.5).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                time.sleep(0.1)
+    with running_server() as (base, proc):
         alone = asyncio.run(phase(base, 0, args.seconds, proc.pid))
         crowd = asyncio.run(phase(base, args.viewers, args.seconds, proc.pid))
         peak = rss_mb(proc.pid, "VmHWM")
-    finally:
-        proc.terminate()
-        proc.wait(timeout=10)
     print(f"{'':<22} {'controller alone':>17} {f'+ {args.viewers} viewers':>14}")
     for key in ("cpu_s", "controller_fps", "viewer_fps_min", "viewer_fps_mean",
                 "latency_p50_ms", "latency_p95_ms", "rss_start_mb", "rss_end_mb"):

@@ -35,9 +35,39 @@ def stroke(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 # -- baselines ------------------------------------------------------------------
+def with_restarts(rhs, ev, y0: np.ndarray, T: float, rtol: float, dt: float, direction,
+                  sample, on_event) -> tuple[np.ndarray, np.ndarray]:
+    """solve_ivp to ``T`` with one terminal event, restarting just past each crossing.
+
+    ``direction()`` gives the event's direction in the present mode (so a restart never
+    finds its own event again), ``sample(Y)`` what to record from the dense output on
+    the grid ``k * dt``, ``on_event(t, y) -> y`` switches the mode and returns the state
+    to restart from.
+    """
+    t0 = 0.0
+    ts, vs = [], []
+    grid = np.arange(0.0, T + dt / 2, dt)
+    while t0 < T:
+        ev.direction = direction()
+        sol = solve_ivp(rhs, (t0, T), y0, method="DOP853", rtol=rtol, atol=rtol * 1e-3,
+                        events=ev, dense_output=True)
+        t1 = float(sol.t[-1])
+        sel = grid[(grid >= t0) & (grid <= t1)]
+        if sel.size:
+            ts.append(sel)
+            vs.append(sample(sol.sol(sel)))
+        grid = grid[grid > t1]
+        if sol.status != 1:
+            break
+        y0 = on_event(t1, sol.y_events[0][0].copy())
+        t0 = float(np.nextafter(t1, np.inf))
+    return np.concatenate(ts), np.concatenate(vs)
+
+
 def baseline_isentropic(T: float, rtol: float, dt: float) -> tuple[np.ndarray, np.ndarray, int]:
     """[xi, v, P] with the IC relay as a terminal event and a restart."""
-    held = [True]
+    held = [X0 + A > X_P]
+    n_ev = [0]
 
     def rhs(t: float, y: np.ndarray) -> list[float]:
         x = X0 + y[0]
@@ -48,37 +78,23 @@ def baseline_isentropic(T: float, rtol: float, dt: float) -> tuple[np.ndarray, n
         return X0 + y[0] - X_P
     ev.terminal = True  # type: ignore[attr-defined]
 
-    t0, y0 = 0.0, np.array([A, 0.0, P_P])
-    held[0] = X0 + A > X_P
-    ts, ps = [], []
-    n_ev = 0
-    grid = np.arange(0.0, T + dt / 2, dt)
-    while t0 < T:
-        # held while x > x_p: the next crossing is downwards, and vice versa
-        ev.direction = -1.0 if held[0] else 1.0  # type: ignore[attr-defined]
-        sol = solve_ivp(rhs, (t0, T), y0, method="DOP853", rtol=rtol, atol=rtol * 1e-3,
-                        events=ev, dense_output=True)
-        t1 = float(sol.t[-1])
-        sel = grid[(grid >= t0) & (grid <= t1)]
-        if sel.size:
-            ts.append(sel)
-            ps.append(sol.sol(sel)[2])
-        grid = grid[grid > t1]
-        if sol.status != 1:
-            break
-        n_ev += 1
-        y0 = sol.y_events[0][0].copy()
+    def on_event(t: float, y: np.ndarray) -> np.ndarray:
+        n_ev[0] += 1
         held[0] = not held[0]
         if held[0]:
-            y0[2] = P_P
-        # restart just past the event so it is not found again at once
-        t0 = float(np.nextafter(t1, np.inf))
-    return np.concatenate(ts), np.concatenate(ps), n_ev
+            y[2] = P_P
+        return y
+
+    # held while x > x_p: the next crossing is downwards, and vice versa
+    ts, ps = with_restarts(rhs, ev, np.array([A, 0.0, P_P]), T, rtol, dt,
+                           lambda: -1.0 if held[0] else 1.0, lambda Y: Y[2], on_event)
+    return ts, ps, n_ev[0]
 
 
 def baseline_friction(T: float, rtol: float, dt: float) -> tuple[np.ndarray, np.ndarray, list]:
     """[xi, v] with the friction force's sign as a mode, switched by events."""
     sign = [-1.0]
+    sw: list[float] = []
 
     def rhs(t: float, y: np.ndarray) -> list[float]:
         return [y[1], -W * W * y[0]]
@@ -87,27 +103,16 @@ def baseline_friction(T: float, rtol: float, dt: float) -> tuple[np.ndarray, np.
         return y[1]
     ev.terminal = True  # type: ignore[attr-defined]
 
-    t0, y0 = 0.0, np.array([A, 0.0])
-    ts, fs, sw = [], [], []
-    grid = np.arange(0.0, T + dt / 2, dt)
-    while t0 < T:
-        # moving inwards (v < 0) the next reversal is upwards, and vice versa
-        ev.direction = 1.0 if sign[0] < 0 else -1.0  # type: ignore[attr-defined]
-        sol = solve_ivp(rhs, (t0, T), y0, method="DOP853", rtol=rtol, atol=rtol * 1e-3,
-                        events=ev, dense_output=True)
-        t1 = float(sol.t[-1])
-        sel = grid[(grid >= t0) & (grid <= t1)]
-        if sel.size:
-            ts.append(sel)
-            fs.append(-C_F * sign[0] - V_F * sol.sol(sel)[1])
-        grid = grid[grid > t1]
-        if sol.status != 1:
-            break
-        sw.append(t1)
-        y0 = sol.y_events[0][0].copy()
+    def on_event(t: float, y: np.ndarray) -> np.ndarray:
+        sw.append(t)
         sign[0] = -sign[0]
-        t0 = float(np.nextafter(t1, np.inf))
-    return np.concatenate(ts), np.concatenate(fs), sw
+        return y
+
+    # moving inwards (v < 0) the next reversal is upwards, and vice versa
+    ts, fs = with_restarts(rhs, ev, np.array([A, 0.0]), T, rtol, dt,
+                           lambda: 1.0 if sign[0] < 0 else -1.0,
+                           lambda Y: -C_F * sign[0] - V_F * Y[1], on_event)
+    return ts, fs, sw
 
 
 # -- engine runs ------------------------------------------------------------------

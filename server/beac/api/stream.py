@@ -423,9 +423,8 @@ class Live:
                     target = min(target, m.t + cfg.max_chunk_computer_s)
                 target = min(target, cfg.max_session_computer_s)
                 if target > m.t:
-                    t_start = m.t
                     chunk = await asyncio.to_thread(m.run_until, target)
-                    self._publish(chunk, t_start)
+                    self._publish(chunk)
                 if not math.isinf(self.speed):
                     self.lag = max(0.0, self._ref[1] + self.speed * (loop.time() - self._ref[0])
                                    - m.t)
@@ -454,7 +453,7 @@ class Live:
             return 1
         return max(1, math.ceil(self.speed / m.options.sample_dt / rate))
 
-    def _publish(self, chunk: Any, t_start: float) -> None:
+    def _publish(self, chunk: Any) -> None:
         m = self.machine
         evs = [e.to_dict() for e in chunk.events if e.kind in EVENT_KINDS]
         sent = False

@@ -100,9 +100,6 @@ class _Buffers:
     fs: np.ndarray
     is_: np.ndarray
     seg_y0: np.ndarray
-    seg_y1: np.ndarray
-    seg_f0: np.ndarray
-    seg_f1: np.ndarray
     seg_F: np.ndarray
     seg_modes: np.ndarray
     seg_relays: np.ndarray
@@ -127,7 +124,7 @@ class Simulation:
             relay_state=np.zeros(nr, np.int64), pend_t=np.full(nr, np.inf),
             pend_target=np.zeros(nr, np.int64), lamp_on=np.zeros(nl, np.int64),
             lamp_t=np.full(nl, np.nan), fs=np.zeros(K.N_FS), is_=np.zeros(K.N_IS, np.int64),
-            seg_y0=np.zeros(n), seg_y1=np.zeros(n), seg_f0=np.zeros(n), seg_f1=np.zeros(n),
+            seg_y0=np.zeros(n),
             seg_F=np.zeros((7, n)), seg_modes=np.zeros(nm, np.int64),
             seg_relays=np.zeros(nr, np.int64),
             pend_g=np.zeros(len(net.guards) + nr + 1, np.int64))
@@ -270,8 +267,8 @@ class Simulation:
             n_out, n_ev, st = K.advance(
                 net.ops, net.args, net.guards, net.relays, self.p, K.DOP_A, K.DOP_B, K.DOP_C,
                 K.DOP_E3, K.DOP_E5, K.DOP_D, b.y, b.f, b.modes, b.relay_state, b.pend_t,
-                b.pend_target, b.lamp_on, b.lamp_t, b.fs, b.is_, b.seg_y0, b.seg_y1, b.seg_f0,
-                b.seg_f1, b.seg_F, b.seg_modes, b.seg_relays, b.pend_g, float(t_end), dt,
+                b.pend_target, b.lamp_on, b.lamp_t, b.fs, b.is_, b.seg_y0, b.seg_F, b.seg_modes,
+                b.seg_relays, b.pend_g, float(t_end), dt,
                 o.rtol, o.atol, o.max_step, out_t, out_v, ev_t, ev_i, ev_v)
             self.kernel_seconds += time.perf_counter() - tk
             if n_out:

@@ -121,14 +121,6 @@ N_STAGES_EXT = int(_dop.N_STAGES_EXTENDED)  # 16
 
 
 @njit(cache=True)
-def _relay_held(ops, i, relay_state):
-    r = ops[i, C_X1]
-    if r < 0:
-        return False
-    return relay_state[r] == ops[i, C_X2]
-
-
-@njit(cache=True)
 def evaluate(ops, args, p, y, modes, relay_state, v, raw, aux, dy, draw, init):
     """Fill signal values ``v`` (and raw pre-clip values) from states ``y``.
 
@@ -640,7 +632,7 @@ def locate(j, expect, ta, tb, gb, gd, ops, args, p, t0, h, y0, F, modes, relay_s
 @njit(cache=True)
 def advance(ops, args, gd, relays, p, A, B, C, E3, E5, D,
             y, f, modes, relay_state, pend_t, pend_target, lamp_on, lamp_t,
-            fs, is_, seg_y0, seg_y1, seg_f0, seg_f1, seg_F, seg_modes, seg_relays, pend_g,
+            fs, is_, seg_y0, seg_F, seg_modes, seg_relays, pend_g,
             t_end, sample_dt, rtol, atol, max_step, out_t, out_v, ev_t, ev_i, ev_v):
     """Advance the machine until its solution covers ``t_end``.
 
@@ -842,9 +834,6 @@ def advance(ops, args, gd, relays, p, A, B, C, E3, E5, D,
         # the segment keeps the step's endpoints and modes for interpolation
         for i in range(n):
             seg_y0[i] = y[i]
-            seg_y1[i] = ynew[i]
-            seg_f0[i] = f[i]
-            seg_f1[i] = dyt[i]
         for m in range(modes.shape[0]):
             seg_modes[m] = modes[m]
         for r in range(relay_state.shape[0]):

@@ -6,6 +6,8 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 CHROMIUM := /usr/bin/chromium
+PDFTOPPM := /usr/bin/pdftoppm
+APT_INSTALL := apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends
 
 .PHONY: console test bench lint clean
 
@@ -18,17 +20,25 @@ $(STAMP): pyproject.toml
 # the browser tests drive Debian's chromium (Playwright cannot download browsers here)
 $(CHROMIUM):
 	@if [ "$$(id -u)" = 0 ]; then \
-	  apt-get update -q && DEBIAN_FRONTEND=noninteractive \
-	  apt-get install -y -q --no-install-recommends chromium fonts-dejavu-core; \
+	  $(APT_INSTALL) chromium fonts-dejavu-core; \
 	else \
 	  echo "the browser tests need Debian's chromium: sudo apt-get install chromium" >&2; \
+	  exit 1; \
+	fi
+
+# the report tests open every PDF page with poppler's pdftoppm
+$(PDFTOPPM):
+	@if [ "$$(id -u)" = 0 ]; then \
+	  $(APT_INSTALL) poppler-utils; \
+	else \
+	  echo "the report tests need poppler: sudo apt-get install poppler-utils" >&2; \
 	  exit 1; \
 	fi
 
 console: $(STAMP)
 	$(BIN)/beac serve
 
-test: $(STAMP) $(CHROMIUM)
+test: $(STAMP) $(CHROMIUM) $(PDFTOPPM)
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)

@@ -1,7 +1,9 @@
 """``beac``: the command line of the BEAC console.
 
 ``beac patches`` lists the patches; ``beac run PATCH`` runs one and prints its
-metrics (``--json`` for one JSON object).  Errors print one line that says
+metrics (``--json`` for one JSON object); ``beac report PATCH --out F.pdf``
+writes its report and ``beac plot PATCH --figure P_E-x --out F.png`` one
+figure.  Errors print one line that says
 what to fix and exit with status 2.
 """
 
@@ -69,6 +71,59 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0 if data["status"] == "ok" else 1
 
 
+def _run_from_args(args: argparse.Namespace) -> Any:
+    from .analysis.runs import run_patch
+    assignments: dict[str, Any] = _assignments(args.set or [])
+    if args.errors is not None:
+        assignments["errors"] = args.errors
+    return run_patch(args.patch, assignments, until=args.until, until_real=args.until_real)
+
+
+def _output(path: str, allowed: tuple[str, ...]) -> tuple[Path, str]:
+    out = Path(path)
+    fmt = out.suffix.lower().lstrip(".")
+    if fmt not in allowed:
+        raise BeacError(f"--out {path!r}: the file name must end in "
+                        + " or ".join(f".{a}" for a in allowed), field="--out")
+    if not out.parent.exists():
+        raise BeacError(f"--out {path!r}: directory {str(out.parent)!r} does not exist",
+                        field="--out")
+    return out, fmt
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from .report import document
+    out, fmt = _output(args.out, ("html", "pdf"))
+    result = _run_from_args(args)
+    rep = document.build(result, reference=not args.no_reference)
+    if fmt == "html":
+        out.write_text(document.to_html(rep), encoding="utf-8")
+    else:
+        out.write_bytes(document.to_pdf(rep))
+    print(f"beac: wrote {out} ({out.stat().st_size // 1024} KiB): {rep.title}, "
+          f"{len(rep.figures)} figures, {len(rep.appendix)} Appendix V items")
+    return 0 if result.chunk.status == "ok" else 1
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from .report.figures import run_figure, run_figure_names
+    from .report.render import renderer
+    out, fmt = _output(args.out, ("png", "svg", "pdf", "html"))
+    result = _run_from_args(args)
+    try:
+        fig = run_figure(result, args.figure)
+    except KeyError:
+        raise BeacError(f"no figure {args.figure!r}: use 'recorder' or Y-X of two channels "
+                        f"({', '.join(result.machine.channels)}), e.g. "
+                        f"{', '.join(run_figure_names(result))}", field="--figure") from None
+    if fmt == "html":
+        out.write_text(fig.to_html(include_plotlyjs=True), encoding="utf-8")
+    else:
+        out.write_bytes(renderer().figure(fig, fmt))
+    print(f"beac: wrote {out}")
+    return 0
+
+
 def cmd_serve(args: argparse.Namespace) -> int:
     import uvicorn
 
@@ -104,6 +159,29 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--sample-dt", type=float, help="sample interval, computer seconds")
     r.add_argument("--json", action="store_true", help="print one JSON object")
     r.set_defaults(func=cmd_run)
+    for name, helptext in (("report", "run a patch and write its report (HTML or PDF)"),
+                           ("plot", "run a patch and write one figure (PNG, SVG, PDF, HTML)")):
+        q = sub.add_parser(name, help=helptext)
+        q.add_argument("patch", help="a patch id or a path to a .toml file")
+        q.add_argument("--set", action="append", metavar="NAME=VALUE",
+                       help="a pot, a parameter with units or a hardware error; repeatable")
+        g = q.add_mutually_exclusive_group()
+        g.add_argument("--until", type=float, metavar="SECONDS", help="computer time to run")
+        g.add_argument("--until-real", type=float, metavar="SECONDS",
+                       help="the real machine's time to run")
+        q.add_argument("--errors", choices=["on", "off"], help="switch every hardware error")
+        q.add_argument("--out", required=True, metavar="FILE",
+                       help="FILE.html or FILE.pdf" if name == "report"
+                       else "FILE.png, .svg, .pdf or .html")
+        if name == "report":
+            q.add_argument("--no-reference", action="store_true",
+                           help="leave out the digital reference column")
+            q.set_defaults(func=cmd_report)
+        else:
+            q.add_argument("--figure", default="recorder",
+                           help="'recorder' or Y-X of two channels, e.g. P_E-x (default "
+                                "recorder)")
+            q.set_defaults(func=cmd_plot)
     s = sub.add_parser("serve", help="start the console server")
     s.add_argument("--host", help="address to bind (default 127.0.0.1, or BEAC_HOST)")
     s.add_argument("--port", type=int, help="port (default 8000, or BEAC_PORT)")
@@ -125,7 +203,7 @@ def _warn_if_cold() -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.command in ("run", "serve"):
+    if args.command in ("run", "serve", "report", "plot"):
         _warn_if_cold()
     try:
         return int(args.func(args))

@@ -1,0 +1,278 @@
+"""A run's report: settings, figures, Appendix V and the section 16 comparison.
+
+:func:`build` gathers everything from one :class:`~beac.analysis.runs.RunResult`
+into a :class:`Report`; :func:`to_html` writes it as one self-contained page
+(plotly.js inlined: interactive and offline), and :func:`to_pdf` prints the
+same content, with the figures as SVG, through the headless renderer.
+
+The run's own numbers (``beac run --json``) are embedded in the page as JSON
+(``<script id="beac-run" type="application/json">``) so a reader or a test can
+check the tables against them.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import plotly.io as pio
+
+from ..analysis import appendix5
+from .figures import figure_has_data, run_figure, run_figure_names
+from .render import Renderer, renderer
+
+# Section 16.1, as printed: (key, item, unit, Analog 1959, Pescara)
+SECTION_16 = [
+    ("frequency_cpm", "Frequency, cycles/min", "1/min", 600.0, 613.0),
+    ("stroke_in", "Stroke, in", "in", 17.5, 17.5),
+    ("engine_effective_stroke_in", "Engine effective stroke, in", "in", 9.74, 9.70),
+    ("engine_clearance_in", "Engine clearance, in", "in", 1.10, 1.14),
+    ("compressor_clearance_in", "Compressor clearance, in", "in", 2.33, 2.38),
+    ("bounce_clearance_in", "Bounce clearance, in", "in", 2.54, 2.50),
+    ("m_d", "Compressor air delivered, lb/side/cycle", "lb", 0.500, 0.380),
+    ("ratio", "Ratio, engine/compressor air", "", 0.370, 0.516),
+    ("air_fuel", "Air–fuel ratio", "", 22.7, 32.0),
+    ("gas_rate", "Gas flow rate, lb/hr", "lb/hr", 36600.0, 29000.0),
+    ("fuel_rate", "Fuel flow rate, lb/hr", "lb/hr", 589.0, 460.0),
+    ("T_t", "Delivery temperature, °R", "degR", 1550.0, 1405.0),
+    ("AHP", "Air horsepower", "hp", 1200.0, 1138.0),
+    ("discrepancy_pct", "Work balance discrepancy, %", "%", 6.6, None),
+]
+GEOMETRY = {k for k, *_ in SECTION_16[:6]}
+
+
+def num(v: Any, digits: int = 6) -> str:
+    """How the report prints a number (the tests read it back the same way)."""
+    if v is None:
+        return "—"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, int | float):
+        if not math.isfinite(v):
+            return str(v)
+        if v == 0 or not 1e-4 <= abs(v) < 1e9:
+            return f"{v:.{digits}g}"
+        decimals = max(0, digits - 1 - math.floor(math.log10(abs(v))))
+        text = f"{v:.{decimals}f}"
+        return text.rstrip("0").rstrip(".") if "." in text else text
+    return str(v)
+
+
+@dataclass
+class Report:
+    title: str
+    patch: str
+    run: dict[str, Any]
+    figures: dict[str, Any]
+    appendix: list[appendix5.Item] = field(default_factory=list)
+    appendix_error: str = ""
+    thesis: list[appendix5.Item] = field(default_factory=list)
+    comparison: list[dict[str, Any]] = field(default_factory=list)
+    reference: dict[str, Any] | None = None
+
+
+def build(run: Any, *, reference: bool = True) -> Report:
+    """Everything a report shows, from one run."""
+    data = run.to_json()
+    figs = {name: run_figure(run, name) for name in run_figure_names(run)}
+    rep = Report(title=data["title"], patch=data["patch"], run=data, figures=figs)
+    if "free_piston" not in run.machine.patch.metrics:
+        return rep
+    try:
+        rep.appendix = appendix5.from_run(run)
+    except (ValueError, KeyError) as exc:
+        rep.appendix_error = f"Appendix V cannot be worked out from this run: {exc}"
+    rep.thesis = appendix5.thesis_items()
+    if reference:
+        from ..analysis.reference import reference_for
+
+        ref, d = reference_for(run.machine, data["until_real_s"])
+        rep.reference = ref.metrics(d)
+    metrics = data["metrics"]
+    if isinstance(metrics.get("free_piston"), dict):
+        metrics = metrics["free_piston"]
+    av = {it.key: it.value for it in rep.appendix}
+    for key, name, unit, analog, pescara in SECTION_16:
+        this = metrics.get(key) if key in GEOMETRY else av.get(key)
+        ref_v = rep.reference.get(key) if (rep.reference and key in GEOMETRY) else None
+        rep.comparison.append({
+            "key": key, "item": name, "unit": unit, "analog_1959": analog, "pescara": pescara,
+            "this_run": this, "reference": ref_v,
+            "vs_1959_pct": _pct(this, analog), "vs_pescara_pct": _pct(this, pescara),
+            "vs_reference": (None if this is None or ref_v is None else this - ref_v),
+        })
+    return rep
+
+
+def _pct(a: float | None, b: float | None) -> float | None:
+    if a is None or b is None or b == 0:
+        return None
+    return 100.0 * (a - b) / b
+
+
+# --- HTML ----------------------------------------------------------------------------------
+
+CSS = """
+body { font-family: 'DejaVu Sans', Arial, sans-serif; margin: 2em auto; max-width: 60em;
+       color: #1b1b1b; line-height: 1.4; }
+h1 { font-size: 1.6em; margin-bottom: 0.2em; } h2 { font-size: 1.25em; margin-top: 1.6em;
+     border-bottom: 1px solid #999; }
+table { border-collapse: collapse; margin: 0.6em 0; font-size: 0.9em; width: 100%; }
+th, td { border: 1px solid #bbb; padding: 0.25em 0.5em; vertical-align: top; }
+th { background: #eee; text-align: left; } td.n { text-align: right; white-space: nowrap;
+     font-variant-numeric: tabular-nums; }
+tr.differs td { background: #fff4e0; }
+.figure { page-break-inside: avoid; margin: 1em 0; } .figure svg { max-width: 100%;
+          height: auto; }
+.note { color: #444; font-size: 0.9em; }
+@media print { body { margin: 0; max-width: none; } h2 { page-break-after: avoid; }
+               table { page-break-inside: auto; } tr { page-break-inside: avoid; } }
+"""
+
+
+def _e(v: Any) -> str:
+    return html.escape(str(v))
+
+
+def _table(head: list[str], rows: list[list[Any]], classes: list[str] | None = None,
+           numeric: set[int] | None = None) -> str:
+    numeric = numeric or set()
+    out = ["<table><thead><tr>", *(f"<th>{_e(h)}</th>" for h in head), "</tr></thead><tbody>"]
+    for i, row in enumerate(rows):
+        cls = f' class="{classes[i]}"' if classes and classes[i] else ""
+        cells = "".join(f'<td class="n">{_e(c)}</td>' if j in numeric else f"<td>{_e(c)}</td>"
+                        for j, c in enumerate(row))
+        out.append(f"<tr{cls}>{cells}</tr>")
+    out.append("</tbody></table>")
+    return "".join(out)
+
+
+def _unit(u: str) -> str:
+    return {"dimensionless": "", "degR": "°R", "ft*lbf": "ft·lb", "1/min": "cycles/min",
+            "percent": "%", "lb/hr": "lb/hr"}.get(u, u)
+
+
+def _settings_html(run: dict[str, Any]) -> str:
+    st = run["settings"]
+    parts = ["<h2>Settings</h2>"]
+    parts.append(_table(["pot", "setting"], [[k, f"{v:.4f}"] for k, v in st["pots"].items()],
+                        numeric={1}))
+    parts.append(_table(["parameter", "value"], [[k, v] for k, v in st["parameters"].items()]))
+    errs = st["hardware_errors"]
+    if errs:
+        rows = [[eid, ", ".join(f"{k} = {v:g}" for k, v in f.items())] for eid, f in errs.items()]
+        parts.append("<p>Hardware errors used:</p>" + _table(["element", "error"], rows))
+    else:
+        parts.append("<p>Hardware errors used: none (ideal computing elements).</p>")
+    parts.append(
+        f"<p>Run: {num(run['until_computer_s'])} s of computer time = "
+        f"{num(run['until_real_s'])} s of the real machine (α_t = {num(run['alpha_t'])}); "
+        f"status {_e(run['status'])}; {run['events']} switching events located; "
+        f"{_e(run['solver'].get('steps', ''))} steps.</p>")
+    return "".join(parts)
+
+
+def _metrics_html(run: dict[str, Any]) -> str:
+    rows = []
+
+    def cell(v: Any) -> str:
+        if isinstance(v, list):
+            return ", ".join(num(x) for x in v) or "—"
+        return v if isinstance(v, str) else num(v)
+
+    for name, vals in run["metrics"].items():
+        if isinstance(vals, dict):
+            rows += [[f"{name}: {k}", cell(v)] for k, v in vals.items()]
+        else:
+            rows.append([name, cell(vals)])
+    return "<h2>Results of the run</h2>" + _table(["quantity", "value"], rows, numeric={1})
+
+
+def _appendix_html(rep: Report) -> str:
+    if rep.appendix_error:
+        return f"<h2>Appendix V from this run</h2><p>{_e(rep.appendix_error)}</p>"
+    if not rep.appendix:
+        return ""
+    rows = [[it.number, it.name, num(it.value, 5), _unit(it.unit), it.equation, it.inputs]
+            for it in rep.appendix]
+    return ("<h2>Appendix V from this run</h2><p class='note'>Per side and per cycle unless "
+            "stated; rates for both sides. Air properties from CoolProp (ideal-gas air). "
+            "Heat and work as positive magnitudes.</p>"
+            + _table(["item", "quantity", "value", "unit", "eq.", "inputs"], rows,
+                     numeric={2}))
+
+
+def _comparison_html(rep: Report) -> str:
+    if not rep.comparison:
+        return ""
+    rows = [[c["item"], num(c["analog_1959"], 4), num(c["pescara"], 4), num(c["this_run"], 5),
+             num(c["reference"], 5), num(c["vs_1959_pct"], 3), num(c["vs_pescara_pct"], 3),
+             num(c["vs_reference"], 3)] for c in rep.comparison]
+    return ("<h2>Beside section 16</h2><p class='note'>Analog 1959 and Pescara as printed in "
+            "section 16.1; the digital reference integrates the same machine with solve_ivp "
+            "(geometry only).</p>"
+            + _table(["item", "Analog 1959", "Pescara", "this run", "digital reference",
+                      "Δ vs 1959 %", "Δ vs Pescara %", "run − reference"], rows,
+                     numeric=set(range(1, 8))))
+
+
+def _thesis_html(rep: Report) -> str:
+    if not rep.thesis:
+        return ""
+    rows = [[it.number, it.name, it.inputs, num(it.printed, 6), num(it.value, 5),
+             _unit(it.unit), it.reason if it.differs else ""] for it in rep.thesis]
+    cls = ["differs" if it.differs else "" for it in rep.thesis]
+    return ("<h2>Appendix V as printed, recomputed from its own inputs</h2><p class='note'>"
+            "Each item from the inputs the thesis prints for it; where the recomputed value "
+            "differs from the print by more than the print's rounding, the reason is given."
+            "</p>" + _table(["item", "quantity", "inputs", "printed", "recomputed", "unit",
+                             "reason"], rows, cls, numeric={3, 4}))
+
+
+def _figures_html(rep: Report, svgs: dict[str, str] | None) -> str:
+    parts = ["<h2>Figures</h2>"]
+    first = True
+    for name, fig in rep.figures.items():
+        parts.append(f'<div class="figure" id="fig-{_e(name)}">')
+        if svgs is not None:
+            svg = svgs[name]
+            parts.append(svg[svg.find("<svg"):] if "<svg" in svg else svg)
+        else:
+            parts.append(pio.to_html(fig, full_html=False, include_plotlyjs=first,
+                                     config={"displaylogo": False}))
+            first = False
+        parts.append("</div>")
+    return "".join(parts)
+
+
+def _page(rep: Report, svgs: dict[str, str] | None) -> str:
+    payload = {"run": rep.run, "appendix_v": appendix5.as_dict(rep.appendix),
+               "comparison": rep.comparison, "reference": rep.reference,
+               "thesis_appendix_v": [it.to_dict() for it in rep.thesis]}
+    blob = json.dumps(payload, default=str).replace("</", "<\\/")
+    body = [f"<h1>{_e(rep.title)}</h1>",
+            f"<p class='note'>BEAC console report of patch <code>{_e(rep.patch)}</code>.</p>",
+            _settings_html(rep.run), _metrics_html(rep.run), _figures_html(rep, svgs),
+            _appendix_html(rep), _comparison_html(rep), _thesis_html(rep)]
+    return ("<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
+            f"<title>{_e(rep.title)}: BEAC console report</title><style>{CSS}</style></head>"
+            f"<body>{''.join(body)}<script id='beac-run' type='application/json'>{blob}"
+            "</script></body></html>")
+
+
+def to_html(rep: Report) -> str:
+    """The report as one self-contained, interactive HTML page."""
+    return _page(rep, None)
+
+
+def to_pdf(rep: Report, r: Renderer | None = None) -> bytes:
+    """The same content as a PDF, figures as vector graphics."""
+    r = r or renderer()
+    svgs = {name: r.figure(fig, "svg").decode("utf-8") for name, fig in rep.figures.items()
+            if figure_has_data(fig)}
+    for name in rep.figures:
+        svgs.setdefault(name, "<p>(no data)</p>")
+    return r.html_to_pdf(_page(rep, svgs))

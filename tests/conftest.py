@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import shutil
+import tempfile
 from collections.abc import Iterator
 
 import numpy as np
@@ -9,6 +12,17 @@ import pytest
 
 from beac.analysis.runs import RunResult, run_patch
 from beac.api.local import running_server
+
+_STORE = tempfile.mkdtemp(prefix="beac-test-store-")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    # servers made with default settings keep their jobs here, not in the user's home
+    os.environ["BEAC_STORE_DIR"] = _STORE
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    shutil.rmtree(_STORE, ignore_errors=True)
 
 
 def run(patch: str, until: float, **kw: object) -> RunResult:
@@ -26,7 +40,9 @@ def stroke_omega() -> float:
 
 
 @pytest.fixture(scope="session")
-def live_server() -> Iterator[str]:
+def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     """``host:port`` of a ``beac serve`` subprocess (client queues capped at 64 KiB)."""
-    with running_server({"BEAC_CLIENT_QUEUE_BYTES": str(64 * 1024)}) as (base, _):
+    store = tmp_path_factory.mktemp("live-store")
+    with running_server({"BEAC_CLIENT_QUEUE_BYTES": str(64 * 1024),
+                         "BEAC_STORE_DIR": str(store)}) as (base, _):
         yield base

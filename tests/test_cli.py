@@ -64,3 +64,13 @@ def test_console_script_is_installed() -> None:
     out = subprocess.run([sys.executable, "-m", "beac.cli", "run", "fig06_mass_spring",
                           "--until", "1", "--json"], capture_output=True, text=True, check=True)
     assert json.loads(out.stdout)["status"] == "ok"
+
+
+def test_set_initial_conditions_take_effect_from_the_start(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """A parameter that sets an initial condition (P_b0: the bounce integrator's IC) applies
+    at t = 0, not from the first chunk boundary."""
+    assert main(["run", "pescara", "--set", "P_b0=250 psi", "--until", "1e-6",
+                 "--sample-dt", "1e-6", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["final"]["channels"]["P_b"]["value"] == pytest.approx(250.0, rel=1e-6)

@@ -124,6 +124,94 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _progress(done: int, total: int, t0: float, final: bool = False) -> None:
+    import time
+    rate = done / max(time.monotonic() - t0, 1e-9)
+    eta = (total - done) / rate if rate > 0 else float("inf")
+    width = 30
+    fill = int(width * done / max(total, 1))
+    line = (f"[{'#' * fill}{'.' * (width - fill)}] {done}/{total} points, "
+            f"{rate:.1f} points/s" + ("" if final or not done else f", {eta:.0f} s to go"))
+    if sys.stderr.isatty():
+        print("\r" + line, end="\n" if final else "", file=sys.stderr, flush=True)
+    else:
+        print(line, file=sys.stderr, flush=True)
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    import tempfile
+    import time
+
+    from .jobs import tables
+    from .jobs.service import JobService
+    from .jobs.spec import Limits, SweepRequest, parse_grid_option
+    if not args.grid:
+        raise BeacError("give at least one --grid NAME=START:STOP:COUNT", field="--grid")
+    grid = dict(parse_grid_option(g) for g in args.grid)
+    out = _output(args.out, ("csv",))[0] if args.out else None
+    plot = _output(args.plot, ("png", "svg", "pdf"))[0] if args.plot else None
+    req = SweepRequest(patch=args.patch if not args.patch.endswith(".toml") else None,
+                       patch_text=Path(args.patch).read_text(encoding="utf-8")
+                       if args.patch.endswith(".toml") else None,
+                       settings=_assignments(args.set or []), until=args.until,
+                       until_real=args.until_real, grid=grid)
+    tmp = None if args.store else tempfile.TemporaryDirectory(prefix="beac-sweep-")
+    store_dir = args.store or (tmp.name if tmp else "")
+    svc = JobService(store_dir, Limits(args.max_points, 1e6, 10**9), max_active=1_000_000,
+                     workers=args.workers, dask=args.dask)
+    try:
+        _ = svc.runner.executor          # start the workers (or reach Dask) before queuing
+        job, _ = svc.submit(req)
+        jid, total = job["id"], job["n_points"]
+        t0 = time.monotonic()
+        last = -1.0
+        while True:
+            job = svc.store.get(jid) or job
+            done = job["n_done"] + job["n_failed"]
+            if job["status"] in ("done", "failed", "cancelled"):
+                break
+            if time.monotonic() - last >= (0.25 if sys.stderr.isatty() else 5.0):
+                _progress(done, total, t0)
+                last = time.monotonic()
+            time.sleep(0.05)
+        _progress(done, total, t0, final=True)
+        pts = svc.store.points(jid)
+        cols, rows = tables.rows(job, pts)
+        text = tables.to_csv(cols, rows)
+        if out is not None:
+            out.write_text(text, encoding="utf-8")
+            print(f"beac: wrote {out} ({len(rows)} points)", file=sys.stderr)
+        elif not args.json:
+            sys.stdout.write(text)
+        if plot is not None:
+            from .report.render import renderer
+            plot.write_bytes(renderer().figure(tables.map_figure(job, pts), plot.suffix[1:]))
+            print(f"beac: wrote {plot}", file=sys.stderr)
+        names = list(grid)
+        summary = tables.steady_ranges(job, pts, names[0])
+        if args.json:
+            print(json.dumps({"id": jid, "columns": cols, "table": rows,
+                              "steady_ranges": summary}, indent=2, default=str))
+        else:
+            unit = tables.units(job, pts).get(names[0], "")
+            print(f"beac: steady range of {names[0]}" + (f" [{unit}]" if unit else "") + ":",
+                  file=sys.stderr)
+            for r in summary:
+                key = ", ".join(f"{n} = {r[n]:g}" for n in names[1:])
+                lo, hi = r[f"{names[0]}_steady_min"], r[f"{names[0]}_steady_max"]
+                rng = "none" if lo is None else f"{lo:g} to {hi:g}"
+                print(f"  {key + ': ' if key else ''}{rng} ({r['steady_points']} of "
+                      f"{r['points']} points steady)", file=sys.stderr)
+        failed = sum(1 for p in pts if p["status"] == "failed")
+        if failed:
+            print(f"beac: {failed} points failed (see the 'error' column)", file=sys.stderr)
+        return 0 if not failed else 1
+    finally:
+        svc.close()
+        if tmp is not None:
+            tmp.cleanup()
+
+
 def cmd_serve(args: argparse.Namespace) -> int:
     import uvicorn
 
@@ -135,6 +223,13 @@ def cmd_serve(args: argparse.Namespace) -> int:
     uvicorn.run(create_app(cfg), host=cfg.host, port=cfg.port, log_level="info",
                 ws_per_message_deflate=False)
     return 0
+
+
+def _duration_options(p: argparse.ArgumentParser, what: str) -> None:
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--until", type=float, metavar="SECONDS", help=f"computer time {what}")
+    g.add_argument("--until-real", type=float, metavar="SECONDS",
+                   help=f"the real machine's time {what} (computer time / alpha_t)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -151,10 +246,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a pot (P14.1=0.654), a parameter with units "
                         "(fuel_energy='44000 ft*lbf') or a hardware error (M2.gain_pn=0.01, "
                         "M2.errors=on); repeatable")
-    g = r.add_mutually_exclusive_group()
-    g.add_argument("--until", type=float, metavar="SECONDS", help="computer time to run")
-    g.add_argument("--until-real", type=float, metavar="SECONDS",
-                   help="the real machine's time to run (computer time / alpha_t)")
+    _duration_options(r, "to run")
     r.add_argument("--errors", choices=["on", "off"], help="switch every hardware error")
     r.add_argument("--sample-dt", type=float, help="sample interval, computer seconds")
     r.add_argument("--json", action="store_true", help="print one JSON object")
@@ -165,10 +257,7 @@ def build_parser() -> argparse.ArgumentParser:
         q.add_argument("patch", help="a patch id or a path to a .toml file")
         q.add_argument("--set", action="append", metavar="NAME=VALUE",
                        help="a pot, a parameter with units or a hardware error; repeatable")
-        g = q.add_mutually_exclusive_group()
-        g.add_argument("--until", type=float, metavar="SECONDS", help="computer time to run")
-        g.add_argument("--until-real", type=float, metavar="SECONDS",
-                       help="the real machine's time to run")
+        _duration_options(q, "to run")
         q.add_argument("--errors", choices=["on", "off"], help="switch every hardware error")
         q.add_argument("--out", required=True, metavar="FILE",
                        help="FILE.html or FILE.pdf" if name == "report"
@@ -182,6 +271,25 @@ def build_parser() -> argparse.ArgumentParser:
                            help="'recorder' or Y-X of two channels, e.g. P_E-x (default "
                                 "recorder)")
             q.set_defaults(func=cmd_plot)
+    w = sub.add_parser("sweep", help="run a patch over a grid of settings and classify each "
+                                     "point")
+    w.add_argument("patch", help="a patch id or a path to a .toml file")
+    w.add_argument("--grid", action="append", metavar="NAME=START:STOP:COUNT[:log]",
+                   help="a swept pot or parameter (in the patch's unit), ends included; "
+                        "repeatable: the grid is their product")
+    w.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="a fixed setting for every point; repeatable")
+    _duration_options(w, "per point")
+    w.add_argument("--out", metavar="FILE.csv", help="write the table here (default: stdout)")
+    w.add_argument("--plot", metavar="FILE.png", help="write the map (.png, .svg or .pdf)")
+    w.add_argument("--dask", metavar="ADDRESS", help="run the points on this Dask scheduler")
+    w.add_argument("--workers", type=int, help="local worker processes (default: one per "
+                                               "core)")
+    w.add_argument("--store", metavar="DIR", help="keep the job store here (default: a "
+                                                  "temporary directory)")
+    w.add_argument("--max-points", type=int, default=100_000, help="refuse larger grids")
+    w.add_argument("--json", action="store_true", help="print the table as JSON")
+    w.set_defaults(func=cmd_sweep)
     s = sub.add_parser("serve", help="start the console server")
     s.add_argument("--host", help="address to bind (default 127.0.0.1, or BEAC_HOST)")
     s.add_argument("--port", type=int, help="port (default 8000, or BEAC_PORT)")
@@ -203,7 +311,7 @@ def _warn_if_cold() -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.command in ("run", "serve", "report", "plot"):
+    if args.command in ("run", "serve", "report", "plot", "sweep"):
         _warn_if_cold()
     try:
         return int(args.func(args))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import pytest
 from fastapi.testclient import TestClient
 
@@ -11,8 +13,10 @@ from beac.api.settings import ServerSettings
 
 
 @pytest.fixture(scope="module")
-def client() -> TestClient:
-    return TestClient(create_app(ServerSettings(max_sessions=2)))
+def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
+    store = tmp_path_factory.mktemp("store")
+    with TestClient(create_app(ServerSettings(max_sessions=2, store_dir=store))) as c:
+        yield c
 
 
 def test_healthz_and_docs(client: TestClient) -> None:
@@ -44,11 +48,13 @@ def test_unknown_things_are_404(client: TestClient, path: str) -> None:
     assert client.get(path).status_code == 404
 
 
-def test_a_synchronous_run_matches_the_engine(client: TestClient) -> None:
+def test_a_batch_run_matches_the_engine(client: TestClient) -> None:
     r = client.post("/api/runs", json={"patch": "fig06_mass_spring", "until": 5,
-                                       "settings": {"P1": 0.5}, "points": 101})
-    assert r.status_code == 200, r.text
-    data = r.json()
+                                       "settings": {"P1": 0.5}})
+    assert r.status_code == 202, r.text
+    job = client.get(f"/api/runs/{r.json()['id']}", params={"wait": 60}).json()
+    assert job["status"] == "done" and job["progress"] == 1.0
+    data = client.get(f"/api/runs/{job['id']}/result.json", params={"points": 101}).json()
     direct = run_patch("fig06_mass_spring", {"P1": 0.5}, until=5.0)
     assert data["final"]["channels"]["xi"]["value"] == pytest.approx(
         float(direct.channel("xi")[-1]), rel=1e-12)

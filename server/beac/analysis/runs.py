@@ -99,9 +99,12 @@ def duration_from(patch: Patch, until: float | None, until_real: float | None,
 def run_patch(patch: Patch | str, assignments: dict[str, Any] | None = None, *,
               until: float | None = None, until_real: float | None = None,
               settings: Settings | None = None, sample_dt: float | None = None) -> RunResult:
-    m = Machine(patch, settings)
+    # settings go in while the machine is in RESET, so that initial conditions that
+    # depend on them (P_b0, x_start, ...) are set before the run starts
+    m = Machine(patch, settings, mode="RESET")
     if assignments:
         m.assign(assignments)
+    m.set_mode("OPERATE")
     if sample_dt is not None:
         m.options.sample_dt = sample_dt
         m.options.validate()

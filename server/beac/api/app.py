@@ -1,4 +1,4 @@
-"""The FastAPI application: health, patches, synchronous runs, sessions.
+"""The FastAPI application: health, patches, sessions, jobs (runs and sweeps).
 
 Errors the engine raises on purpose (:class:`~beac.engine.errors.BeacError`)
 become 422 responses naming the field; an unknown patch or session is 404.
@@ -12,21 +12,24 @@ import math
 import os
 import re
 import secrets
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from fastapi import FastAPI, HTTPException, Request, WebSocket
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 
 from .. import __version__
-from ..analysis.runs import duration_from, run_patch
 from ..engine.compile import compile_patch
 from ..engine.errors import BeacError, PatchError
 from ..engine.machine import Machine
 from ..engine.patch import Patch, list_patches, load_patch
-from .schemas import RunRequest, SessionCreated, SessionRequest
+from ..jobs.service import JobService
+from ..jobs.spec import Limits
+from .jobs import jobs_router
+from .schemas import SessionCreated, SessionRequest
 from .sessions import SessionStore
 from .settings import ServerSettings
 from .stream import Live, serve_client
@@ -58,22 +61,28 @@ def _patch_or_error(patch_id: Any) -> Patch:
         raise BeacError(str(exc.detail), field="patch") from None
 
 
-def _decimate(n: int, points: int) -> np.ndarray:
-    if n <= points:
-        return np.arange(n)
-    return np.unique(np.linspace(0, n - 1, points).round().astype(int))
-
-
 def _finite(x: float | None) -> float | None:
     return None if x is None or not math.isfinite(x) else x
 
 
 def create_app(settings: ServerSettings | None = None) -> FastAPI:
     cfg = settings or ServerSettings()
-    app = FastAPI(title="BEAC console", version=__version__,
+    jobs = JobService(cfg.store_dir, Limits(cfg.max_sweep_points, cfg.max_run_computer_s,
+                                            cfg.max_run_samples),
+                      max_active=cfg.max_active_jobs, workers=cfg.workers,
+                      dask=cfg.dask_address)
+
+    @asynccontextmanager
+    async def lifespan(_: FastAPI) -> AsyncIterator[None]:
+        jobs.resume()          # carry on with what a previous process left unfinished
+        yield
+        jobs.close()
+
+    app = FastAPI(title="BEAC console", version=__version__, lifespan=lifespan,
                   description="A virtual Boeing Electronic Analog Computer running the "
                               "circuits of Plow (1959).")
     store = SessionStore(cfg.max_sessions, cfg.session_idle_s)
+    app.state.jobs = jobs
     app.state.settings = cfg
     app.state.sessions = store
 
@@ -117,30 +126,7 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
             "plot": p.plot, "checks": p.checks, "metrics": list(p.metrics),
         }
 
-    @app.post("/api/runs")
-    def run(req: RunRequest) -> dict[str, Any]:
-        p = _patch(req.patch)
-        m = Machine(p)
-        t_end = duration_from(p, req.until, req.until_real, m.alpha_t)
-        if t_end > cfg.max_run_computer_s:
-            raise BeacError(f"{t_end:g} s of computer time is more than the "
-                            f"{cfg.max_run_computer_s:g} s a synchronous run may take",
-                            field="until")
-        dt = req.sample_dt or m.options.sample_dt
-        if t_end / dt > cfg.max_run_samples:
-            raise BeacError(f"{int(t_end / dt)} samples is more than the "
-                            f"{cfg.max_run_samples} a run may compute: raise sample_dt",
-                            field="sample_dt")
-        res = run_patch(p, dict(req.settings), until=t_end, sample_dt=dt)
-        data = res.to_json()
-        idx = _decimate(len(res.times), min(req.points, cfg.max_trace_points))
-        data["traces"] = {
-            "t_computer": res.times[idx].tolist(),
-            **{name: {"unit": c.unit, "values": res.channel(name)[idx].tolist()}
-               for name, c in res.machine.channels.items()},
-        }
-        data["relay_events"] = [e.to_dict() for e in res.chunk.events if e.kind == "relay"][:2000]
-        return data
+    app.include_router(jobs_router(cfg, jobs))
 
     @app.post("/api/sessions", status_code=201)
     def create_session(req: SessionRequest) -> SessionCreated:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -24,9 +25,10 @@ def running_server(env: dict[str, str] | None = None,
                    timeout_s: float = 60.0) -> Iterator[tuple[str, subprocess.Popen[bytes]]]:
     """Yield ``("127.0.0.1:PORT", process)`` once ``/healthz`` answers; stop it after."""
     port = free_port()
+    # its own process group: stopping it stops its job workers too
     proc = subprocess.Popen([sys.executable, "-m", "beac.cli", "serve", "--port", str(port)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            env={**os.environ, **(env or {})})
+                            env={**os.environ, **(env or {})}, start_new_session=True)
     base = f"127.0.0.1:{port}"
     try:
         deadline = time.monotonic() + timeout_s
@@ -41,8 +43,17 @@ def running_server(env: dict[str, str] | None = None,
             time.sleep(0.1)
         yield base, proc
     finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop_group(proc)
+
+
+def stop_group(proc: subprocess.Popen[bytes], sig: int = signal.SIGTERM) -> None:
+    """Signal the server's whole process group and wait for the server to exit."""
+    try:
+        os.killpg(proc.pid, sig)
+    except ProcessLookupError:
+        return
+    try:
+        proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
@@ -31,3 +33,19 @@ class ServerSettings(BaseSettings):
     client_queue_bytes: int = Field(1 << 20, ge=4096, description="queued bytes per client")
     max_message_bytes: int = Field(16384, ge=256)
     max_controls_per_s: float = Field(20.0, gt=0)
+    store_dir: Path = Field(Path("~/.local/share/beac-console/jobs"),
+                            description="the job store: SQLite database and result arrays")
+    max_sweep_points: int = Field(20_000, ge=1, description="points one sweep may have")
+    max_active_jobs: int = Field(8, ge=1, description="jobs queued or running at once")
+    workers: int | None = Field(None, ge=1, description="local worker processes (default: "
+                                                        "one per core)")
+    dask_address: str | None = Field(None, description="run job points on this Dask "
+                                                       "scheduler instead of locally")
+    api_key: str | None = Field(None, min_length=16, description="required by the job "
+                                "endpoints (X-API-Key) when the server binds beyond loopback")
+    max_render_points: int = Field(100_000, ge=100, description="points a posted figure "
+                                                                 "may carry")
+
+    @property
+    def loopback(self) -> bool:
+        return self.host in ("localhost", "::1") or self.host.startswith("127.")

@@ -46,9 +46,11 @@ class Machine:
     """One simulated BEAC patched with one patch."""
 
     def __init__(self, patch: Patch | str | Path, settings: Settings | None = None,
-                 options: SolverOptions | None = None, *, mode: str = "OPERATE") -> None:
+                 options: SolverOptions | None = None, *, mode: str = "OPERATE",
+                 network: Network | None = None) -> None:
         self.patch = patch if isinstance(patch, Patch) else load_patch(patch)
-        self.net: Network = compile_patch(self.patch)
+        # a network compiled from this same patch may be shared (sweeps run many points)
+        self.net: Network = network if network is not None else compile_patch(self.patch)
         self.settings = settings.copy() if settings else Settings()
         self.options = options or options_for(self.patch)
         p = self.net.build_params(self.settings)

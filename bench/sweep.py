@@ -1,0 +1,126 @@
+"""Sweep throughput: a fuel_energy × P_b0 sweep of pescara, 30 real-machine cycles a point.
+
+Measured in one run, on the same points:
+
+(a) the project's sweep (job store + local process pool, one worker per core),
+(b) a loop of single engine runs in this process (``run_patch`` per point),
+(c) the solve_ivp baseline of bench/engine.py (the digital reference at the
+    loosest tolerance that keeps frequency and stroke within 1e-4), per point,
+and Dask LocalCluster with one and with two worker processes.
+
+(b) and (c) run on a sample of the points (they are slow); rates are points
+per wall second.  Usage: ``python bench/sweep.py [--points 400]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import tempfile
+import time
+
+sys.path.insert(0, os.path.dirname(__file__))
+from _common import result  # noqa: E402
+from beac.analysis.reference import FreePistonData, run_reference  # noqa: E402
+from beac.analysis.runs import run_patch  # noqa: E402
+from beac.engine.machine import Machine  # noqa: E402
+from beac.jobs.service import JobService  # noqa: E402
+from beac.jobs.spec import GridAxis, Limits, SweepRequest  # noqa: E402
+
+UNTIL_REAL = 3.2          # ≈ 30 cycles at the machine's 500–600 cycles per minute
+
+
+def request(n: int) -> SweepRequest:
+    side = max(2, round(math.sqrt(n)))
+    return SweepRequest(patch="pescara", until_real=UNTIL_REAL, grid={
+        "fuel_energy": GridAxis(start=36000, stop=48000, count=side),
+        "P_b0": GridAxis(start=270, stop=310, count=max(1, n // side))})
+
+
+def timed_sweep(n: int, *, workers: int | None = None, dask: str | None = None
+                ) -> tuple[float, int, list[dict]]:
+    with tempfile.TemporaryDirectory() as d:
+        svc = JobService(d, Limits(10**6, 1e6, 10**9), workers=workers, dask=dask)
+        try:
+            ex = svc.runner.executor                      # workers up and warm first
+            if hasattr(ex, "_pool"):
+                list(ex._pool.map(abs, range(4 * ex.workers)))
+            job, _ = svc.submit(request(n))
+            t0 = time.perf_counter()
+            while (svc.store.get(job["id"]) or {})["status"] not in ("done", "failed"):
+                time.sleep(0.01)
+            dt = time.perf_counter() - t0
+            pts = svc.store.points(job["id"])
+        finally:
+            svc.close()
+    return dt, len(pts), pts
+
+
+def baseline_rtol(d: FreePistonData) -> float:
+    ref = run_reference(d, UNTIL_REAL, rtol=1e-12).metrics(d)
+    for r in (1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10):
+        m = run_reference(d, UNTIL_REAL, rtol=r).metrics(d)
+        if max(abs(m["frequency_cpm"] / ref["frequency_cpm"] - 1),
+               abs(m["stroke_in"] / ref["stroke_in"] - 1)) < 1e-4:
+            return r
+    return 1e-10
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--points", type=int, default=400)
+    ap.add_argument("--sample", type=int, default=12, help="points timed for (b) and (c)")
+    args = ap.parse_args()
+
+    t_a, n_a, pts = timed_sweep(args.points)
+    rate_a = n_a / t_a
+    states: dict[str, int] = {}
+    for p in pts:
+        s = (p["result"] or {}).get("state", "?")
+        states[s] = states.get(s, 0) + 1
+    sample = pts[:: max(1, len(pts) // args.sample)][: args.sample]
+
+    t0 = time.perf_counter()
+    for p in sample:
+        run_patch("pescara", p["params"], until_real=UNTIL_REAL)
+    rate_b = len(sample) / (time.perf_counter() - t0)
+
+    datas = []
+    for p in sample:
+        m = Machine("pescara", mode="RESET")
+        m.assign(p["params"])
+        datas.append(FreePistonData.from_namespace(m.net.namespace(m.settings)))
+    b_rtol = baseline_rtol(datas[0])
+    t0 = time.perf_counter()
+    for d in datas:
+        run_reference(d, UNTIL_REAL, rtol=b_rtol)
+    rate_c = len(datas) / (time.perf_counter() - t0)
+
+    from distributed import LocalCluster
+    dask_rates = {}
+    n_d = max(args.points // 2, 50)
+    for nw in (1, 2):
+        with LocalCluster(n_workers=nw, threads_per_worker=1, processes=True,
+                          host="127.0.0.1", dashboard_address=None) as cluster:
+            timed_sweep(8, dask=cluster.scheduler_address)          # warm the workers
+            t_d, n, _ = timed_sweep(n_d, dask=cluster.scheduler_address)
+            dask_rates[nw] = n / t_d
+
+    print(f"pescara sweep, {n_a} points of {UNTIL_REAL} s real (~30 cycles), states {states}")
+    print(f"(a) project sweep, {os.cpu_count()} cores: {rate_a:8.1f} points/s")
+    print(f"(b) loop of single engine runs:  {rate_b:8.1f} points/s")
+    print(f"(c) solve_ivp baseline (rtol {b_rtol:g}): {rate_c:8.2f} points/s")
+    print(f"dask, 1 worker: {dask_rates[1]:.1f} points/s; 2 workers: {dask_rates[2]:.1f} "
+          f"points/s ({n_d} points each)")
+    result(points_per_s=round(rate_a, 2), speedup_vs_baseline=round(rate_a / rate_c, 1),
+           loop_points_per_s=round(rate_b, 2), baseline_points_per_s=round(rate_c, 3),
+           speedup_vs_loop=round(rate_a / rate_b, 2), baseline_rtol=b_rtol,
+           dask_1_points_per_s=round(dask_rates[1], 2),
+           dask_2_points_per_s=round(dask_rates[2], 2),
+           dask_2_over_1=round(dask_rates[2] / dask_rates[1], 2), points=n_a)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,68 @@
+"""Where points run: a local process pool, or a Dask cluster.
+
+Both take a task (see :mod:`beac.jobs.points`) and return a future with
+``add_done_callback`` and ``result``.  The local pool starts one worker per
+core with the ``spawn`` method (no locks or threads inherited from a server)
+and warms numba's cache in each; Dask is used when an address is given, so a
+department can point the console at its cluster (the workers need this
+package installed).
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any
+
+from ..engine.errors import SettingError
+from .points import run_batch, warm
+
+
+def default_workers() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+class LocalExecutor:
+    name = "local"
+
+    def __init__(self, workers: int | None = None) -> None:
+        self.workers = workers or default_workers()
+        self._pool = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"),
+                                         initializer=warm)
+
+    def submit(self, task: dict[str, Any]) -> Any:
+        return self._pool.submit(run_batch, task)
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=False, cancel_futures=True)
+
+
+class DaskExecutor:
+    name = "dask"
+
+    def __init__(self, address: str, timeout: float = 10.0) -> None:
+        try:
+            from distributed import Client
+        except ImportError as exc:  # pragma: no cover - a declared dependency
+            raise SettingError("--dask needs the 'distributed' package", field="dask") from exc
+        try:
+            self._client = Client(address, timeout=timeout, set_as_default=False)
+        except (OSError, TimeoutError) as exc:
+            raise SettingError(f"cannot reach the Dask scheduler at {address!r}: {exc}",
+                               field="dask") from None
+        info = self._client.scheduler_info()
+        self.workers = max(1, sum(w.get("nthreads", 1) for w in info["workers"].values()))
+
+    def submit(self, task: dict[str, Any]) -> Any:
+        return self._client.submit(run_batch, task, pure=False)
+
+    def close(self) -> None:
+        self._client.close()
+
+
+def make_executor(dask: str | None = None, workers: int | None = None) -> Any:
+    return DaskExecutor(dask) if dask else LocalExecutor(workers)

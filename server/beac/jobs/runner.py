@@ -1,0 +1,208 @@
+"""The job runner: feeds pending points to an executor and stores what comes back.
+
+One dispatcher thread looks at the store's unfinished jobs (oldest first),
+hands batches of pending points to the executor (at most two batches per
+worker in flight), and each batch's completion writes its results in one
+transaction.  Everything the runner knows is in the store, so a restarted
+process picks up where a killed one stopped: a point in flight at the kill
+is still ``pending`` and is computed again; a stored point is never written
+twice (see :mod:`beac.jobs.store`).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from .store import JobStore
+
+log = logging.getLogger("beac.jobs")
+
+MAX_CRASHES = 3
+"""Times a point may take its worker down before it is marked failed."""
+MAX_BATCH = 32
+"""Points per task at most (a task of pescara points takes ~20-40 ms a point)."""
+
+
+class JobRunner:
+    def __init__(self, store: JobStore, executor_factory: Callable[[], Any]) -> None:
+        self.store = store
+        self._factory = executor_factory
+        self._executor: Any = None
+        self._cv = threading.Condition()
+        self._inflight: dict[str, set[int]] = {}
+        self._tasks = 0
+        self._crashes: dict[tuple[str, int], int] = {}
+        self._stop = False
+        self._thread: threading.Thread | None = None
+
+    # -- life -------------------------------------------------------------------------
+    def start(self) -> None:
+        with self._cv:
+            if self._thread is not None:
+                return
+            self._stop = False
+            self._thread = threading.Thread(target=self._loop, name="beac-jobs", daemon=True)
+            self._thread.start()
+
+    def wake(self) -> None:
+        self.start()
+        with self._cv:
+            self._cv.notify_all()
+
+    def stop(self) -> None:
+        with self._cv:
+            self._stop = True
+            self._cv.notify_all()
+            thread, self._thread = self._thread, None
+        if thread is not None:
+            thread.join(timeout=10)
+        if self._executor is not None:
+            self._executor.close()
+            self._executor = None
+
+    @property
+    def executor(self) -> Any:
+        if self._executor is None:
+            self._executor = self._factory()
+        return self._executor
+
+    def idle(self) -> bool:
+        with self._cv:
+            return self._tasks == 0 and not self.store.count_active()
+
+    # -- dispatch ---------------------------------------------------------------------
+    def _loop(self) -> None:
+        while True:
+            with self._cv:
+                if self._stop:
+                    return
+            try:
+                busy = self._dispatch()
+            except Exception:  # keep the runner alive; the job records the failure
+                log.exception("job dispatch failed")
+                busy = False
+            with self._cv:
+                if self._stop:
+                    return
+                self._cv.wait(timeout=0.05 if busy else 0.5)
+
+    def _dispatch(self) -> bool:
+        jobs = self.store.active()
+        if not jobs:
+            return False
+        ex = self.executor
+        capacity = 2 * ex.workers
+        submitted = False
+        for job in jobs:
+            with self._cv:
+                free = capacity - self._tasks
+                inflight = set(self._inflight.get(job["id"], ()))
+            if free <= 0:
+                break
+            jid = job["id"]
+            if job["status"] == "queued":
+                self.store.set_status(jid, "running")
+            req = job["request"]
+            run = job["kind"] == "run"
+            per = 1 if run else max(1, min(MAX_BATCH, math.ceil(
+                job["n_pending"] / (4 * ex.workers))))
+            pend = [(i, p) for i, p in self.store.pending(jid, len(inflight) + free * per)
+                    if i not in inflight]
+            if not pend and not inflight:
+                self.store.finish_if_complete(jid)
+                continue
+            for k in range(0, len(pend), per):
+                if free <= 0:
+                    break
+                batch = pend[k:k + per]
+                task = {"patch": req.get("patch"), "patch_text": req.get("patch_text"),
+                        "settings": req.get("settings", {}), "until": req["until_computer_s"],
+                        "sample_dt": req.get("sample_dt") if run else None,
+                        "points": batch, "arrays": run}
+                idxs = {i for i, _ in batch}
+                with self._cv:
+                    self._inflight.setdefault(jid, set()).update(idxs)
+                    self._tasks += 1
+                free -= 1
+                submitted = True
+                try:
+                    fut = ex.submit(task)
+                except Exception as exc:
+                    self._finish(jid, idxs, None, exc)
+                    continue
+                fut.add_done_callback(lambda f, j=jid, s=idxs: self._finish(j, s, f, None))
+        return submitted
+
+    def _finish(self, jid: str, idxs: set[int], fut: Any, err: BaseException | None) -> None:
+        results: list[tuple[int, str, dict[str, Any]]]
+        if self._stop or (fut is not None and fut.cancelled()):
+            # shutting down: the points stay pending for the next start
+            with self._cv:
+                self._tasks -= 1
+                self._cv.notify_all()
+            return
+        try:
+            if err is not None:
+                raise err
+            results = list(fut.result())
+        except Exception as exc:
+            broken = type(exc).__name__ in ("BrokenProcessPool", "KilledWorker")
+            if broken:
+                # a worker died: try the points again on a fresh pool, give up after
+                # MAX_CRASHES (a point that kills its worker every time)
+                self._reset_executor()
+                with self._cv:
+                    for i in idxs:
+                        self._crashes[(jid, i)] = self._crashes.get((jid, i), 0) + 1
+                    retry = {i for i in idxs if self._crashes[(jid, i)] < MAX_CRASHES}
+            else:
+                retry = set()
+            results = [(i, "failed", {"error": f"the worker failed: {type(exc).__name__}: "
+                                               f"{exc}", "state": "error"})
+                       for i in sorted(idxs - retry)]
+        try:
+            for i, (idx, status, res) in enumerate(results):
+                arrays = res.pop("arrays", None)
+                if arrays is not None:
+                    np.savez_compressed(self.store.arrays_path(jid), **arrays)
+                results[i] = (idx, status, res)
+            self.store.store_results(jid, results)
+            self.store.finish_if_complete(jid)
+        except Exception:
+            log.exception("storing results of job %s failed", jid)
+        finally:
+            with self._cv:
+                left = self._inflight.get(jid, set()) - idxs
+                if left:
+                    self._inflight[jid] = left
+                else:
+                    self._inflight.pop(jid, None)
+                self._tasks -= 1
+                self._cv.notify_all()
+
+    def _reset_executor(self) -> None:
+        ex, self._executor = self._executor, None
+        if ex is not None:
+            try:
+                ex.close()
+            except Exception:  # pragma: no cover - closing a broken pool
+                log.exception("closing the executor failed")
+
+    def wait(self, jid: str, timeout: float) -> dict[str, Any] | None:
+        """Block until job ``jid`` is finished or ``timeout`` passes; returns the job."""
+        deadline = threading.Event()
+        end = timeout
+        step = 0.05
+        waited = 0.0
+        while True:
+            job = self.store.get(jid)
+            if job is None or job["status"] in ("done", "failed", "cancelled") or waited >= end:
+                return job
+            deadline.wait(step)
+            waited += step

@@ -1,0 +1,244 @@
+"""Job requests: validated completely before anything is queued.
+
+A request names a patch (an id, or an inline patch validated as a file would
+be), fixed settings, a duration, and for a sweep the points: a grid (name →
+start, stop, count, linear or log) or an explicit list.  Every check that can
+fail fails here, with the field named: unknown names, units that do not
+convert, pots outside 0–1, empty or absurd grids (the point count is
+multiplied out before a single point is made), durations over the cap.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+import re
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from ..analysis.runs import duration_from
+from ..engine.compile import parse_assignments
+from ..engine.errors import BeacError, SettingError
+from .points import compiled
+
+Scalar = float | int | str | bool
+
+
+class GridAxis(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    start: float
+    stop: float
+    count: int = Field(..., description="points on this axis, ends included")
+    scale: Literal["linear", "log"] = "linear"
+    unit: str | None = Field(None, max_length=50,
+                             description="unit of start/stop (default: the patch's)")
+
+
+class JobBase(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    patch: str | None = Field(None, max_length=200, description="a patch id (/api/patches)")
+    patch_text: str | None = Field(None, max_length=400_000,
+                                   description="an inline patch (TOML), instead of an id")
+    settings: dict[str, Scalar] = Field(default_factory=dict, max_length=200,
+                                        description="NAME: VALUE for every point, as --set")
+    until: float | None = Field(None, description="computer seconds per point")
+    until_real: float | None = Field(None, description="seconds of the real machine per point")
+
+
+class RunJobRequest(JobBase):
+    sample_dt: float | None = Field(None, description="sample interval, computer seconds")
+    outputs: list[str] | None = Field(None, max_length=100,
+                                      description="channels to keep (default: all)")
+
+
+class SweepRequest(JobBase):
+    grid: dict[str, GridAxis] | None = Field(None, max_length=8)
+    points: list[dict[str, Scalar]] | None = Field(None, description="explicit points")
+
+
+@dataclass
+class Limits:
+    max_points: int
+    max_computer_s: float
+    max_samples: int
+
+
+@dataclass
+class Validated:
+    kind: str
+    request: dict[str, Any]
+    points: list[dict[str, Any]]
+    until: float
+    hash: str
+
+
+def _fail(msg: str, field: str) -> BeacError:
+    return SettingError(msg, field=field)
+
+
+PATCH_ID = re.compile(r"^[A-Za-z0-9_]{1,80}$")
+
+
+def _patch(req: JobBase) -> tuple[Any, Any]:
+    if (req.patch is None) == (req.patch_text is None):
+        raise _fail("give either 'patch' (an id) or 'patch_text' (an inline patch)", "patch")
+    if req.patch is not None:
+        # an id names a file of patches/, never a path
+        if not PATCH_ID.match(req.patch):
+            raise _fail(f"no patch '{req.patch}' (see /api/patches)", "patch")
+        try:
+            patch, net = compiled(req.patch, None)
+        except BeacError as exc:
+            if exc.field == "patch":
+                raise _fail(f"no patch '{req.patch}' (see /api/patches)", "patch") from None
+            raise
+    else:
+        patch, net = compiled(None, req.patch_text)
+    if patch.kind != "patch":
+        raise _fail(f"'{req.patch or 'inline'}' is a sub-circuit, not a runnable patch", "patch")
+    return patch, net
+
+
+def _axis_values(name: str, ax: GridAxis) -> np.ndarray:
+    f = f"grid.{name}"
+    if not (math.isfinite(ax.start) and math.isfinite(ax.stop)):
+        raise _fail("start and stop must be finite numbers", f)
+    if ax.count < 1:
+        raise _fail(f"count must be at least 1, got {ax.count}", f"{f}.count")
+    if ax.count > 1 and ax.start == ax.stop:
+        raise _fail("start equals stop: use count 1 for a single value", f)
+    if ax.count == 1 and ax.start != ax.stop:
+        raise _fail("count 1 needs start == stop (or give count >= 2)", f"{f}.count")
+    if ax.scale == "log":
+        if ax.start <= 0 or ax.stop <= 0:
+            raise _fail("a log axis needs positive start and stop", f)
+        return np.geomspace(ax.start, ax.stop, ax.count)
+    return np.linspace(ax.start, ax.stop, ax.count)
+
+
+def _unit_of(net: Any, name: str, given: str | None) -> str:
+    if given:
+        return given
+    if name in net.patch.pots:
+        return ""
+    q = net.namespace()[name] if name in net.namespace().values else None
+    if q is None or not hasattr(q, "units") or q.dimensionless:
+        return ""
+    return f"{q.units:~}"
+
+
+def _value(v: float, unit: str) -> Any:
+    return float(v) if not unit else f"{float(v)!r} {unit}"
+
+
+def request_hash(kind: str, body: dict[str, Any]) -> str:
+    return hashlib.sha256(json.dumps([kind, body], sort_keys=True).encode()).hexdigest()
+
+
+def validate_run(req: RunJobRequest, lim: Limits) -> Validated:
+    patch, net = _patch(req)
+    settings = parse_assignments(dict(req.settings), net)
+    net.build_params(settings)                        # values, ranges, units
+    alpha_t = net.namespace(settings).alpha_t
+    until = duration_from(patch, req.until, req.until_real, alpha_t)
+    if until > lim.max_computer_s:
+        raise _fail(f"{until:g} s of computer time is more than the {lim.max_computer_s:g} s "
+                    "a run may take", "until")
+    dt = req.sample_dt or float(patch.run.get("sample_dt", 0.01))
+    if not (math.isfinite(dt) and dt > 0):
+        raise _fail("sample_dt must be a positive number", "sample_dt")
+    if until / dt > lim.max_samples:
+        raise _fail(f"{int(until / dt)} samples is more than the {lim.max_samples} a run may "
+                    "compute: raise sample_dt", "sample_dt")
+    chans = net.channels(settings)
+    for name in req.outputs or []:
+        if name not in chans:
+            raise _fail(f"no channel '{name}' (channels: {', '.join(chans)})", "outputs")
+    body = req.model_dump(exclude_none=True)
+    body["sample_dt"] = dt
+    return Validated("run", body, [{}], until, request_hash("run", body))
+
+
+def validate_sweep(req: SweepRequest, lim: Limits) -> Validated:
+    patch, net = _patch(req)
+    fixed = dict(req.settings)
+    base = parse_assignments(fixed, net)
+    net.build_params(base)
+    alpha_t = net.namespace(base).alpha_t
+    until = duration_from(patch, req.until, req.until_real, alpha_t)
+    if until > lim.max_computer_s:
+        raise _fail(f"{until:g} s of computer time per point is more than the "
+                    f"{lim.max_computer_s:g} s a run may take", "until")
+    if (req.grid is None) == (req.points is None):
+        raise _fail("give either 'grid' or 'points'", "grid")
+    points: list[dict[str, Any]]
+    if req.grid is not None:
+        if not req.grid:
+            raise _fail("the grid is empty: give at least one axis", "grid")
+        n = 1
+        for name, ax in req.grid.items():
+            if ax.count < 1:
+                raise _fail(f"count must be at least 1, got {ax.count}", f"grid.{name}.count")
+            n *= ax.count
+            if n > lim.max_points:
+                raise _fail(f"the grid has more than {lim.max_points} points (the cap per "
+                            "sweep): coarsen it or split the sweep", "grid")
+        axes = []
+        for name, ax in req.grid.items():
+            if name in fixed:
+                raise _fail(f"'{name}' is both swept and fixed in settings", f"grid.{name}")
+            unit = _unit_of(net, name, ax.unit)
+            vals = _axis_values(name, ax)
+            axes.append([(name, _value(v, unit)) for v in vals])
+            # both ends: names, units and ranges (a pot's 0–1) checked now
+            for v in (vals[0], vals[-1]):
+                try:
+                    net.build_params(parse_assignments({**fixed, name: _value(v, unit)}, net))
+                except BeacError as exc:
+                    raise _fail(exc.message, f"grid.{name}") from None
+        points = [dict(combo) for combo in itertools.product(*axes)]
+    else:
+        assert req.points is not None
+        if not req.points:
+            raise _fail("the list of points is empty", "points")
+        if len(req.points) > lim.max_points:
+            raise _fail(f"{len(req.points)} points is more than the {lim.max_points} allowed "
+                        "per sweep", "points")
+        points = []
+        for i, pt in enumerate(req.points):
+            if not pt:
+                raise _fail("a point must set at least one name", f"points[{i}]")
+            try:
+                net.build_params(parse_assignments({**fixed, **pt}, net))
+            except BeacError as exc:
+                raise _fail(exc.message, f"points[{i}].{exc.field or ''}".rstrip(".")) from None
+            points.append(dict(pt))
+    body = req.model_dump(exclude_none=True)
+    return Validated("sweep", body, points, until, request_hash("sweep", body))
+
+
+def parse_grid_option(text: str) -> tuple[str, GridAxis]:
+    """``NAME=START:STOP:COUNT[:log]`` (the CLI's ``--grid``)."""
+    if "=" not in text:
+        raise _fail(f"--grid takes NAME=START:STOP:COUNT[:log], got {text!r}", "--grid")
+    name, spec = (s.strip() for s in text.split("=", 1))
+    parts = spec.split(":")
+    if len(parts) not in (3, 4) or not name:
+        raise _fail(f"--grid takes NAME=START:STOP:COUNT[:log], got {text!r}", "--grid")
+    try:
+        start, stop, count = float(parts[0]), float(parts[1]), int(parts[2])
+    except ValueError:
+        raise _fail(f"--grid {name}: START and STOP must be numbers and COUNT an integer, "
+                    f"got {spec!r}", "--grid") from None
+    scale = parts[3].strip() if len(parts) == 4 else "linear"
+    if scale not in ("linear", "log"):
+        raise _fail(f"--grid {name}: the scale must be 'log' or 'linear', got {scale!r}",
+                    "--grid")
+    return name, GridAxis(start=start, stop=stop, count=count, scale=scale)  # type: ignore[arg-type]

@@ -1,0 +1,220 @@
+"""The job store: SQLite (WAL) for jobs and points, result arrays beside it.
+
+A job is a batch run (one point) or a sweep (many).  Every point is written
+at submission with status ``pending``; a worker's result is written with one
+``UPDATE ... WHERE status != 'done'``, so a point is stored once however often
+it is computed (after a crash a point in flight is simply computed again, and
+the first stored result wins).  The database survives a SIGKILL: WAL mode with
+``synchronous=NORMAL`` loses at most the last transactions, never corrupts,
+and a restarted server finds every job not finished and carries on.
+
+Layout of the store directory::
+
+    jobs.sqlite3       jobs and points
+    runs/<job>.npz     the traces of a run job
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import threading
+import time
+import uuid
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS jobs (
+    id TEXT PRIMARY KEY,
+    kind TEXT NOT NULL,               -- 'run' or 'sweep'
+    status TEXT NOT NULL,             -- queued, running, done, failed, cancelled
+    created REAL NOT NULL,
+    updated REAL NOT NULL,
+    request TEXT NOT NULL,            -- the validated request, JSON
+    request_hash TEXT NOT NULL,
+    idempotency_key TEXT UNIQUE,
+    n_points INTEGER NOT NULL,
+    error TEXT
+);
+CREATE TABLE IF NOT EXISTS points (
+    job_id TEXT NOT NULL REFERENCES jobs(id) ON DELETE CASCADE,
+    idx INTEGER NOT NULL,
+    params TEXT NOT NULL,             -- NAME: VALUE of this point, JSON
+    status TEXT NOT NULL,             -- pending, done, failed
+    result TEXT,                      -- metrics and state, JSON
+    finished REAL,
+    PRIMARY KEY (job_id, idx)
+);
+CREATE INDEX IF NOT EXISTS points_pending ON points(job_id, status);
+"""
+
+ACTIVE = ("queued", "running")
+FINAL = ("done", "failed", "cancelled")
+
+
+class JobStore:
+    """Jobs and their points in one SQLite file (thread-safe: one lock, one connection)."""
+
+    def __init__(self, directory: str | Path) -> None:
+        self.dir = Path(directory).expanduser()
+        self.dir.mkdir(parents=True, exist_ok=True)
+        (self.dir / "runs").mkdir(exist_ok=True)
+        self.path = self.dir / "jobs.sqlite3"
+        self._lock = threading.RLock()
+        self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None,
+                                   timeout=30.0)
+        self._db.row_factory = sqlite3.Row
+        self._db.execute("PRAGMA journal_mode=WAL")
+        self._db.execute("PRAGMA synchronous=NORMAL")
+        self._db.execute("PRAGMA foreign_keys=ON")
+        self._db.executescript(SCHEMA)
+
+    def close(self) -> None:
+        with self._lock:
+            self._db.close()
+
+    @contextmanager
+    def _tx(self) -> Iterator[sqlite3.Connection]:
+        with self._lock:
+            self._db.execute("BEGIN IMMEDIATE")
+            try:
+                yield self._db
+            except BaseException:
+                self._db.execute("ROLLBACK")
+                raise
+            self._db.execute("COMMIT")
+
+    # -- jobs -------------------------------------------------------------------------
+    def create(self, kind: str, request: dict[str, Any], request_hash: str,
+               points: Sequence[dict[str, Any]], idempotency_key: str | None = None
+               ) -> tuple[dict[str, Any], bool]:
+        """Store a job and its points; with a known key, return that job instead.
+
+        Returns ``(job, created)``.  A key reused with a different request
+        raises :class:`KeyError`.
+        """
+        now = time.time()
+        with self._tx() as db:
+            if idempotency_key is not None:
+                row = db.execute("SELECT * FROM jobs WHERE idempotency_key = ?",
+                                 (idempotency_key,)).fetchone()
+                if row is not None:
+                    if row["request_hash"] != request_hash:
+                        raise KeyError(idempotency_key)
+                    return self._job(row), False
+            jid = uuid.uuid4().hex[:16]
+            db.execute("INSERT INTO jobs (id, kind, status, created, updated, request, "
+                       "request_hash, idempotency_key, n_points) VALUES (?,?,?,?,?,?,?,?,?)",
+                       (jid, kind, "queued", now, now, json.dumps(request), request_hash,
+                        idempotency_key, len(points)))
+            db.executemany("INSERT INTO points (job_id, idx, params, status) VALUES (?,?,?,?)",
+                           [(jid, i, json.dumps(p), "pending") for i, p in enumerate(points)])
+            row = db.execute("SELECT * FROM jobs WHERE id = ?", (jid,)).fetchone()
+        return self._job(row), True
+
+    def _job(self, row: sqlite3.Row) -> dict[str, Any]:
+        job = dict(row)
+        job["request"] = json.loads(job["request"])
+        counts = {r["status"]: r["n"] for r in self._db.execute(
+            "SELECT status, COUNT(*) AS n FROM points WHERE job_id = ? GROUP BY status",
+            (job["id"],))}
+        job["n_done"] = counts.get("done", 0)
+        job["n_failed"] = counts.get("failed", 0)
+        job["n_pending"] = counts.get("pending", 0)
+        return job
+
+    def has_key(self, key: str) -> bool:
+        with self._lock:
+            return self._db.execute("SELECT 1 FROM jobs WHERE idempotency_key = ?",
+                                    (key,)).fetchone() is not None
+
+    def get(self, jid: str) -> dict[str, Any] | None:
+        with self._lock:
+            row = self._db.execute("SELECT * FROM jobs WHERE id = ?", (jid,)).fetchone()
+            return None if row is None else self._job(row)
+
+    def list(self, kind: str | None = None, limit: int = 100) -> list[dict[str, Any]]:
+        with self._lock:
+            q = "SELECT * FROM jobs" + (" WHERE kind = ?" if kind else "") + \
+                " ORDER BY created DESC LIMIT ?"
+            rows = self._db.execute(q, ((kind, limit) if kind else (limit,))).fetchall()
+            return [self._job(r) for r in rows]
+
+    def active(self) -> list[dict[str, Any]]:
+        """Jobs not finished, oldest first (what a restarted server carries on with)."""
+        with self._lock:
+            rows = self._db.execute("SELECT * FROM jobs WHERE status IN (?, ?) ORDER BY created",
+                                    ACTIVE).fetchall()
+            return [self._job(r) for r in rows]
+
+    def count_active(self) -> int:
+        with self._lock:
+            return int(self._db.execute("SELECT COUNT(*) FROM jobs WHERE status IN (?, ?)",
+                                        ACTIVE).fetchone()[0])
+
+    def set_status(self, jid: str, status: str, error: str | None = None) -> None:
+        with self._tx() as db:
+            db.execute("UPDATE jobs SET status = ?, error = COALESCE(?, error), updated = ? "
+                       "WHERE id = ? AND status NOT IN ('done', 'failed', 'cancelled')",
+                       (status, error, time.time(), jid))
+
+    def cancel(self, jid: str) -> bool:
+        with self._tx() as db:
+            cur = db.execute("UPDATE jobs SET status = 'cancelled', updated = ? "
+                             "WHERE id = ? AND status IN (?, ?)", (time.time(), jid, *ACTIVE))
+            return cur.rowcount > 0
+
+    # -- points -----------------------------------------------------------------------
+    def pending(self, jid: str, limit: int = 1_000_000) -> list[tuple[int, dict[str, Any]]]:
+        with self._lock:
+            rows = self._db.execute("SELECT idx, params FROM points WHERE job_id = ? AND "
+                                    "status = 'pending' ORDER BY idx LIMIT ?",
+                                    (jid, limit)).fetchall()
+            return [(r["idx"], json.loads(r["params"])) for r in rows]
+
+    def store_results(self, jid: str, results: Sequence[tuple[int, str, dict[str, Any]]]
+                      ) -> int:
+        """Write ``(idx, status, result)`` of finished points; returns how many were new."""
+        now = time.time()
+        with self._tx() as db:
+            n = 0
+            for idx, status, result in results:
+                cur = db.execute("UPDATE points SET status = ?, result = ?, finished = ? "
+                                 "WHERE job_id = ? AND idx = ? AND status = 'pending'",
+                                 (status, json.dumps(result, default=str), now, jid, idx))
+                n += cur.rowcount
+            db.execute("UPDATE jobs SET updated = ? WHERE id = ?", (now, jid))
+            return n
+
+    def points(self, jid: str) -> list[dict[str, Any]]:
+        with self._lock:
+            rows = self._db.execute("SELECT idx, params, status, result, finished FROM points "
+                                    "WHERE job_id = ? ORDER BY idx", (jid,)).fetchall()
+        return [{"idx": r["idx"], "params": json.loads(r["params"]), "status": r["status"],
+                 "result": json.loads(r["result"]) if r["result"] else None,
+                 "finished": r["finished"]} for r in rows]
+
+    def finish_if_complete(self, jid: str) -> str | None:
+        """Mark a job done (or failed) once no point is pending; returns the new status."""
+        with self._tx() as db:
+            row = db.execute("SELECT status FROM jobs WHERE id = ?", (jid,)).fetchone()
+            if row is None or row["status"] in FINAL:
+                return None
+            left = db.execute("SELECT COUNT(*) FROM points WHERE job_id = ? AND status = "
+                              "'pending'", (jid,)).fetchone()[0]
+            if left:
+                return None
+            failed = db.execute("SELECT COUNT(*), MIN(result) FROM points WHERE job_id = ? "
+                                "AND status = 'failed'", (jid,)).fetchone()
+            kind = db.execute("SELECT kind FROM jobs WHERE id = ?", (jid,)).fetchone()[0]
+            status = "failed" if (kind == "run" and failed[0]) else "done"
+            error = json.loads(failed[1]).get("error") if (failed[0] and failed[1]) else None
+            db.execute("UPDATE jobs SET status = ?, error = ?, updated = ? WHERE id = ?",
+                       (status, error, time.time(), jid))
+            return status
+
+    def arrays_path(self, jid: str) -> Path:
+        return self.dir / "runs" / f"{jid}.npz"

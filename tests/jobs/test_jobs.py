@@ -1,0 +1,243 @@
+"""Batch runs and sweeps: REST, CLI, the job store's durability, Dask, bad requests.
+
+Every sweep table is compared with the same points run one by one through
+``beac run`` (the CLI's own entry point), which is the reference here.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import sqlite3
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from beac.api.app import create_app
+from beac.api.local import running_server, stop_group
+from beac.api.settings import ServerSettings
+from beac.cli import main
+
+GRID = {"fuel_energy": {"start": 40000, "stop": 46000, "count": 3},
+        "P_b0": {"start": 280, "stop": 300, "count": 2}}
+UNTIL_REAL = 3.0
+KEYS = ("frequency_cpm", "stroke_in", "engine_clearance_in", "bounce_clearance_in")
+
+
+@pytest.fixture(scope="module")
+def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
+    store = tmp_path_factory.mktemp("jobs")
+    with TestClient(create_app(ServerSettings(store_dir=store, max_sweep_points=1000,
+                                              max_active_jobs=4))) as c:
+        yield c
+
+
+def one_by_one(capsys: pytest.CaptureFixture[str], fuel: float, pb0: float) -> dict:
+    assert main(["run", "pescara", "--set", f"fuel_energy={fuel!r} ft*lbf",
+                 "--set", f"P_b0={pb0!r} psi", "--until-real", str(UNTIL_REAL), "--json"]) in (0, 1)
+    return json.loads(capsys.readouterr().out)["metrics"]
+
+
+def check_table(rows: list[dict], capsys: pytest.CaptureFixture[str]) -> None:
+    fuels = np.linspace(40000, 46000, 3)
+    pbs = np.linspace(280, 300, 2)
+    expect = [(f, p) for f in fuels for p in pbs]
+    assert [(r["fuel_energy"], r["P_b0"]) for r in rows] == [(float(f), float(p))
+                                                            for f, p in expect]
+    for r, (f, p) in zip(rows, expect, strict=True):
+        m = one_by_one(capsys, float(f), float(p))
+        assert r["state"] == m["state"]
+        for k in KEYS:
+            assert r[k] == pytest.approx(m[k], rel=1e-9), k
+
+
+def test_rest_sweep_equals_runs_one_by_one(client: TestClient,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    r = client.post("/api/sweeps", json={"patch": "pescara", "grid": GRID,
+                                         "until_real": UNTIL_REAL})
+    assert r.status_code == 202, r.text
+    sid = r.json()["id"]
+    assert r.headers["location"] == f"/api/sweeps/{sid}"
+    done = client.get(f"/api/sweeps/{sid}", params={"wait": 60, "along": "fuel_energy"}).json()
+    assert done["status"] == "done" and done["n_done"] == 6 and done["progress"] == 1.0
+    assert done["units"] == {"fuel_energy": "ft * lbf", "P_b0": "psi"}
+    check_table(done["table"], capsys)
+    ranges = {r["P_b0"]: r for r in done["steady_ranges"]}
+    assert set(ranges) == {280.0, 300.0}
+    csv = client.get(f"/api/sweeps/{sid}/table.csv").text.splitlines()
+    assert csv[0].startswith("idx,fuel_energy,P_b0,state,frequency_cpm") and len(csv) == 7
+    png = client.get(f"/api/sweeps/{sid}/plots/map.png")
+    assert png.status_code == 200 and png.content[:4] == b"\x89PNG"
+
+
+def test_cli_sweep_equals_runs_one_by_one(tmp_path: Path,
+                                          capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "t.csv"
+    assert main(["sweep", "pescara", "--grid", "fuel_energy=40000:46000:3",
+                 "--grid", "P_b0=280:300:2", "--until-real", str(UNTIL_REAL), "--json",
+                 "--out", str(out), "--workers", "2"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    check_table(data["table"], capsys)
+    assert out.read_text().count("\n") == 7
+
+
+def test_idempotency_key_returns_the_same_job(client: TestClient) -> None:
+    body = {"patch": "fig06_mass_spring", "until": 2}
+    a = client.post("/api/runs", json=body, headers={"Idempotency-Key": "k-1"})
+    b = client.post("/api/runs", json=body, headers={"Idempotency-Key": "k-1"})
+    assert a.status_code == 202 and b.status_code == 200 and a.json()["id"] == b.json()["id"]
+    c = client.post("/api/runs", json={**body, "until": 3}, headers={"Idempotency-Key": "k-1"})
+    assert c.status_code == 409 and "different request" in c.json()["detail"]
+
+
+def test_run_results_in_every_format(client: TestClient, tmp_path: Path) -> None:
+    r = client.post("/api/runs", json={"patch": "fig06_mass_spring", "until": 4})
+    jid = r.json()["id"]
+    job = client.get(f"/api/runs/{jid}", params={"wait": 60}).json()
+    assert job["status"] == "done"
+    js = client.get(f"/api/runs/{jid}/result.json", params={"points": 50}).json()
+    assert len(js["traces"]["t_computer"]) == 50 and js["traces"]["xi"]["unit"] == "ft"
+    csv = client.get(f"/api/runs/{jid}/result.csv").text.splitlines()
+    assert csv[0] == "t_computer [s],t_real [s],xi [ft],xid [ft/s]"
+    npz = tmp_path / "r.npz"
+    npz.write_bytes(client.get(f"/api/runs/{jid}/result.npz").content)
+    with np.load(npz) as z:
+        # the closed form of issue 2's mass–spring check would also hold here; the
+        # arrays are the run's: the CSV rows are the same numbers
+        assert len(z["t_computer"]) == len(csv) - 1
+        assert z["xi"][1] == pytest.approx(float(csv[2].split(",")[2]), rel=1e-9)
+    png = client.get(f"/api/runs/{jid}/plots/recorder.png")
+    assert png.status_code == 200 and png.content[:4] == b"\x89PNG"
+    assert client.get(f"/api/runs/{jid}/plots/nothing.png").status_code == 404
+    html = client.get(f"/api/runs/{jid}/report.html")
+    assert html.status_code == 200 and "Spring" in html.text
+
+
+@pytest.mark.parametrize("body, status, field", [
+    ({"patch": "pescara", "grid": {"fuel_nrg": {"start": 1, "stop": 2, "count": 2}}}, 422,
+     "grid.fuel_nrg"),
+    ({"patch": "pescara", "grid": {"P_b0": {"start": 1, "stop": 2, "count": 2,
+                                            "unit": "furlong"}}}, 422, "grid.P_b0"),
+    ({"patch": "pescara", "grid": {"P_b0": {"start": 1, "stop": 2, "count": 2,
+                                            "unit": "s"}}}, 422, "grid.P_b0"),
+    ({"patch": "pescara", "grid": {}}, 422, "grid"),
+    ({"patch": "pescara", "grid": {"P_b0": {"start": 250, "stop": 300, "count": 0}}}, 422,
+     "grid.P_b0.count"),
+    ({"patch": "pescara", "grid": {"fuel_energy": {"start": 1e4, "stop": 1e5,
+                                                   "count": 100000},
+                                   "P_b0": {"start": 250, "stop": 300, "count": 10000}}},
+     422, "grid"),
+    ({"patch": "pescara", "points": []}, 422, "points"),
+    ({"patch": "pescara", "points": [{"P14.1": 1.5}]}, 422, "points[0].P14.1"),
+    ({"patch": "pescara", "grid": GRID, "until": 1e12}, 422, "until"),
+    ({"patch": "../etc/passwd", "grid": GRID}, 422, "patch"),
+    ({"patch": "parts/engine", "grid": GRID}, 422, "patch"),
+    ({"patch_text": "[patch]\ntitle = 'x'\n[elements.A1]\ntype = 'nonsense'\n", "grid": GRID},
+     422, "type"),
+])
+def test_bad_sweeps_are_refused_and_nothing_is_queued(client: TestClient, body: dict,
+                                                      status: int, field: str) -> None:
+    store = client.app.state.jobs.store  # type: ignore[attr-defined]
+    before = len(store.list(limit=10_000))
+    t0 = time.perf_counter()
+    r = client.post("/api/sweeps", json=body)
+    assert r.status_code == status, r.text
+    locs = [".".join(str(x) for x in d["loc"]) for d in r.json()["detail"]]
+    assert any(field in loc for loc in locs), locs
+    assert len(store.list(limit=10_000)) == before
+    assert time.perf_counter() - t0 < 30          # refused before anything ran
+
+
+def test_beyond_loopback_the_job_endpoints_need_the_key(tmp_path: Path) -> None:
+    cfg = ServerSettings(host="0.0.0.0", api_key="s3cret-key-for-tests", store_dir=tmp_path)
+    with TestClient(create_app(cfg)) as c:
+        body = {"patch": "fig06_mass_spring", "until": 1}
+        assert c.post("/api/runs", json=body).status_code == 401
+        assert c.post("/api/runs", json=body,
+                      headers={"X-API-Key": "wrong-key-wrong-key"}).status_code == 401
+        ok = c.post("/api/runs", json=body, headers={"X-API-Key": "s3cret-key-for-tests"})
+        assert ok.status_code == 202
+        assert c.get("/api/patches").status_code == 200        # the console stays open
+    off = ServerSettings(host="0.0.0.0", store_dir=tmp_path / "b")
+    with TestClient(create_app(off)) as c:
+        r = c.post("/api/runs", json={"patch": "fig06_mass_spring"})
+        assert r.status_code == 403 and "BEAC_API_KEY" in r.json()["detail"]
+
+
+def test_a_killed_server_finishes_its_sweep_and_stores_no_point_twice(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    store = tmp_path / "store"
+    env = {"BEAC_STORE_DIR": str(store), "BEAC_WORKERS": "2"}
+    body = {"patch": "pescara", "until_real": 2.0,
+            "grid": {"fuel_energy": {"start": 38000, "stop": 46000, "count": 40},
+                     "P_b0": {"start": 280, "stop": 300, "count": 3}}}
+    with running_server(env) as (base, proc):
+        sid = httpx.post(f"http://{base}/api/sweeps", json=body, timeout=30).json()["id"]
+        deadline = time.monotonic() + 120
+        while True:
+            job = httpx.get(f"http://{base}/api/sweeps/{sid}", timeout=30).json()
+            if job["n_done"] >= 10:
+                break
+            assert time.monotonic() < deadline, "the sweep did not start"
+            time.sleep(0.05)
+        stop_group(proc, signal.SIGKILL)          # the server and its workers, mid-sweep
+    assert job["status"] == "running" and job["n_done"] < 120
+    with sqlite3.connect(store / "jobs.sqlite3") as db:
+        before = dict(db.execute("SELECT idx, finished FROM points WHERE job_id = ? AND "
+                                 "status = 'done'", (sid,)).fetchall())
+    assert 10 <= len(before) < 120
+    with running_server(env) as (base, _):
+        done = httpx.get(f"http://{base}/api/sweeps/{sid}", params={"wait": 60},
+                         timeout=90).json()
+        deadline = time.monotonic() + 300
+        while done["status"] != "done":
+            assert time.monotonic() < deadline
+            done = httpx.get(f"http://{base}/api/sweeps/{sid}", params={"wait": 30},
+                             timeout=60).json()
+    with sqlite3.connect(store / "jobs.sqlite3") as db:
+        rows = db.execute("SELECT idx, status, finished FROM points WHERE job_id = ?",
+                          (sid,)).fetchall()
+    assert sorted(i for i, _, _ in rows) == list(range(120))        # none lost, none twice
+    assert all(s == "done" for _, s, _ in rows)
+    after = {i: f for i, _, f in rows}
+    assert all(after[i] == f for i, f in before.items())     # kept, not computed again
+    # and the points are right: two of them against beac run
+    table = {r["idx"]: r for r in done["table"]}
+    for idx in (0, 119):
+        r = table[idx]
+        assert main(["run", "pescara", "--set", f"fuel_energy={r['fuel_energy']!r} ft*lbf",
+                     "--set", f"P_b0={r['P_b0']!r} psi", "--until-real", "2", "--json"]) in (0, 1)
+        m = json.loads(capsys.readouterr().out)["metrics"]
+        assert r["frequency_cpm"] == pytest.approx(m["frequency_cpm"], rel=1e-9)
+
+
+def test_dask_local_cluster_gives_the_local_pools_table(tmp_path: Path,
+                                                        capsys: pytest.CaptureFixture[str]
+                                                        ) -> None:
+    from distributed import LocalCluster
+
+    args = ["sweep", "pescara", "--grid", "fuel_energy=40000:46000:3",
+            "--grid", "P_b0=280:300:2", "--until-real", str(UNTIL_REAL), "--json"]
+    assert main([*args, "--workers", "2"]) == 0
+    local = json.loads(capsys.readouterr().out)["table"]
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as cluster:
+        assert main([*args, "--dask", cluster.scheduler_address]) == 0
+        dask = json.loads(capsys.readouterr().out)["table"]
+    assert [r["state"] for r in dask] == [r["state"] for r in local]
+    for a, b in zip(dask, local, strict=True):
+        for k in KEYS:
+            assert a[k] == pytest.approx(b[k], rel=1e-12)
+
+
+def test_an_unreachable_dask_scheduler_is_a_clear_error(capsys: pytest.CaptureFixture[str]
+                                                        ) -> None:
+    rc = main(["sweep", "pescara", "--grid", "fuel_energy=40000:46000:3", "--until", "10",
+               "--dask", "tcp://127.0.0.1:9"])
+    assert rc == 2
+    assert "cannot reach the Dask scheduler" in capsys.readouterr().err

@@ -32,22 +32,22 @@ from beac.jobs.spec import GridAxis, Limits, SweepRequest  # noqa: E402
 UNTIL_REAL = 3.2          # ≈ 30 cycles at the machine's 500–600 cycles per minute
 
 
-def request(n: int) -> SweepRequest:
+def request(n: int, rtol: float | None) -> SweepRequest:
     side = max(2, round(math.sqrt(n)))
-    return SweepRequest(patch="pescara", until_real=UNTIL_REAL, grid={
+    return SweepRequest(patch="pescara", until_real=UNTIL_REAL, rtol=rtol, grid={
         "fuel_energy": GridAxis(start=36000, stop=48000, count=side),
         "P_b0": GridAxis(start=270, stop=310, count=max(1, n // side))})
 
 
-def timed_sweep(n: int, *, workers: int | None = None, dask: str | None = None
-                ) -> tuple[float, int, list[dict]]:
+def timed_sweep(n: int, rtol: float | None, *, workers: int | None = None,
+                dask: str | None = None) -> tuple[float, int, list[dict]]:
     with tempfile.TemporaryDirectory() as d:
         svc = JobService(d, Limits(10**6, 1e6, 10**9), workers=workers, dask=dask)
         try:
             ex = svc.runner.executor                      # workers up and warm first
             if hasattr(ex, "_pool"):
                 list(ex._pool.map(abs, range(4 * ex.workers)))
-            job, _ = svc.submit(request(n))
+            job, _ = svc.submit(request(n, rtol))
             t0 = time.perf_counter()
             while (svc.store.get(job["id"]) or {})["status"] not in ("done", "failed"):
                 time.sleep(0.01)
@@ -58,14 +58,19 @@ def timed_sweep(n: int, *, workers: int | None = None, dask: str | None = None
     return dt, len(pts), pts
 
 
-def baseline_rtol(d: FreePistonData) -> float:
-    ref = run_reference(d, UNTIL_REAL, rtol=1e-12).metrics(d)
-    for r in (1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10):
-        m = run_reference(d, UNTIL_REAL, rtol=r).metrics(d)
+TOLS = (1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10)
+
+
+def loosest(metrics_at, ref: dict) -> float:
+    """The loosest tolerance whose frequency and stroke are within 1e-4 of ``ref``."""
+    for r in TOLS:
+        m = metrics_at(r)
+        if m["frequency_cpm"] is None or m["stroke_in"] is None:
+            continue
         if max(abs(m["frequency_cpm"] / ref["frequency_cpm"] - 1),
                abs(m["stroke_in"] / ref["stroke_in"] - 1)) < 1e-4:
             return r
-    return 1e-10
+    return TOLS[-1]
 
 
 def main() -> None:
@@ -74,8 +79,19 @@ def main() -> None:
     ap.add_argument("--sample", type=int, default=12, help="points timed for (b) and (c)")
     args = ap.parse_args()
 
-    t_a, n_a, pts = timed_sweep(args.points)
+    # each method at the loosest tolerance that keeps frequency and stroke within 1e-4 of
+    # the converged digital reference (as bench/engine.py), on the patch's own settings
+    m0 = Machine("pescara", mode="RESET")
+    d0 = FreePistonData.from_namespace(m0.net.namespace(m0.settings))
+    ref = run_reference(d0, UNTIL_REAL, rtol=1e-12).metrics(d0)
+    e_rtol = loosest(lambda r: run_patch("pescara", until_real=UNTIL_REAL, rtol=r).metrics(),
+                     ref)
+    b_rtol = loosest(lambda r: run_reference(d0, UNTIL_REAL, rtol=r).metrics(d0), ref)
+    print(f"tolerances: engine {e_rtol:g}, solve_ivp {b_rtol:g}", flush=True)
+
+    t_a, n_a, pts = timed_sweep(args.points, e_rtol)
     rate_a = n_a / t_a
+    print(f"(a) {n_a} points in {t_a:.2f} s", flush=True)
     states: dict[str, int] = {}
     for p in pts:
         s = (p["result"] or {}).get("state", "?")
@@ -84,7 +100,7 @@ def main() -> None:
 
     t0 = time.perf_counter()
     for p in sample:
-        run_patch("pescara", p["params"], until_real=UNTIL_REAL)
+        run_patch("pescara", p["params"], until_real=UNTIL_REAL, rtol=e_rtol)
     rate_b = len(sample) / (time.perf_counter() - t0)
 
     datas = []
@@ -92,7 +108,6 @@ def main() -> None:
         m = Machine("pescara", mode="RESET")
         m.assign(p["params"])
         datas.append(FreePistonData.from_namespace(m.net.namespace(m.settings)))
-    b_rtol = baseline_rtol(datas[0])
     t0 = time.perf_counter()
     for d in datas:
         run_reference(d, UNTIL_REAL, rtol=b_rtol)
@@ -104,8 +119,8 @@ def main() -> None:
     for nw in (1, 2):
         with LocalCluster(n_workers=nw, threads_per_worker=1, processes=True,
                           host="127.0.0.1", dashboard_address=None) as cluster:
-            timed_sweep(8, dask=cluster.scheduler_address)          # warm the workers
-            t_d, n, _ = timed_sweep(n_d, dask=cluster.scheduler_address)
+            timed_sweep(8, e_rtol, dask=cluster.scheduler_address)    # warm the workers
+            t_d, n, _ = timed_sweep(n_d, e_rtol, dask=cluster.scheduler_address)
             dask_rates[nw] = n / t_d
 
     print(f"pescara sweep, {n_a} points of {UNTIL_REAL} s real (~30 cycles), states {states}")
@@ -116,7 +131,7 @@ def main() -> None:
           f"points/s ({n_d} points each)")
     result(points_per_s=round(rate_a, 2), speedup_vs_baseline=round(rate_a / rate_c, 1),
            loop_points_per_s=round(rate_b, 2), baseline_points_per_s=round(rate_c, 3),
-           speedup_vs_loop=round(rate_a / rate_b, 2), baseline_rtol=b_rtol,
+           speedup_vs_loop=round(rate_a / rate_b, 2), baseline_rtol=b_rtol, engine_rtol=e_rtol,
            dask_1_points_per_s=round(dask_rates[1], 2),
            dask_2_points_per_s=round(dask_rates[2], 2),
            dask_2_over_1=round(dask_rates[2] / dask_rates[1], 2), points=n_a)

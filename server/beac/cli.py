@@ -52,7 +52,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.errors is not None:
         assignments["errors"] = args.errors
     result = run_patch(args.patch, assignments, until=args.until, until_real=args.until_real,
-                       sample_dt=args.sample_dt)
+                       sample_dt=args.sample_dt, rtol=args.rtol)
     data = result.to_json()
     if args.json:
         print(json.dumps(data, indent=2, default=str))
@@ -76,7 +76,8 @@ def _run_from_args(args: argparse.Namespace) -> Any:
     assignments: dict[str, Any] = _assignments(args.set or [])
     if args.errors is not None:
         assignments["errors"] = args.errors
-    return run_patch(args.patch, assignments, until=args.until, until_real=args.until_real)
+    return run_patch(args.patch, assignments, until=args.until, until_real=args.until_real,
+                     rtol=args.rtol)
 
 
 def _output(path: str, allowed: tuple[str, ...]) -> tuple[Path, str]:
@@ -154,7 +155,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                        patch_text=Path(args.patch).read_text(encoding="utf-8")
                        if args.patch.endswith(".toml") else None,
                        settings=_assignments(args.set or []), until=args.until,
-                       until_real=args.until_real, grid=grid)
+                       until_real=args.until_real, grid=grid, rtol=args.rtol)
     tmp = None if args.store else tempfile.TemporaryDirectory(prefix="beac-sweep-")
     store_dir = args.store or (tmp.name if tmp else "")
     svc = JobService(store_dir, Limits(args.max_points, 1e6, 10**9), max_active=1_000_000,
@@ -230,6 +231,8 @@ def _duration_options(p: argparse.ArgumentParser, what: str) -> None:
     g.add_argument("--until", type=float, metavar="SECONDS", help=f"computer time {what}")
     g.add_argument("--until-real", type=float, metavar="SECONDS",
                    help=f"the real machine's time {what} (computer time / alpha_t)")
+    p.add_argument("--rtol", type=float, help="solver tolerance, also atol (default: the "
+                                              "patch's [run] rtol)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -318,6 +321,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BeacError as exc:
         print(f"beac: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:           # `beac run ... | head`: the reader has gone
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == "__main__":  # pragma: no cover

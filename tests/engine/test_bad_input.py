@@ -124,3 +124,27 @@ def test_unknown_patch_and_parts() -> None:
         Machine("parts/engine")
     with pytest.raises(PatchError, match="no patch"):
         Machine("../../etc/passwd")
+
+
+def test_the_fast_parameter_path_equals_pint_for_every_patch() -> None:
+    """After the first (pint-checked) build, parameter vectors come from plain floats in SI
+    root units; they must equal pint's, for the defaults and for changed parameters."""
+    import numpy as np
+
+    from beac.engine.compile import Settings, compile_patch, parse_assignments
+    from beac.engine.patch import list_patches, load_patch
+
+    for patch in list_patches():
+        net = compile_patch(patch)
+        slow = net.build_params(Settings())
+        assert net._pint_checked
+        np.testing.assert_allclose(net.build_params(Settings()), slow, rtol=1e-13, atol=0)
+    changed = {"fuel_energy": "41234.5 ft*lbf", "P_b0": "2.01 MPa", "M": "1000 kg"}
+    fast_net = compile_patch(load_patch("pescara"))
+    fast_net.build_params(Settings())
+    s = parse_assignments(changed, fast_net)
+    fresh = compile_patch(load_patch("pescara"))          # its first build is pint's
+    np.testing.assert_allclose(fast_net.build_params(s), fresh.build_params(s), rtol=1e-13)
+    # a value the fast path cannot vouch for still gets pint's error naming the field
+    with pytest.raises(PatchError, match="P6"):
+        fast_net.build_params(parse_assignments({"fuel_energy": "1e9 ft*lbf"}, fast_net))

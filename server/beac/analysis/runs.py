@@ -11,8 +11,8 @@ import numpy as np
 from ..engine.compile import Settings
 from ..engine.errors import SettingError
 from ..engine.integrate import MAX_DURATION, Chunk
-from ..engine.machine import Machine
-from ..engine.patch import Patch
+from ..engine.machine import Machine, options_for
+from ..engine.patch import Patch, load_patch
 from . import metrics as _metrics
 
 
@@ -98,18 +98,17 @@ def duration_from(patch: Patch, until: float | None, until_real: float | None,
 
 def run_patch(patch: Patch | str, assignments: dict[str, Any] | None = None, *,
               until: float | None = None, until_real: float | None = None,
-              settings: Settings | None = None, sample_dt: float | None = None) -> RunResult:
+              settings: Settings | None = None, sample_dt: float | None = None,
+              rtol: float | None = None) -> RunResult:
+    """Run a patch from RESET; ``rtol`` (also used as atol) overrides the patch's [run]."""
+    p = patch if isinstance(patch, Patch) else load_patch(patch)
+    opts = options_for(p, rtol=rtol, atol=rtol, sample_dt=sample_dt)
     # settings go in while the machine is in RESET, so that initial conditions that
     # depend on them (P_b0, x_start, ...) are set before the run starts
-    m = Machine(patch, settings, mode="RESET")
+    m = Machine(p, settings, opts, mode="RESET")
     if assignments:
         m.assign(assignments)
     m.set_mode("OPERATE")
-    if sample_dt is not None:
-        m.options.sample_dt = sample_dt
-        m.options.validate()
-        m.sim.options = m.options
-        m.sim.reset()
     t_end = duration_from(m.patch, until, until_real, m.alpha_t)
     chunk = m.run_until(t_end)
     return RunResult(m, chunk, t_end)

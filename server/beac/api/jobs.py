@@ -124,7 +124,7 @@ def jobs_router(cfg: ServerSettings, service: JobService) -> APIRouter:
         patch = loads_patch(req["patch_text"], source="<inline patch>", patch_id="inline") \
             if req.get("patch_text") else req["patch"]
         res = run_patch(patch, dict(req.get("settings", {})), until=req["until_computer_s"],
-                        sample_dt=req.get("sample_dt"))
+                        sample_dt=req.get("sample_dt"), rtol=req.get("rtol"))
         with cache_lock:
             cache[job["id"]] = res
             while len(cache) > 4:

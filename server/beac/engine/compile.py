@@ -17,18 +17,47 @@ parameter vectors of one network along a batch axis.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
 
 from . import kernel as K
 from .elements import GLOW_TUBE_V, TYPES, error_fields
-from .errors import CompileError, PatchError, SettingError
+from .errors import BeacError, CompileError, PatchError, SettingError
+from .expressions import evaluate, float_function
 from .patch import GROUND, Patch
 from .scaling import Namespace, channel_factor, namespace, number
-from .units import to_float, ureg
+from .units import Q_, to_float, ureg
+
+NumberFn = Callable[[Any, str, "str | None", str, "str | None"], float]
+"""(expression, unit, element, field, dimensionless_as) -> float."""
+
+
+@lru_cache(maxsize=8192)
+def _root_of(mag: float, units: Any) -> float:
+    return float(Q_(mag, units).to_root_units().magnitude)
+
+
+def _root(v: Any) -> float:
+    if hasattr(v, "units"):
+        return _root_of(float(v.magnitude), v._units)
+    return float(v)
+
+
+@lru_cache(maxsize=256)
+def _root_factor(unit: str) -> float:
+    return float(Q_(1.0, unit).to_root_units().magnitude) if unit else 1.0
+
+
+def _roots(ns: Namespace) -> dict[str, float] | None:
+    """The namespace in SI root magnitudes (None with offset units such as degF)."""
+    if ns.roots is None and all(getattr(v, "_is_multiplicative", True)
+                                for v in ns.values.values()):
+        ns.roots = {k: _root(v) for k, v in ns.values.items()}
+    return ns.roots
 
 MULT_COEF = {"boeing": 1.0 / 50.0, "donner": -1.0 / 100.0}
 """Appendix II items 5 and 6."""
@@ -88,6 +117,9 @@ class Network:
     relay_index: dict[str, int]
     watch_index: dict[str, int]
     _fillers: list[tuple[int, str, str, str | None]] = field(repr=False, default_factory=list)
+    _pint_checked: bool = field(repr=False, default=False)
+    _chan_kinds: dict[str, str] | None = field(repr=False, default=None)
+    _ns_cache: tuple[tuple, Namespace] | None = field(repr=False, default=None)
 
     @property
     def n_signals(self) -> int:
@@ -99,13 +131,27 @@ class Network:
 
     # -- values ---------------------------------------------------------------
     def namespace(self, settings: Settings | None = None) -> Namespace:
-        return namespace(self.patch, (settings or Settings()).params)
+        """Parameters, scale factors and derived quantities under ``settings``.
+
+        The last one is kept: a machine asks for the same namespace several
+        times while it builds (parameters, channels, metrics).
+        """
+        params = (settings or Settings()).params
+        key = tuple(sorted((k, repr(v)) for k, v in params.items()))
+        cached = self._ns_cache
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        ns = namespace(self.patch, params)
+        self._ns_cache = (key, ns)
+        return ns
 
     def pot_values(self, settings: Settings | None = None,
-                   ns: Namespace | None = None) -> dict[str, float]:
+                   ns: Namespace | None = None, num: NumberFn | None = None
+                   ) -> dict[str, float]:
         """Every pot's setting, from the patch's expressions and the overrides."""
         settings = settings or Settings()
         ns = ns or self.namespace(settings)
+        num = num or self._slow_numbers(ns)
         src = self.patch.source
         for name in settings.pots:
             if name not in self.patch.pots:
@@ -124,8 +170,7 @@ class Network:
                     raise SettingError(f"pot setting {val} is outside 0..1 (a coefficient "
                                        "potentiometer reads 0.000 to 1.000)", field=name)
             else:
-                val = number(pot.setting, ns, "", source=src, element=None,
-                             field=f"pots.{name}")
+                val = num(pot.setting, "", None, f"pots.{name}", None)
                 if not -1e-9 <= val <= 1.0 + 1e-9:
                     raise PatchError(
                         f"pot setting evaluates to {val:.6g}, outside 0..1: put a gain (input "
@@ -181,10 +226,51 @@ class Network:
         return {eid: any(v != 0.0 for v in f.values()) for eid, f in vals.items()}
 
     def build_params(self, settings: Settings | None = None) -> np.ndarray:
-        """The parameter vector for ``settings`` (validated)."""
+        """The parameter vector for ``settings`` (validated).
+
+        The first vector of a network is evaluated with pint, which checks
+        every name, unit and dimension of the patch's expressions.  Later ones
+        take a fast path: the same expressions on plain floats in SI root units
+        (a sweep builds thousands).  Anything the fast path cannot vouch for
+        (a non-finite value, a pot out of range, a division by zero) is
+        evaluated again with pint, which raises the error that names the field.
+        """
         settings = settings or Settings()
         ns = self.namespace(settings)
-        pots = self.pot_values(settings, ns)
+        if self._pint_checked and _roots(ns) is not None:
+            try:
+                p = self._fill(settings, ns, self._fast_numbers(ns))
+                if np.all(np.isfinite(p)):
+                    return p
+            except (ArithmeticError, ValueError, BeacError):
+                pass
+        p = self._fill(settings, ns, self._slow_numbers(ns))
+        self._pint_checked = True
+        return p
+
+    def _slow_numbers(self, ns: Namespace) -> NumberFn:
+        src = self.patch.source
+
+        def num(expr: Any, unit: str, eid: str | None, fld: str, dimless: str | None) -> float:
+            return number(expr, ns, unit, source=src, element=eid, field=fld,
+                          dimensionless_as=dimless)
+        return num
+
+    def _fast_numbers(self, ns: Namespace) -> NumberFn:
+        fv = _roots(ns)
+        assert fv is not None
+
+        def num(expr: Any, unit: str, eid: str | None, fld: str, dimless: str | None) -> float:
+            if isinstance(expr, int | float) and not isinstance(expr, bool):
+                return float(expr)
+            val = float_function(str(expr))(fv) / _root_factor(unit)
+            if not math.isfinite(val):
+                raise ArithmeticError(fld)
+            return val
+        return num
+
+    def _fill(self, settings: Settings, ns: Namespace, num: NumberFn) -> np.ndarray:
+        pots = self.pot_values(settings, ns, num)
         errs = self.error_values(settings)
         p = np.zeros(self.n_params)
         src = self.patch.source
@@ -195,23 +281,21 @@ class Network:
                 inp = el.fields["inputs"][i] if el else None
                 assert inp is not None
                 unit = "1/s" if el is not None and el.type == "integrator" else ""
-                g = number(inp.gain, ns, unit, source=src, element=eid, field=f"inputs[{i}].gain",
-                           dimensionless_as="")
+                g = num(inp.gain, unit, eid, f"inputs[{i}].gain", "")
                 p[idx] = g * (pots[inp.pot] if inp.pot else 1.0)
             elif kind == "pot":
                 p[idx] = pots[str(fld)]
             elif kind == "volts":
-                p[idx] = number(el.fields[fld], ns, "V", source=src, element=eid, field=fld,
-                                dimensionless_as="V") if el and fld in el.fields else 0.0
+                p[idx] = num(el.fields[fld], "V", eid, str(fld), "V") \
+                    if el and fld in el.fields else 0.0
             elif kind == "number":
-                p[idx] = number(el.fields[fld], ns, "", source=src, element=eid, field=fld) \
+                p[idx] = num(el.fields[fld], "", eid, str(fld), None) \
                     if el and fld in el.fields else 0.0
             elif kind == "lo" or kind == "hi":
                 lim = el.fields.get("limit", {}) if el else {}
                 bound = -GLOW_TUBE_V if kind == "lo" else GLOW_TUBE_V
                 if kind in lim:
-                    b = number(lim[kind], ns, "V", source=src, element=eid, field=f"limit.{kind}",
-                               dimensionless_as="V")
+                    b = num(lim[kind], "V", eid, f"limit.{kind}", "V")
                     bound = max(b, -GLOW_TUBE_V) if kind == "lo" else min(b, GLOW_TUBE_V)
                 p[idx] = bound
             elif kind == "error":
@@ -225,8 +309,7 @@ class Network:
                 if j < n:
                     p[idx] = pts[j][0]
                 else:
-                    p[idx] = number(pts[j - n][1], ns, "V", source=src, element=eid,
-                                    field=f"points[{j - n}]", dimensionless_as="V")
+                    p[idx] = num(pts[j - n][1], "V", eid, f"points[{j - n}]", "V")
             else:  # pragma: no cover
                 raise AssertionError(kind)
         self._check_limits(p, src)
@@ -257,16 +340,30 @@ class Network:
 
     def channels(self, settings: Settings | None = None) -> dict[str, Channel]:
         ns = self.namespace(settings)
+        fv = _roots(ns) if self._chan_kinds is not None else None
+        fast = fv is not None
+        kinds: dict[str, str] = {}
         out = {}
         for name, ch in self.patch.channels.items():
-            try:
-                ureg.Unit(ch.unit)
-            except Exception:
-                raise PatchError(f"unknown unit '{ch.unit}'", source=self.patch.source,
-                                 field=f"channels.{name}.unit") from None
-            factor = channel_factor(ch.scale, ch.unit, ns, self.patch.source, name) * ch.sign
+            if fast:
+                kind = self._chan_kinds[name]  # type: ignore[index]
+                raw = float_function(str(ch.scale))(fv)  # type: ignore[arg-type]
+                factor = raw if kind in ("V", "") else raw / _root_factor(kind)
+            else:
+                try:
+                    ureg.Unit(ch.unit)
+                except Exception:
+                    raise PatchError(f"unknown unit '{ch.unit}'", source=self.patch.source,
+                                     field=f"channels.{name}.unit") from None
+                factor = channel_factor(ch.scale, ch.unit, ns, self.patch.source, name)
+                q = evaluate(ch.scale, ns.values, source=self.patch.source)
+                kinds[name] = "V" if ch.unit == "V" else ("" if q.dimensionless
+                                                          else f"{ch.unit}/V")
+            factor *= ch.sign
             out[name] = Channel(name, self.signal_index[ch.signal], ch.signal, factor, ch.unit,
                                 ch.label)
+        if not fast:
+            self._chan_kinds = kinds
         return out
 
 

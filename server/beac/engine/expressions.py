@@ -13,6 +13,7 @@ from __future__ import annotations
 import ast
 import math
 from collections.abc import Callable, Mapping
+from functools import lru_cache
 from typing import Any
 
 from .errors import ExpressionError
@@ -149,3 +150,44 @@ def evaluate(text: str | int | float, names: Mapping[str, Any], *, source: str |
         raise ExpressionError(f"{text!r} evaluates to {mag}, not a finite number",
                               source=source, element=element, field=field)
     return result
+
+
+FloatFn = Callable[[Mapping[str, float]], float]
+
+
+@lru_cache(maxsize=4096)
+def float_function(text: str) -> FloatFn:
+    """``text`` compiled to a function of plain floats (magnitudes in SI root units).
+
+    For the fast path of a sweep: the expression has already been evaluated
+    once with pint (:func:`evaluate`), which checked every name, dimension and
+    function, so here only the arithmetic is left.  In coherent SI units a
+    dimensionless result has the same magnitude as the quantity itself.
+    """
+    tree = _parse(text, None, None, None)
+
+    def build(node: ast.AST) -> FloatFn:
+        if isinstance(node, ast.Expression):
+            return build(node.body)
+        if isinstance(node, ast.Constant):
+            c = float(node.value)
+            return lambda ns: c
+        if isinstance(node, ast.Name):
+            name = node.id
+            if name in _CONSTS:
+                k = _CONSTS[name]
+                return lambda ns: k
+            return lambda ns: ns[name]
+        if isinstance(node, ast.UnaryOp):
+            f = build(node.operand)
+            return (lambda ns: -f(ns)) if isinstance(node.op, ast.USub) else f
+        if isinstance(node, ast.BinOp):
+            a, b, op = build(node.left), build(node.right), _BINOPS[type(node.op)]
+            return lambda ns: op(a(ns), b(ns))
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name):
+            fn = _FUNCS.get(node.func.id) or _DIMLESS_FUNCS[node.func.id]
+            args = [build(x) for x in node.args]
+            return lambda ns: fn(*(g(ns) for g in args))
+        raise ExpressionError(f"cannot compile {text!r}")  # pragma: no cover - validated
+
+    return build(tree)

@@ -37,7 +37,7 @@ MAX_SAMPLES = 5_000_000
 """Largest number of samples one advance may return."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Event:
     """A switching of the machine at an exact computer time.
 
@@ -296,17 +296,16 @@ class Simulation:
     def _events(self, ev_t: np.ndarray, ev_i: np.ndarray, ev_v: np.ndarray,
                 n: int) -> list[Event]:
         out = []
-        for k in range(n):
-            code = int(ev_i[k, 0])
-            idx = int(ev_i[k, 1])
+        snaps = ev_v[:n].copy()          # one block; each event keeps a row of it
+        for k, (t, (code, idx, value)) in enumerate(zip(ev_t[:n].tolist(),
+                                                        ev_i[:n, :3].tolist(), strict=True)):
             if code == K.G_RELAY:
                 name = self._relay_names[idx]
             elif code == K.G_WATCH:
                 name = next(w for w, j in self.net.watch_index.items() if j == idx)
             else:
                 name = self._op_names[idx]
-            out.append(Event(float(ev_t[k]), EVENT_NAMES.get(code, str(code)), name,
-                             int(ev_i[k, 2]), ev_v[k].copy()))
+            out.append(Event(t, EVENT_NAMES.get(code, str(code)), name, value, snaps[k]))
         return out
 
     def _halt_message(self, st: int) -> str:

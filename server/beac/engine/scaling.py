@@ -38,6 +38,8 @@ class Namespace:
     values: dict[str, Any]
     alpha_t: float
     overridden: set[str] = field(default_factory=set)
+    roots: dict[str, float] | None = field(default=None, repr=False, compare=False)
+    """Magnitudes in SI root units, when every unit is multiplicative (the fast path)."""
 
     def __getitem__(self, key: str) -> Any:
         return self.values[key]

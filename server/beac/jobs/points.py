@@ -49,11 +49,12 @@ def events_only(patch: Patch) -> bool:
 
 
 def run_point(patch: Patch, net: Network, assignments: dict[str, Any], until: float,
-              *, sample_dt: float | None = None, arrays: bool = False) -> dict[str, Any]:
+              *, sample_dt: float | None = None, arrays: bool = False,
+              rtol: float | None = None) -> dict[str, Any]:
     from ..analysis.runs import RunResult
 
     settings = parse_assignments(assignments, net)
-    opts = options_for(patch)
+    opts = options_for(patch, rtol=rtol, atol=rtol)
     if sample_dt is not None:
         opts.sample_dt = sample_dt
     elif not arrays and events_only(patch):
@@ -86,7 +87,8 @@ def run_batch(task: dict[str, Any]) -> list[tuple[int, str, dict[str, Any]]]:
     for idx, params in task["points"]:
         try:
             res = run_point(patch, net, {**fixed, **params}, float(task["until"]),
-                            sample_dt=task.get("sample_dt"), arrays=bool(task.get("arrays")))
+                            sample_dt=task.get("sample_dt"), arrays=bool(task.get("arrays")),
+                            rtol=task.get("rtol"))
             out.append((idx, "done", res))
         except BeacError as exc:
             out.append((idx, "failed", {"error": str(exc), "state": "error"}))

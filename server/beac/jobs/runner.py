@@ -111,7 +111,7 @@ class JobRunner:
             req = job["request"]
             run = job["kind"] == "run"
             per = 1 if run else max(1, min(MAX_BATCH, math.ceil(
-                job["n_pending"] / (4 * ex.workers))))
+                job["n_pending"] / (16 * ex.workers))))
             pend = [(i, p) for i, p in self.store.pending(jid, len(inflight) + free * per)
                     if i not in inflight]
             if not pend and not inflight:
@@ -124,7 +124,7 @@ class JobRunner:
                 task = {"patch": req.get("patch"), "patch_text": req.get("patch_text"),
                         "settings": req.get("settings", {}), "until": req["until_computer_s"],
                         "sample_dt": req.get("sample_dt") if run else None,
-                        "points": batch, "arrays": run}
+                        "rtol": req.get("rtol"), "points": batch, "arrays": run}
                 idxs = {i for i, _ in batch}
                 with self._cv:
                     self._inflight.setdefault(jid, set()).update(idxs)

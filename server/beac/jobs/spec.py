@@ -50,6 +50,8 @@ class JobBase(BaseModel):
                                         description="NAME: VALUE for every point, as --set")
     until: float | None = Field(None, description="computer seconds per point")
     until_real: float | None = Field(None, description="seconds of the real machine per point")
+    rtol: float | None = Field(None, ge=1e-14, le=1e-3, description="solver tolerance "
+                               "(also atol); default: the patch's")
 
 
 class RunJobRequest(JobBase):

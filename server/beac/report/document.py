@@ -89,7 +89,7 @@ def build(run: Any, *, reference: bool = True) -> Report:
     if reference:
         from ..analysis.reference import reference_for
 
-        ref, d = reference_for(run.machine, data["until_real_s"])
+        ref, d = reference_for(run.machine, data["until_real_s"], rtol=1e-9)
         rep.reference = ref.metrics(d)
     metrics = data["metrics"]
     if isinstance(metrics.get("free_piston"), dict):

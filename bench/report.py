@@ -14,7 +14,6 @@ import time
 
 sys.path.insert(0, os.path.dirname(__file__))
 from _common import best_of, result  # noqa: E402
-
 from beac.analysis.runs import run_patch  # noqa: E402
 from beac.report import document  # noqa: E402
 from beac.report.figures import run_figure  # noqa: E402

@@ -15,6 +15,7 @@ const ui = {
   relayLamps: $("#relay-lamps"), overloadLamps: $("#overload-lamps"),
   meterAmp: $("#meter-amp"), meter: $("#meter"), pots: $("#pots"), params: $("#params"),
   errors: $("#errors"), toast: $("#toast"), large: $("#large"),
+  report: $("#report"), reportLink: $("#report-link"), reportPdf: $("#report-pdf"),
 };
 
 const st = {
@@ -208,6 +209,80 @@ function resetRecorder() {
     legend: { orientation: "h", y: -0.25 }, shapes: [],
     font: { size: document.body.classList.contains("large") ? 20 : 13 },
   }, plotCfg);
+}
+
+// -- exports: the paper as it is, drawn by the server's renderer ---------------------------
+function seriesOf(c, volts) {
+  return { name: c.name, label: c.label, unit: c.unit, per_volt: Math.abs(c.per_volt) || 1,
+           volts: Array.from(volts, (v) => (Number.isFinite(v) ? v : null)) };
+}
+
+function exportBody(which) {
+  const h = st.hello;
+  const gd = document.getElementById(which);
+  if (which === "xy") {
+    const ink = gd.data[0];
+    const cx = h.channels[channelIndex(ui.xyX.value)];
+    const cy = h.channels[channelIndex(ui.xyY.value)];
+    return { kind: "xy", title: `${h.patch.title}: ${cy.label} against ${cx.label}`,
+             x: seriesOf(cx, ink.x), y: seriesOf(cy, ink.y) };
+  }
+  const chans = st.recorder.map((name) => h.channels[channelIndex(name)]);
+  const t = gd.data[0]?.x ?? [];
+  const t0 = t.length ? t[0] : 0;
+  return { kind: "recorder", title: `${h.patch.title}: time recorder`, t: Array.from(t),
+           channels: chans.map((c, k) => seriesOf(c, gd.data[k].y)),
+           marks: st.relayTimes.filter((x) => x >= t0) };
+}
+
+async function exportPlot(which, fmt) {
+  if (!st.hello) return;
+  const body = exportBody(which);
+  const n = body.kind === "xy" ? body.x.volts.length : body.t.length;
+  if (n < 2) { toast("nothing on the paper yet: OPERATE first"); return; }
+  const r = await fetch(`/api/render/${fmt}`, {
+    method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(body),
+  });
+  if (!r.ok) { toast(`export failed: ${await errorText(r)}`); return; }
+  const url = URL.createObjectURL(await r.blob());
+  const a = document.createElement("a");
+  a.href = url;
+  a.download = `${st.hello.patch.id}-${which}.${fmt}`;
+  document.body.append(a);
+  a.click();
+  a.remove();
+  setTimeout(() => URL.revokeObjectURL(url), 10000);
+  st.exports = (st.exports ?? 0) + 1;
+}
+
+async function errorText(r) {
+  try {
+    const j = await r.json();
+    return typeof j.detail === "string" ? j.detail : j.detail.map((d) => d.msg).join("; ");
+  } catch { return `HTTP ${r.status}`; }
+}
+
+async function makeReport() {
+  ui.report.disabled = true;
+  ui.reportLink.hidden = true;
+  ui.reportPdf.hidden = true;
+  try {
+    const r = await fetch(`/api/sessions/${st.session}/report`, { method: "POST" });
+    if (!r.ok) { toast(`report: ${await errorText(r)}`); return; }
+    let job = await r.json();
+    toast("report: running the patch from RESET with these settings…");
+    while (job.status === "queued" || job.status === "running") {
+      job = await (await fetch(`/api/runs/${job.id}?wait=20`)).json();
+    }
+    if (job.status !== "done") { toast(`report: the run ${job.status}: ${job.error ?? ""}`); return; }
+    ui.reportLink.href = job.links.report_html;
+    ui.reportPdf.href = job.links.report_pdf;
+    ui.reportLink.hidden = false;
+    ui.reportPdf.hidden = false;
+    toast("report ready");
+  } finally {
+    ui.report.disabled = false;
+  }
 }
 
 function onFrame(buf) {
@@ -484,6 +559,10 @@ ui.pen.addEventListener("click", () => {
   ui.pen.setAttribute("aria-pressed", String(!st.penDown));
 });
 ui.clearXY.addEventListener("click", clearXY);
+for (const b of document.querySelectorAll("[data-plot]")) {
+  b.addEventListener("click", () => exportPlot(b.dataset.plot, b.dataset.fmt));
+}
+ui.report.addEventListener("click", makeReport);
 ui.xyX.addEventListener("change", clearXY);
 ui.xyY.addEventListener("change", clearXY);
 ui.tdiv.addEventListener("change", () => { st.dirty = true; });

@@ -200,3 +200,37 @@ def test_the_console_reconnects_when_the_server_closes_the_socket(browser: Brows
     assert c.js("window.beacConsole.hello.role") == "controller"
     c.shot("reconnected")
     c.check_clean()
+
+
+def test_exports_and_the_report_use_the_servers_renderer(browser: Browser, live_server: str,
+                                                         tmp_path: Path) -> None:
+    """Save the plotter and the recorder as the server renders them, then the run's report."""
+    c = Console(browser, live_server, "/?patch=fig06_mass_spring")
+    c.page.select_option("#speed", "max")
+    c.page.click("#mode-OPERATE")
+    c.run_until(5.0)
+    c.page.click("#mode-HOLD")
+    ink_x, ink_y = trace(c, "xy", 0)
+    for button, magic in (("#save-xy-png", b"\x89PNG"), ("#save-xy-svg", b"<svg"),
+                          ("#save-rec-png", b"\x89PNG"), ("#save-rec-svg", b"<svg")):
+        with c.page.expect_download() as dl:
+            c.page.click(button)
+        path = tmp_path / dl.value.suggested_filename
+        dl.value.save_as(path)
+        data = path.read_bytes()
+        assert magic in data[:300], button
+        assert len(data) > 5000
+    assert dl.value.suggested_filename == "fig06_mass_spring-recorder.svg"
+    # the plotter's export is the page's own ink, titled with its channels
+    svg = (tmp_path / "fig06_mass_spring-xy.svg").read_text()
+    assert "against" in svg and len(ink_x) == len(ink_y) > 100
+    c.page.click("#report")
+    c.page.wait_for_selector("#report-link:not([hidden])", timeout=120_000)
+    href = c.page.get_attribute("#report-link", "href")
+    r = httpx.get(f"http://{live_server}{href}", timeout=120)
+    assert r.status_code == 200 and "Spring" in r.text
+    until = float(c.js("window.beacConsole.lastT"))
+    job = httpx.get(f"http://{live_server}{href.rsplit('/', 1)[0]}", timeout=30).json()
+    assert job["request"]["until_computer_s"] >= until * 0.9      # as long as the session ran
+    c.shot("exports-and-report")
+    c.check_clean()

@@ -126,7 +126,7 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
             "plot": p.plot, "checks": p.checks, "metrics": list(p.metrics),
         }
 
-    app.include_router(jobs_router(cfg, jobs))
+    app.include_router(jobs_router(cfg, jobs, store))
 
     @app.post("/api/sessions", status_code=201)
     def create_session(req: SessionRequest) -> SessionCreated:

@@ -88,7 +88,21 @@ def _job_view(job: dict[str, Any], base: str) -> dict[str, Any]:
     return out
 
 
-def jobs_router(cfg: ServerSettings, service: JobService) -> APIRouter:
+def session_assignments(settings: Any) -> dict[str, Any]:
+    """A machine's settings as NAME: VALUE assignments (what ``--set`` takes)."""
+    out: dict[str, Any] = dict(settings.pots)
+    for name, val in settings.params.items():
+        out[name] = f"{val:~}" if hasattr(val, "units") else val
+    if settings.all_errors is not None:
+        out["errors"] = "on" if settings.all_errors else "off"
+    for eid, fields in settings.errors.items():
+        for k, v in fields.items():
+            out[f"{eid}.errors" if k == "enabled" else f"{eid}.{k}"] = (
+                ("on" if v else "off") if k == "enabled" else v)
+    return out
+
+
+def jobs_router(cfg: ServerSettings, service: JobService, sessions: Any) -> APIRouter:
     def require_key(x_api_key: str | None = Header(None)) -> None:
         if cfg.loopback:
             return
@@ -285,6 +299,20 @@ def jobs_router(cfg: ServerSettings, service: JobService) -> APIRouter:
         _job(jid, "sweep")
         service.store.cancel(jid)
         return _job_view(service.store.get(jid) or {}, "/api/sweeps")
+
+    @r.post("/api/sessions/{sid}/report", status_code=202,
+            summary="Queue a run of a session's patch and settings, for its report")
+    def session_report(sid: str) -> JSONResponse:
+        """The run starts from RESET with the session's present settings and lasts as long
+        as the session has run (or the patch's default duration if it has not)."""
+        s = sessions.get(sid)
+        if s is None:
+            raise HTTPException(404, f"no session '{sid}' (it may have expired)")
+        with s.lock:
+            m = s.machine
+            req = RunJobRequest(patch=m.patch.id, settings=session_assignments(m.settings),
+                                until=m.t if m.t > 0 else None)
+        return _submit(req, None, "/api/runs")
 
     # -- figures from posted traces (the console's exports) -----------------------------
     @r.post("/api/render/{fmt}", summary="Render posted traces as a plotter or recorder sheet")

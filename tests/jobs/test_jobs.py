@@ -93,6 +93,8 @@ def test_idempotency_key_returns_the_same_job(client: TestClient) -> None:
     assert a.status_code == 202 and b.status_code == 200 and a.json()["id"] == b.json()["id"]
     c = client.post("/api/runs", json={**body, "until": 3}, headers={"Idempotency-Key": "k-1"})
     assert c.status_code == 409 and "different request" in c.json()["detail"]
+    listed = [j["id"] for j in client.get("/api/runs").json()]
+    assert listed.count(a.json()["id"]) == 1
 
 
 def test_run_results_in_every_format(client: TestClient, tmp_path: Path) -> None:

@@ -168,6 +168,14 @@ def jobs_router(cfg: ServerSettings, service: JobService, sessions: Any) -> APIR
                             headers={"Location": view["links"]["self"]})
 
     # -- runs -------------------------------------------------------------------------
+    @r.get("/api/runs", summary="The latest runs")
+    def list_runs(limit: int = Query(50, ge=1, le=500)) -> list[dict[str, Any]]:
+        return [_job_view(j, "/api/runs") for j in service.store.list("run", limit)]
+
+    @r.get("/api/sweeps", summary="The latest sweeps")
+    def list_sweeps(limit: int = Query(50, ge=1, le=500)) -> list[dict[str, Any]]:
+        return [_job_view(j, "/api/sweeps") for j in service.store.list("sweep", limit)]
+
     @r.post("/api/runs", status_code=202, summary="Queue a batch run of a patch")
     def post_run(req: RunJobRequest,
                  idempotency_key: str | None = Header(None, alias="Idempotency-Key")

@@ -14,12 +14,13 @@ from __future__ import annotations
 import logging
 import math
 import threading
+import time
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
-from .store import JobStore
+from .store import FINAL, JobStore
 
 log = logging.getLogger("beac.jobs")
 
@@ -196,13 +197,10 @@ class JobRunner:
 
     def wait(self, jid: str, timeout: float) -> dict[str, Any] | None:
         """Block until job ``jid`` is finished or ``timeout`` passes; returns the job."""
-        deadline = threading.Event()
-        end = timeout
-        step = 0.05
-        waited = 0.0
+        end = time.monotonic() + timeout
         while True:
             job = self.store.get(jid)
-            if job is None or job["status"] in ("done", "failed", "cancelled") or waited >= end:
+            if job is None or job["status"] in FINAL or time.monotonic() >= end:
                 return job
-            deadline.wait(step)
-            waited += step
+            with self._cv:
+                self._cv.wait(timeout=0.05)

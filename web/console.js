@@ -203,12 +203,48 @@ function resetRecorder() {
     const c = st.hello.channels[channelIndex(name)];
     return { x: [], y: [], type: "scatter", mode: "lines", name: channelLabel(c) };
   });
-  Plotly.react("recorder", traces, {
+  st.recTraces = traces;
+  st.recLayout = {
     margin: { l: 60, r: 20, t: 10, b: 50 }, paper_bgcolor: "#fffdf7", plot_bgcolor: "#fffdf7",
     xaxis: { title: { text: "computer time [s]" } }, yaxis: { title: { text: "volts" } },
-    legend: { orientation: "h", y: -0.25 }, shapes: [],
+    legend: { orientation: "h", y: -0.25 }, shapes: [], datarevision: 0,
     font: { size: document.body.classList.contains("large") ? 20 : 13 },
-  }, plotCfg);
+  };
+  Plotly.react("recorder", traces, st.recLayout, plotCfg);
+}
+
+// The recorder keeps its own bounded arrays and redraws once per update (new data,
+// the scrolled window and the relay marks in one Plotly.react).
+function drawRecorder() {
+  const span = 10 * Number(ui.tdiv.value);
+  const r0 = st.recNew[0].x;
+  const dt = r0.length > 1 ? (r0[r0.length - 1] - r0[0]) / (r0.length - 1) : 0.01;
+  const keep = Math.min(REC_POINTS, Math.ceil(1.2 * span / Math.max(dt, 1e-9)) + 2);
+  st.recTraces = st.recTraces.map((tr, k) => {
+    const x = tr.x.concat(st.recNew[k].x);
+    const y = tr.y.concat(st.recNew[k].y);
+    const cut = Math.max(0, x.length - keep);
+    return { ...tr, x: cut ? x.slice(cut) : x, y: cut ? y.slice(cut) : y };
+  });
+  st.recNew = st.recNew.map(() => ({ x: [], y: [] }));
+  const t1 = Math.max(st.lastT, span);
+  // relay switchings: one trace of vertical strokes across the pens (cheaper than shapes)
+  let lo = Infinity;
+  let hi = -Infinity;
+  for (const tr of st.recTraces) for (const v of tr.y) { if (v < lo) lo = v; if (v > hi) hi = v; }
+  const mx = [];
+  const my = [];
+  if (Number.isFinite(lo)) {
+    for (const t of st.relayTimes.filter((x) => x > t1 - span).slice(-40)) {
+      mx.push(t, t, null);
+      my.push(lo, hi, null);
+    }
+  }
+  const marks = { x: mx, y: my, type: "scatter", mode: "lines", name: "relay switchings",
+                  hoverinfo: "skip", line: { color: "rgba(217,164,0,0.7)", width: 1 } };
+  st.recLayout = { ...st.recLayout, xaxis: { ...st.recLayout.xaxis, range: [t1 - span, t1] },
+                   datarevision: st.recLayout.datarevision + 1 };
+  Plotly.react("recorder", [...st.recTraces, marks], st.recLayout, plotCfg);
 }
 
 // -- exports: the paper as it is, drawn by the server's renderer ---------------------------
@@ -327,8 +363,11 @@ function onFrame(buf) {
   st.dirty = true;
 }
 
-// One plot is redrawn per animation frame, in turn, so that a frame stays short.
+// One plot is redrawn per animation frame, in turn, so that a frame stays short; the pen
+// at most 20 times a second and the strip chart 10 times (each redraw costs 15–30 ms).
 let turn = 0;
+const MIN_GAP_MS = { xy: 50, recorder: 100 };
+const lastDrawn = { xy: 0, recorder: 0 };
 
 function draw() {
   if (st.dirty && st.hello) {
@@ -337,26 +376,17 @@ function draw() {
       st.ws.send(JSON.stringify({ type: "seen", seq: st.seq }));
     }
     turn ^= 1;
-    const recPending = st.recNew && st.recNew.some((r) => r.x.length);
-    if (st.xyNew.x.length && (turn === 0 || !recPending)) {
+    const now = performance.now();
+    const xyDue = st.xyNew.x.length && now - lastDrawn.xy >= MIN_GAP_MS.xy;
+    const recDue = st.recNew && st.recNew.some((r) => r.x.length)
+      && now - lastDrawn.recorder >= MIN_GAP_MS.recorder;
+    if (xyDue && (turn === 0 || !recDue)) {
       Plotly.extendTraces("xy", { x: [st.xyNew.x], y: [st.xyNew.y] }, [0], XY_POINTS);
       st.xyNew = { x: [], y: [] };
-    } else if (recPending) {
-      const idx = st.recNew.map((_, k) => k);
-      const span = 10 * Number(ui.tdiv.value);
-      // keep only what the paper shows: points in the window, and a margin
-      const r0 = st.recNew[0].x;
-      const dt = r0.length > 1 ? (r0[r0.length - 1] - r0[0]) / (r0.length - 1) : 0.01;
-      const keep = Math.min(REC_POINTS, Math.ceil(1.2 * span / Math.max(dt, 1e-9)) + 2);
-      Plotly.extendTraces("recorder", { x: st.recNew.map((r) => r.x), y: st.recNew.map((r) => r.y) },
-                          idx, keep);
-      st.recNew = st.recNew.map(() => ({ x: [], y: [] }));
-      const t1 = Math.max(st.lastT, span);
-      const shapes = st.relayTimes.filter((t) => t > t1 - span).slice(-40).map((t) => ({
-        type: "line", x0: t, x1: t, yref: "paper", y0: 0, y1: 1,
-        line: { color: "rgba(217,164,0,0.6)", width: 1 },
-      }));
-      Plotly.relayout("recorder", { "xaxis.range": [t1 - span, t1], shapes });
+      lastDrawn.xy = now;
+    } else if (recDue) {
+      drawRecorder();
+      lastDrawn.recorder = now;
     }
     st.dirty = st.xyNew.x.length > 0 || (st.recNew && st.recNew.some((r) => r.x.length));
   }

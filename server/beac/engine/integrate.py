@@ -132,6 +132,9 @@ class Simulation:
         self.halted: str | None = None
         self.kernel_seconds = 0.0
         """Wall time spent inside the compiled kernel (for benchmarks)."""
+        self.event_elements: frozenset[str] | None = None
+        """When set, chunks keep only the events of these elements (and every overload):
+        a sweep point keeps what its metrics read.  Every event still happens."""
         self._op_names = {i: eid for eid, i in net.op_index.items()}
         self._relay_names = {i: rid for rid, i in net.relay_index.items()}
         self._restart(self.t, fresh=True)
@@ -297,6 +300,7 @@ class Simulation:
                 n: int) -> list[Event]:
         out = []
         snaps = ev_v[:n].copy()          # one block; each event keeps a row of it
+        keep = self.event_elements
         for k, (t, (code, idx, value)) in enumerate(zip(ev_t[:n].tolist(),
                                                         ev_i[:n, :3].tolist(), strict=True)):
             if code == K.G_RELAY:
@@ -305,7 +309,10 @@ class Simulation:
                 name = next(w for w, j in self.net.watch_index.items() if j == idx)
             else:
                 name = self._op_names[idx]
-            out.append(Event(t, EVENT_NAMES.get(code, str(code)), name, value, snaps[k]))
+            kind = EVENT_NAMES.get(code, str(code))
+            if keep is not None and name not in keep and kind != "overload":
+                continue
+            out.append(Event(t, kind, name, value, snaps[k]))
         return out
 
     def _halt_message(self, st: int) -> str:

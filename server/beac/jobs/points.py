@@ -48,6 +48,18 @@ def events_only(patch: Patch) -> bool:
                                        for m in patch.metrics.values())
 
 
+def metric_elements(patch: Patch) -> frozenset[str] | None:
+    """The elements whose events the patch's metrics read (None: keep every event).
+
+    Free-piston metrics read the velocity relay driver's reversals (and overloads,
+    which are always kept); other metric kinds may read anything.
+    """
+    specs = list(patch.metrics.values())
+    if specs and all(s.get("kind") == "free_piston" for s in specs):
+        return frozenset(str(s.get("velocity_driver", "Av")) for s in specs)
+    return None
+
+
 def run_point(patch: Patch, net: Network, assignments: dict[str, Any], until: float,
               *, sample_dt: float | None = None, arrays: bool = False,
               rtol: float | None = None) -> dict[str, Any]:
@@ -62,10 +74,12 @@ def run_point(patch: Patch, net: Network, assignments: dict[str, Any], until: fl
     opts.validate()
     t0 = time.perf_counter()
     m = Machine(patch, settings, opts, network=net)
+    if not arrays:
+        m.sim.event_elements = metric_elements(patch)
     chunk = m.run_until(until)
     res = RunResult(m, chunk, until)
     out: dict[str, Any] = {"status": chunk.status, "message": chunk.message,
-                           "metrics": res.metrics(), "events": len(chunk.events),
+                           "metrics": res.metrics(),
                            "steps": m.sim.stats.get("steps"),
                            "seconds": time.perf_counter() - t0}
     fp = out["metrics"]

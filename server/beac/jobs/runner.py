@@ -112,7 +112,7 @@ class JobRunner:
             req = job["request"]
             run = job["kind"] == "run"
             per = 1 if run else max(1, min(MAX_BATCH, math.ceil(
-                job["n_pending"] / (16 * ex.workers))))
+                job["n_pending"] / (4 * ex.workers))))
             pend = [(i, p) for i, p in self.store.pending(jid, len(inflight) + free * per)
                     if i not in inflight]
             if not pend and not inflight:

@@ -151,9 +151,14 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     grid = dict(parse_grid_option(g) for g in args.grid)
     out = _output(args.out, ("csv",))[0] if args.out else None
     plot = _output(args.plot, ("png", "svg", "pdf"))[0] if args.plot else None
-    req = SweepRequest(patch=args.patch if not args.patch.endswith(".toml") else None,
-                       patch_text=Path(args.patch).read_text(encoding="utf-8")
-                       if args.patch.endswith(".toml") else None,
+    text = None
+    if args.patch.endswith(".toml"):
+        try:
+            text = Path(args.patch).read_text(encoding="utf-8")
+        except OSError as exc:
+            raise BeacError(f"cannot read patch file {args.patch!r}: {exc.strerror}",
+                            field="patch") from None
+    req = SweepRequest(patch=None if text is not None else args.patch, patch_text=text,
                        settings=_assignments(args.set or []), until=args.until,
                        until_real=args.until_real, grid=grid, rtol=args.rtol)
     tmp = None if args.store else tempfile.TemporaryDirectory(prefix="beac-sweep-")

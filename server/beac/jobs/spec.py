@@ -93,13 +93,14 @@ def _patch(req: JobBase) -> tuple[Any, Any]:
         raise _fail("give either 'patch' (an id) or 'patch_text' (an inline patch)", "patch")
     if req.patch is not None:
         # an id names a file of patches/, never a path
+        unknown = f"no patch '{req.patch}' (see 'beac patches' or /api/patches)"
         if not PATCH_ID.match(req.patch):
-            raise _fail(f"no patch '{req.patch}' (see /api/patches)", "patch")
+            raise _fail(unknown, "patch")
         try:
             patch, net = compiled(req.patch, None)
         except BeacError as exc:
             if exc.field == "patch":
-                raise _fail(f"no patch '{req.patch}' (see /api/patches)", "patch") from None
+                raise _fail(unknown, "patch") from None
             raise
     else:
         patch, net = compiled(None, req.patch_text)

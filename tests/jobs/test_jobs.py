@@ -245,15 +245,14 @@ def test_an_unreachable_dask_scheduler_is_a_clear_error(capsys: pytest.CaptureFi
     assert "cannot reach the Dask scheduler" in capsys.readouterr().err
 
 
-def test_delete_cancels_a_sweep_and_keeps_what_is_done(client: TestClient) -> None:
+def test_delete_cancels_a_sweep_and_freezes_its_table(client: TestClient) -> None:
     body = {"patch": "pescara", "until_real": 2.0,
             "grid": {"fuel_energy": {"start": 30000, "stop": 50000, "count": 200}}}
     sid = client.post("/api/sweeps", json=body).json()["id"]
     r = client.delete(f"/api/sweeps/{sid}")
     assert r.status_code == 200 and r.json()["status"] == "cancelled"
-    time.sleep(1.0)                     # batches already handed out may still land
     a = client.get(f"/api/sweeps/{sid}").json()
-    time.sleep(1.0)
+    time.sleep(2.0)                     # batches in flight finish, and are dropped
     b = client.get(f"/api/sweeps/{sid}").json()
     assert a["status"] == b["status"] == "cancelled"
     assert a["n_done"] == b["n_done"] < 200                 # nothing more is queued

@@ -302,7 +302,7 @@ def jobs_router(cfg: ServerSettings, service: JobService, sessions: Any) -> APIR
             raise HTTPException(404, f"no metric '{metric}' in this sweep's table") from None
         return _render(fig, fmt, f"sweep-{jid}-map.{fmt}")
 
-    @r.delete("/api/sweeps/{jid}", summary="Cancel a sweep (points done are kept)")
+    @r.delete("/api/sweeps/{jid}", summary="Cancel a sweep (its table stays as it is)")
     def delete_sweep(jid: str) -> dict[str, Any]:
         _job(jid, "sweep")
         service.store.cancel(jid)

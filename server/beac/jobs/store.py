@@ -177,9 +177,16 @@ class JobStore:
 
     def store_results(self, jid: str, results: Sequence[tuple[int, str, dict[str, Any]]]
                       ) -> int:
-        """Write ``(idx, status, result)`` of finished points; returns how many were new."""
+        """Write ``(idx, status, result)`` of finished points; returns how many were new.
+
+        A cancelled job's table is frozen: results still in flight when it was
+        cancelled are dropped.
+        """
         now = time.time()
         with self._tx() as db:
+            row = db.execute("SELECT status FROM jobs WHERE id = ?", (jid,)).fetchone()
+            if row is None or row["status"] == "cancelled":
+                return 0
             n = 0
             for idx, status, result in results:
                 cur = db.execute("UPDATE points SET status = ?, result = ?, finished = ? "

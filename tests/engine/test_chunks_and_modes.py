@@ -31,6 +31,26 @@ def test_n_chunks_give_the_states_and_events_of_one_run(patch: str) -> None:
     assert len(ev1) > 10
 
 
+@pytest.mark.parametrize("lead", [0.0195, 0.019, 0.01, 0.0005])
+def test_chunk_ends_just_before_a_switching_keep_every_sample(lead: float) -> None:
+    """A chunk that ends between a step's start and the switching it located leaves the
+    samples up to the switching for the next chunk: they must still come from the modes
+    before it.  The relay driver flips exactly at the sine's zeros (Fig. 25, t = 0.25 + k/2),
+    so every sample's sign must be the sine's, and equal the samples of one run."""
+    zero = 22.25
+    one = Machine("fig25_relay_driver").run_until(zero + 0.5)
+    m = Machine("fig25_relay_driver")
+    a, b = m.run_until(zero - lead), m.run_until(zero + 0.5)
+    t = np.concatenate([a.times, b.times])
+    vals = np.concatenate([a.values, b.values])
+    assert np.array_equal(t, one.times) and np.array_equal(vals, one.values)
+    ch = m.channels
+    xi, drv = vals[:, ch["xi"].signal], vals[:, ch["driver"].signal]
+    near = (t > zero - 0.03) & (t < zero + 0.03) & (np.abs(xi) > 1e-6)
+    assert near.sum() > 50
+    assert np.all(np.sign(drv[near]) == -np.sign(xi[near]))      # −ε when ξ > 0
+
+
 def test_same_settings_same_output_bit_for_bit() -> None:
     a = Machine("fig12_polytropic").run_until(6.0)
     b = Machine("fig12_polytropic").run_until(6.0)

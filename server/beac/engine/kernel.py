@@ -666,6 +666,23 @@ def advance(ops, args, gd, relays, p, A, B, C, E3, E5, D,
         #    t_end waits for the next call, since a setting may change first
         if is_[I_NPEND] > 0 and fs[F_PEND_T] <= t_end:
             te = fs[F_PEND_T]
+            # samples up to the event come from the segment that found it, with the modes
+            # in force before it (a call that ended between them left them unsampled)
+            if sample_dt > 0.0 and is_[I_SEG_OK] == 1:
+                k_next = is_[I_NEXT_K]
+                while k_next * sample_dt <= te and n_out < cap_out:
+                    tk = k_next * sample_dt
+                    interp(tk, fs[F_SEG_T0], fs[F_SEG_H], seg_y0, seg_F, yq)
+                    evaluate(ops, args, p, yq, modes, relay_state, v, raw, aux, ytmp, dr,
+                             False)
+                    out_t[n_out] = tk
+                    for sidx in range(n_sig):
+                        out_v[n_out, sidx] = v[sidx]
+                    n_out += 1
+                    k_next += 1
+                is_[I_NEXT_K] = k_next
+                if n_out >= cap_out:
+                    return n_out, n_ev, ST_EVENTS_FULL
             if te - fs[F_LAST_EV] <= 1e-12 * max(1.0, abs(te)):
                 is_[I_CHATTER] += 1
             else:

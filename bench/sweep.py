@@ -49,8 +49,7 @@ def timed_sweep(n: int, rtol: float | None, *, workers: int | None = None,
                 list(ex._pool.map(abs, range(4 * ex.workers)))
             job, _ = svc.submit(request(n, rtol))
             t0 = time.perf_counter()
-            while (svc.store.get(job["id"]) or {})["status"] not in ("done", "failed"):
-                time.sleep(0.01)
+            svc.runner.wait(job["id"], 3600.0)        # woken by each finished batch
             dt = time.perf_counter() - t0
             pts = svc.store.points(job["id"])
         finally:
@@ -115,7 +114,7 @@ def main() -> None:
 
     from distributed import LocalCluster
     dask_rates = {}
-    n_d = max(args.points // 2, 50)
+    n_d = args.points
     for nw in (1, 2):
         with LocalCluster(n_workers=nw, threads_per_worker=1, processes=True,
                           host="127.0.0.1", dashboard_address=None) as cluster:

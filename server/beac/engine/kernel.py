@@ -630,6 +630,24 @@ def locate(j, expect, ta, tb, gb, gd, ops, args, p, t0, h, y0, F, modes, relay_s
 
 
 @njit(cache=True)
+def _samples(lim, k_next, sample_dt, t0, h, y0, F, ops, args, p, modes, relay_state, v, raw,
+             aux, yq, ytmp, dr, out_t, out_v, n_out):
+    """Samples at ``k * sample_dt`` up to ``lim`` from one dense segment, with the modes
+    given; returns ``(n_out, k_next)``."""
+    n_sig = out_v.shape[1]
+    while k_next * sample_dt <= lim and n_out < out_t.shape[0]:
+        tk = k_next * sample_dt
+        interp(tk, t0, h, y0, F, yq)
+        evaluate(ops, args, p, yq, modes, relay_state, v, raw, aux, ytmp, dr, False)
+        out_t[n_out] = tk
+        for sidx in range(n_sig):
+            out_v[n_out, sidx] = v[sidx]
+        n_out += 1
+        k_next += 1
+    return n_out, k_next
+
+
+@njit(cache=True)
 def advance(ops, args, gd, relays, p, A, B, C, E3, E5, D,
             y, f, modes, relay_state, pend_t, pend_target, lamp_on, lamp_t,
             fs, is_, seg_y0, seg_F, seg_modes, seg_relays, pend_g,
@@ -669,18 +687,10 @@ def advance(ops, args, gd, relays, p, A, B, C, E3, E5, D,
             # samples up to the event come from the segment that found it, with the modes
             # in force before it (a call that ended between them left them unsampled)
             if sample_dt > 0.0 and is_[I_SEG_OK] == 1:
-                k_next = is_[I_NEXT_K]
-                while k_next * sample_dt <= te and n_out < cap_out:
-                    tk = k_next * sample_dt
-                    interp(tk, fs[F_SEG_T0], fs[F_SEG_H], seg_y0, seg_F, yq)
-                    evaluate(ops, args, p, yq, modes, relay_state, v, raw, aux, ytmp, dr,
-                             False)
-                    out_t[n_out] = tk
-                    for sidx in range(n_sig):
-                        out_v[n_out, sidx] = v[sidx]
-                    n_out += 1
-                    k_next += 1
-                is_[I_NEXT_K] = k_next
+                n_out, is_[I_NEXT_K] = _samples(te, is_[I_NEXT_K], sample_dt, fs[F_SEG_T0],
+                                                fs[F_SEG_H], seg_y0, seg_F, ops, args, p,
+                                                modes, relay_state, v, raw, aux, yq, ytmp, dr,
+                                                out_t, out_v, n_out)
                 if n_out >= cap_out:
                     return n_out, n_ev, ST_EVENTS_FULL
             if te - fs[F_LAST_EV] <= 1e-12 * max(1.0, abs(te)):
@@ -907,17 +917,9 @@ def advance(ops, args, gd, relays, p, A, B, C, E3, E5, D,
         is_[I_SEG_OK] = 1
         # samples on the absolute grid inside (.., min(t_cut, t_end)]
         if sample_dt > 0.0:
-            lim = min(t_cut, t_end)
-            while k_next * sample_dt <= lim and n_out < cap_out:
-                tk = k_next * sample_dt
-                interp(tk, t, h, y, seg_F, yq)
-                evaluate(ops, args, p, yq, modes, relay_state, v, raw, aux, ytmp, dr, False)
-                out_t[n_out] = tk
-                for sidx in range(n_sig):
-                    out_v[n_out, sidx] = v[sidx]
-                n_out += 1
-                k_next += 1
-            is_[I_NEXT_K] = k_next
+            n_out, is_[I_NEXT_K] = _samples(min(t_cut, t_end), k_next, sample_dt, t, h, y,
+                                            seg_F, ops, args, p, modes, relay_state, v, raw,
+                                            aux, yq, ytmp, dr, out_t, out_v, n_out)
         # move the integrator's point to the end of the segment
         if t_cut < t_new:
             interp(t_cut, t, h, y, seg_F, yq)

@@ -16,8 +16,6 @@ import traceback
 from functools import lru_cache
 from typing import Any
 
-import numpy as np
-
 from ..engine.compile import Network, compile_patch, parse_assignments
 from ..engine.errors import BeacError
 from ..engine.machine import Machine, options_for
@@ -118,10 +116,3 @@ def warm() -> None:
     patch, net = compiled("fig06_mass_spring", None)
     run_point(patch, net, {}, 0.1)
 
-
-def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
-    import io
-
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
-    return buf.getvalue()

@@ -73,10 +73,6 @@ class JobRunner:
             self._executor = self._factory()
         return self._executor
 
-    def idle(self) -> bool:
-        with self._cv:
-            return self._tasks == 0 and not self.store.count_active()
-
     # -- dispatch ---------------------------------------------------------------------
     def _loop(self) -> None:
         while True:

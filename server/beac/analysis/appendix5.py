@@ -33,6 +33,7 @@ import numpy as np
 
 from ..engine.units import Q_
 from . import air
+from .freepiston import last_cycles_window
 
 HV_DEFAULT = Q_(18200.0, "BTU/lb")
 """Lower heating value of the fuel assumed in Appendix V, item 6."""
@@ -282,12 +283,11 @@ class RunInputs:
 
 def _last_cycle(run: Any) -> tuple[float, float]:
     """Computer times of the last two outer dead centres (the velocity relay's events)."""
-    odc = [e.t for e in run.chunk.events
-           if e.element == "Av" and e.kind == "comparator" and e.value < 0]
-    if len(odc) < 2:
+    win = last_cycles_window(run.chunk.events, 1)
+    if win is None:
         raise ValueError("the run has fewer than two outer dead centres: run it longer or "
                          "pick settings that oscillate")
-    return odc[-2], odc[-1]
+    return win
 
 
 def _events_in(run: Any, t0: float, t1: float) -> list[Any]:

@@ -103,6 +103,17 @@ def cycle_metrics(revs: list[Reversal], *, c_in: float, b_in: float, x_p_in: flo
     return out
 
 
+def last_cycles_window(events: list[Any], cycles: int = 3, driver: str = "Av"
+                       ) -> tuple[float, float] | None:
+    """Computer times spanning the last ``cycles`` cycles (outer dead centre to outer dead
+    centre, from the velocity relay driver's reversals); None before two of them."""
+    odc = [e.t for e in events
+           if e.element == driver and e.kind == "comparator" and e.value < 0]
+    if len(odc) < 2:
+        return None
+    return odc[max(0, len(odc) - 1 - cycles)], odc[-1]
+
+
 def from_run(machine: Any, chunk: Any, spec: dict[str, Any]) -> dict[str, Any]:
     """Free-piston metrics of an analog run (the velocity relay's reversals)."""
     ns = machine.net.namespace(machine.settings)

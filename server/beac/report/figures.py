@@ -19,6 +19,8 @@ from typing import Any
 import numpy as np
 import plotly.graph_objects as go
 
+from ..analysis.freepiston import last_cycles_window
+
 MAX_POINTS = 20000
 """Points per trace drawn; denser traces are thinned by a stride."""
 
@@ -150,15 +152,6 @@ def time_figure(t: np.ndarray, channels: Sequence[Series], *, title: str = "",
 
 # --- the figures of a run ----------------------------------------------------------------
 
-def last_cycles_window(run: Any, cycles: int = 3) -> tuple[float, float] | None:
-    """Computer-time window of the last few cycles of a free-piston run."""
-    odc = [e.t for e in run.chunk.events
-           if e.element == "Av" and e.kind == "comparator" and e.value < 0]
-    if len(odc) < 2:
-        return None
-    return odc[max(0, len(odc) - 1 - cycles)], odc[-1]
-
-
 def pair_name(x: str, y: str) -> str:
     return f"{y}-{x}"
 
@@ -195,7 +188,7 @@ def run_figure(run: Any, name: str, *, width: int | None = None,
     sel = None
     free_piston = "free_piston" in m.patch.metrics
     if free_piston:
-        win = last_cycles_window(run)
+        win = last_cycles_window(run.chunk.events)
         if win is not None:
             sel = (run.times >= win[0]) & (run.times <= win[1])
     title = THESIS_FIGURES.get((x, y)) if free_piston else None

@@ -122,6 +122,11 @@ def jobs_router(cfg: ServerSettings, service: JobService, sessions: Any) -> APIR
             raise HTTPException(404, f"no {kind} '{jid}'")
         return job
 
+    def _cancel(jid: str, kind: str) -> dict[str, Any]:
+        _job(jid, kind)
+        service.store.cancel(jid)
+        return _job_view(_job(jid, kind), f"/api/{kind}s")
+
     def _done_run(jid: str) -> tuple[dict[str, Any], dict[str, Any]]:
         job = _job(jid, "run")
         if job["status"] != "done":
@@ -197,9 +202,7 @@ def jobs_router(cfg: ServerSettings, service: JobService, sessions: Any) -> APIR
 
     @r.delete("/api/runs/{jid}", summary="Cancel a run")
     def delete_run(jid: str) -> dict[str, Any]:
-        _job(jid, "run")
-        service.store.cancel(jid)
-        return _job_view(service.store.get(jid) or {}, "/api/runs")
+        return _cancel(jid, "run")
 
     @r.get("/api/runs/{jid}/result.json", summary="The run with its traces")
     def run_json(jid: str, points: int = Query(5000, ge=2, le=200_000)) -> dict[str, Any]:
@@ -304,9 +307,7 @@ def jobs_router(cfg: ServerSettings, service: JobService, sessions: Any) -> APIR
 
     @r.delete("/api/sweeps/{jid}", summary="Cancel a sweep (its table stays as it is)")
     def delete_sweep(jid: str) -> dict[str, Any]:
-        _job(jid, "sweep")
-        service.store.cancel(jid)
-        return _job_view(service.store.get(jid) or {}, "/api/sweeps")
+        return _cancel(jid, "sweep")
 
     @r.post("/api/sessions/{sid}/report", status_code=202,
             summary="Queue a run of a session's patch and settings, for its report")

@@ -113,8 +113,6 @@ def _axis_values(name: str, ax: GridAxis) -> np.ndarray:
     f = f"grid.{name}"
     if not (math.isfinite(ax.start) and math.isfinite(ax.stop)):
         raise _fail("start and stop must be finite numbers", f)
-    if ax.count < 1:
-        raise _fail(f"count must be at least 1, got {ax.count}", f"{f}.count")
     if ax.count > 1 and ax.start == ax.stop:
         raise _fail("start equals stop: use count 1 for a single value", f)
     if ax.count == 1 and ax.start != ax.stop:
@@ -145,15 +143,23 @@ def request_hash(kind: str, body: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps([kind, body], sort_keys=True).encode()).hexdigest()
 
 
-def validate_run(req: RunJobRequest, lim: Limits) -> Validated:
+def _patch_settings_duration(req: JobBase, lim: Limits, what: str
+                              ) -> tuple[Any, Any, Any, float]:
+    """The patch, its compiled network, the request's settings (checked: values, ranges,
+    units) and the duration in computer seconds (checked against the cap)."""
     patch, net = _patch(req)
     settings = parse_assignments(dict(req.settings), net)
-    net.build_params(settings)                        # values, ranges, units
+    net.build_params(settings)
     alpha_t = net.namespace(settings).alpha_t
     until = duration_from(patch, req.until, req.until_real, alpha_t)
     if until > lim.max_computer_s:
-        raise _fail(f"{until:g} s of computer time is more than the {lim.max_computer_s:g} s "
-                    "a run may take", "until")
+        raise _fail(f"{until:g} s of computer time{what} is more than the "
+                    f"{lim.max_computer_s:g} s a run may take", "until")
+    return patch, net, settings, until
+
+
+def validate_run(req: RunJobRequest, lim: Limits) -> Validated:
+    patch, net, settings, until = _patch_settings_duration(req, lim, "")
     dt = req.sample_dt or float(patch.run.get("sample_dt", 0.01))
     if not (math.isfinite(dt) and dt > 0):
         raise _fail("sample_dt must be a positive number", "sample_dt")
@@ -170,15 +176,8 @@ def validate_run(req: RunJobRequest, lim: Limits) -> Validated:
 
 
 def validate_sweep(req: SweepRequest, lim: Limits) -> Validated:
-    patch, net = _patch(req)
+    _, net, _, until = _patch_settings_duration(req, lim, " per point")
     fixed = dict(req.settings)
-    base = parse_assignments(fixed, net)
-    net.build_params(base)
-    alpha_t = net.namespace(base).alpha_t
-    until = duration_from(patch, req.until, req.until_real, alpha_t)
-    if until > lim.max_computer_s:
-        raise _fail(f"{until:g} s of computer time per point is more than the "
-                    f"{lim.max_computer_s:g} s a run may take", "until")
     if (req.grid is None) == (req.points is None):
         raise _fail("give either 'grid' or 'points'", "grid")
     points: list[dict[str, Any]]

@@ -47,12 +47,7 @@ def cmd_patches(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .analysis.runs import run_patch
-    assignments: dict[str, Any] = _assignments(args.set or [])
-    if args.errors is not None:
-        assignments["errors"] = args.errors
-    result = run_patch(args.patch, assignments, until=args.until, until_real=args.until_real,
-                       sample_dt=args.sample_dt, rtol=args.rtol)
+    result = _run_from_args(args)
     data = result.to_json()
     if args.json:
         print(json.dumps(data, indent=2, default=str))
@@ -72,12 +67,13 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def _run_from_args(args: argparse.Namespace) -> Any:
+    """The run that ``beac run``, ``report`` and ``plot`` describe with their options."""
     from .analysis.runs import run_patch
     assignments: dict[str, Any] = _assignments(args.set or [])
     if args.errors is not None:
         assignments["errors"] = args.errors
     return run_patch(args.patch, assignments, until=args.until, until_real=args.until_real,
-                     rtol=args.rtol)
+                     sample_dt=getattr(args, "sample_dt", None), rtol=args.rtol)
 
 
 def _output(path: str, allowed: tuple[str, ...]) -> tuple[Path, str]:

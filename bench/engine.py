@@ -172,10 +172,11 @@ def bench_pescara() -> tuple[str, float, float, float, float]:
     # where one engine cycle goes
     y = m.sim.state
     n_rep = 200_000
-    Kn.time_rhs(m.net.ops, m.net.args, m.sim.p, y, m.sim.b.modes, m.sim.b.relay_state,
+    Kn.time_rhs(m.net.ops, m.net.args, m.net.seq, m.sim.p, y, m.sim.b.modes, m.sim.b.relay_state,
                 m.net.n_signals, 10)
-    t_rhs, _ = best_of(lambda: Kn.time_rhs(m.net.ops, m.net.args, m.sim.p, y, m.sim.b.modes,
-                                           m.sim.b.relay_state, m.net.n_signals, n_rep))
+    t_rhs, _ = best_of(lambda: Kn.time_rhs(m.net.ops, m.net.args, m.net.seq, m.sim.p, y,
+                                           m.sim.b.modes, m.sim.b.relay_state, m.net.n_signals,
+                                           n_rep))
     rhs_us = t_rhs / n_rep * 1e6
     n_rhs = m.sim.stats["rhs_evaluations"]
     run_s = m.sim.kernel_seconds

@@ -103,6 +103,7 @@ class Network:
     patch: Patch
     ops: np.ndarray
     args: np.ndarray
+    seq: np.ndarray
     guards: np.ndarray
     relays: np.ndarray
     n_params: int
@@ -397,6 +398,78 @@ def _topo_order(patch: Patch, algebraic: list[str]) -> list[str]:
     return order
 
 
+def _op_inputs(ops: np.ndarray, args: np.ndarray, i: int) -> list[int]:
+    """The signals op ``i`` reads."""
+    row = ops[i]
+    k = row[K.C_KIND]
+    sigs = [int(args[a, 0]) for a in range(row[K.C_A0], row[K.C_A1])]
+    if k in (K.OP_POT, K.OP_FG):
+        sigs.append(int(row[K.C_X1]))
+    elif k == K.OP_SW:
+        sigs += [int(row[K.C_X2]), int(row[K.C_X3])]
+    elif k == K.OP_MUL:
+        sigs += [int(row[K.C_X1]), int(row[K.C_X2])]
+    elif k == K.OP_DIV:
+        sigs.append(int(row[K.C_X1]))
+    return sigs
+
+
+def evaluation_sequence(ops: np.ndarray, args: np.ndarray,
+                        guards: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The sequence ``kernel.evaluate`` runs, and each guard's cone in it.
+
+    The whole network comes first: every integrator's state to its output
+    (entries ``-(i+1)``), the algebraic ops in dependency order, then the
+    integrators' derivatives.  Then, for each guard, its cone: the part of that
+    sequence the guard's value depends on.  Locating a crossing evaluates one
+    guard many times on the dense output, and its cone is usually a few ops of
+    the whole network.  Returns the sequence and the guard table with the cone
+    bounds in columns ``G_C0`` and ``G_C1``.
+    """
+    producer = {int(ops[i, K.C_OUT]): i for i in range(ops.shape[0])}
+    is_int = [ops[i, K.C_KIND] == K.OP_INT for i in range(ops.shape[0])]
+
+    def cone(need: set[int], derivs: list[int]) -> list[int]:
+        # ops are numbered in evaluation order: integrators first, then the algebraic ops
+        return ([-(i + 1) for i in sorted(need) if is_int[i]]
+                + [i for i in sorted(need) if not is_int[i]] + derivs)
+
+    def close(sigs: list[int]) -> set[int]:
+        need: set[int] = set()
+        todo = [s for s in sigs if s != 0]
+        while todo:
+            i = producer[todo.pop()]
+            if i not in need:
+                need.add(i)
+                if not is_int[i]:
+                    todo += [s for s in _op_inputs(ops, args, i) if s != 0]
+        return need
+
+    ints = [i for i in range(ops.shape[0]) if is_int[i]]
+    seq = cone(set(range(ops.shape[0])), ints)
+    gd = np.zeros((guards.shape[0], K.N_GCOLS), dtype=np.int64)
+    gd[:, :4] = guards
+    for j, (kind, i, f2, _) in enumerate(guards):
+        derivs: list[int] = []
+        if kind in (K.G_AMP_HI, K.G_AMP_LO, K.G_LAMP_HI, K.G_LAMP_LO, K.G_CMP, K.G_DIV):
+            need = close([int(ops[i, K.C_OUT])])
+        elif kind == K.G_INT_REL:
+            need = close(_op_inputs(ops, args, i))
+            derivs = [int(i)]
+        elif kind in (K.G_QX, K.G_FG_LO, K.G_FG_HI):
+            need = close([int(ops[i, K.C_X1])])
+        elif kind == K.G_QY:
+            need = close([int(ops[i, K.C_X2])])
+        elif kind == K.G_WATCH:
+            need = close([int(f2)])
+        else:       # G_INT_HI, G_INT_LO read the state only
+            need = set()
+        gd[j, K.G_C0] = len(seq)
+        seq += cone(need, derivs)
+        gd[j, K.G_C1] = len(seq)
+    return np.array(seq, dtype=np.int64), gd
+
+
 def compile_patch(patch: Patch, *, validate_with: Settings | None = None) -> Network:
     """Compile ``patch``; the default settings are evaluated once to validate it."""
     if patch.kind != "patch":
@@ -560,10 +633,10 @@ def compile_patch(patch: Patch, *, validate_with: Settings | None = None) -> Net
         watch_index[name] = len(guards)
         guards.append((K.G_WATCH, -1, signal_index[s], slot))
 
+    args_arr = np.array(args_rows, dtype=np.int64).reshape(-1, 2)
+    seq, gd = evaluation_sequence(ops, args_arr, np.array(guards, dtype=np.int64).reshape(-1, 4))
     net = Network(
-        patch=patch, ops=ops,
-        args=np.array(args_rows, dtype=np.int64).reshape(-1, 2),
-        guards=np.array(guards, dtype=np.int64).reshape(-1, 4),
+        patch=patch, ops=ops, args=args_arr, seq=seq, guards=gd,
         relays=relays, n_params=n_par, n_modes=max(n_modes, 1), n_lamps=len(lamp_index),
         n_states=len(state_index), signal_names=signal_names, signal_index=signal_index,
         op_index=op_index, state_index=state_index, lamp_index=lamp_index,

@@ -155,7 +155,7 @@ class Simulation:
         aux = np.zeros(len(net.ops))
         dy = np.zeros(net.n_states)
         dr = np.zeros(net.n_states)
-        K.init_modes(net.ops, net.args, net.guards, net.relays, self.p, t, b.y, b.modes,
+        K.init_modes(net.ops, net.args, net.seq, net.guards, net.relays, self.p, t, b.y, b.modes,
                      b.relay_state, b.lamp_on, b.lamp_t, v, raw, aux, dy, dr)
         b.f[:] = dy
         b.fs[K.F_T] = t
@@ -167,7 +167,7 @@ class Simulation:
         b.is_[K.I_NEXT_K] = 0 if fresh and t == 0.0 else int(math.floor(t / dt + 1e-9)) + 1
         if fresh and t != 0.0:
             b.is_[K.I_NEXT_K] = int(math.ceil(t / dt - 1e-9))
-        h = K.initial_step(net.ops, net.args, self.p, t, b.y, b.f, b.modes, b.relay_state,
+        h = K.initial_step(net.ops, net.args, net.seq, self.p, t, b.y, b.f, b.modes, b.relay_state,
                            self.options.rtol, self.options.atol, self.options.max_step, v, raw,
                            aux, dy.copy(), dr)
         b.fs[K.F_H] = h if h > 0 else 1e-6
@@ -188,8 +188,9 @@ class Simulation:
         seg = b.is_[K.I_SEG_OK] == 1 and b.fs[K.F_SEG_T0] <= self.t <= b.fs[K.F_SEG_END]
         modes = b.seg_modes if seg else b.modes
         relays = b.seg_relays if seg else b.relay_state
-        v, _ = K.signals(self.net.ops, self.net.args, self.p, self.state, modes, relays,
-                         self.net.n_signals)
+        net = self.net
+        v, _ = K.signals(net.ops, net.args, net.seq, self.p, self.state, modes, relays,
+                         net.n_signals)
         return v
 
     @property
@@ -268,8 +269,8 @@ class Simulation:
         while True:
             tk = time.perf_counter()
             n_out, n_ev, st = K.advance(
-                net.ops, net.args, net.guards, net.relays, self.p, K.DOP_A, K.DOP_B, K.DOP_C,
-                K.DOP_E3, K.DOP_E5, K.DOP_D, b.y, b.f, b.modes, b.relay_state, b.pend_t,
+                net.ops, net.args, net.seq, net.guards, net.relays, self.p, K.DOP_A, K.DOP_B,
+                K.DOP_C, K.DOP_E3, K.DOP_E5, K.DOP_D, b.y, b.f, b.modes, b.relay_state, b.pend_t,
                 b.pend_target, b.lamp_on, b.lamp_t, b.fs, b.is_, b.seg_y0, b.seg_F, b.seg_modes,
                 b.seg_relays, b.pend_g, float(t_end), dt,
                 o.rtol, o.atol, o.max_step, out_t, out_v, ev_t, ev_i, ev_v)

@@ -74,6 +74,14 @@ G_DIV = 13
 G_WATCH = 14
 G_RELAY = 15  # not a guard: the event code of a delayed relay switching
 
+# guard table columns: kind, op, two kind-specific fields, and the guard's cone
+# (``seq[G_C0:G_C1]``: the entries of the evaluation sequence its value reads)
+G_KIND = 0
+G_OP = 1
+G_C0 = 4
+G_C1 = 5
+N_GCOLS = 6
+
 # --- status codes ------------------------------------------------------------
 ST_DONE = 0
 ST_EVENTS_FULL = 1
@@ -120,30 +128,65 @@ N_STAGES = int(_dop.N_STAGES)          # 12
 N_STAGES_EXT = int(_dop.N_STAGES_EXTENDED)  # 16
 
 
+FULL = -1  # ``q1`` of evaluate: the whole network's sequence
+
+
 @njit(cache=True)
-def evaluate(ops, args, p, y, modes, relay_state, v, raw, aux, dy, draw, init):
+def evaluate(ops, args, seq, q0, q1, p, y, modes, relay_state, v, raw, aux, dy, draw, init):
     """Fill signal values ``v`` (and raw pre-clip values) from states ``y``.
+
+    Runs the entries ``seq[q0:q1]`` of the network's evaluation sequence: an
+    entry ``-(i+1)`` copies integrator ``i``'s state to its output, an entry
+    ``i`` evaluates op ``i`` (an integrator's derivative when op ``i`` is one).
+    The compiler puts the whole network first (``q0 = 0, q1 = FULL``: states,
+    the algebraic ops in dependency order, derivatives), then each guard's cone,
+    the part of that sequence the guard's value depends on: locating a
+    crossing evaluates only the cone, and the values the guard reads are the
+    same, bit for bit, as after a full evaluation.
 
     With ``init`` true the clip/limit, comparator, quadrant and segment modes
     are (re)chosen from the values instead of being obeyed: used only when a
     machine starts or a setting changes, never inside a step.
     """
-    n_ops = ops.shape[0]
+    if q1 == FULL:
+        q1 = ops.shape[0] + y.shape[0]
     v[0] = 0.0
     raw[0] = 0.0
-    # states first: integrator outputs are sources of the algebraic graph
-    for i in range(n_ops):
-        if ops[i, C_KIND] == OP_INT:
+    for q in range(q0, q1):
+        i = seq[q]
+        if i < 0:
+            i = -i - 1
             o = ops[i, C_OUT]
-            s = ops[i, C_STATE]
-            v[o] = y[s]
-            raw[o] = y[s]
-    for i in range(n_ops):
+            st = ops[i, C_STATE]
+            v[o] = y[st]
+            raw[o] = y[st]
+            continue
         k = ops[i, C_KIND]
+        pb = ops[i, C_PAR]
         if k == OP_INT:
+            st = ops[i, C_STATE]
+            acc = 0.0
+            for a in range(ops[i, C_A0], ops[i, C_A1]):
+                acc += p[args[a, 1]] * v[args[a, 0]]
+            d = -acc + p[pb + 1]
+            draw[st] = d
+            m = ops[i, C_MODE]
+            rr = ops[i, C_X1]
+            held = rr >= 0 and relay_state[rr] == ops[i, C_X2]
+            if init and not held:
+                ys = y[st]
+                if ys >= p[pb + 3] and d > 0.0:
+                    modes[m] = 1
+                elif ys <= p[pb + 2] and d < 0.0:
+                    modes[m] = -1
+                else:
+                    modes[m] = 0
+            if held or modes[m] != 0:
+                dy[st] = 0.0
+            else:
+                dy[st] = d
             continue
         o = ops[i, C_OUT]
-        pb = ops[i, C_PAR]
         if k == OP_REF:
             v[o] = p[pb]
             raw[o] = v[o]
@@ -193,12 +236,12 @@ def evaluate(ops, args, p, y, modes, relay_state, v, raw, aux, dy, draw, init):
             g = 1.0
             if qs >= 0:
                 if init:
-                    q = 0
+                    qd = 0
                     if xv < 0.0:
-                        q += 1
+                        qd += 1
                     if yv < 0.0:
-                        q += 2
-                    modes[qs] = q
+                        qd += 2
+                    modes[qs] = qd
                 g = 1.0 + p[pb + 2 + modes[qs]]
             r = p[pb] * xv * yv * g + p[pb + 1]
             lo = p[pb + 6]
@@ -250,32 +293,6 @@ def evaluate(ops, args, p, y, modes, relay_state, v, raw, aux, dy, draw, init):
             v[o] = lo
         else:
             v[o] = r
-    # derivatives of the integrators
-    for i in range(n_ops):
-        if ops[i, C_KIND] != OP_INT:
-            continue
-        s = ops[i, C_STATE]
-        pb = ops[i, C_PAR]
-        acc = 0.0
-        for a in range(ops[i, C_A0], ops[i, C_A1]):
-            acc += p[args[a, 1]] * v[args[a, 0]]
-        d = -acc + p[pb + 1]
-        draw[s] = d
-        m = ops[i, C_MODE]
-        rr = ops[i, C_X1]
-        held = rr >= 0 and relay_state[rr] == ops[i, C_X2]
-        if init and not held:
-            ys = y[s]
-            if ys >= p[pb + 3] and d > 0.0:
-                modes[m] = 1
-            elif ys <= p[pb + 2] and d < 0.0:
-                modes[m] = -1
-            else:
-                modes[m] = 0
-        if held or modes[m] != 0:
-            dy[s] = 0.0
-        else:
-            dy[s] = d
 
 
 @njit(cache=True)
@@ -443,12 +460,12 @@ def fire(gd, j, t, ops, p, relays, y, modes, relay_state, pend_t, pend_target, l
 
 
 @njit(cache=True)
-def init_modes(ops, args, gd, relays, p, t, y, modes, relay_state, lamp_on, lamp_t, v, raw, aux,
-               dy, draw):
+def init_modes(ops, args, seq, gd, relays, p, t, y, modes, relay_state, lamp_on, lamp_t, v, raw,
+               aux, dy, draw):
     """Choose every mode consistently with the present state (start or restart)."""
     n = y.shape[0]
     for _ in range(3):
-        evaluate(ops, args, p, y, modes, relay_state, v, raw, aux, dy, draw, True)
+        evaluate(ops, args, seq, 0, FULL, p, y, modes, relay_state, v, raw, aux, dy, draw, True)
         for r in range(relays.shape[0]):
             slot = ops[relays[r, 0], C_X1]
             target = 1 if modes[slot] * relays[r, 1] > 0 else 0
@@ -459,7 +476,7 @@ def init_modes(ops, args, gd, relays, p, t, y, modes, relay_state, lamp_on, lamp
                         and ops[i, C_X2] == relay_state[r]):
                     y[ops[i, C_STATE]] = p[ops[i, C_PAR]]
     # comparators sitting exactly at zero take the side their input is heading to
-    evaluate(ops, args, p, y, modes, relay_state, v, raw, aux, dy, draw, False)
+    evaluate(ops, args, seq, 0, FULL, p, y, modes, relay_state, v, raw, aux, dy, draw, False)
     ytry = y.copy()
     for s in range(n):
         ytry[s] = y[s] + 1e-7 * dy[s]
@@ -469,7 +486,7 @@ def init_modes(ops, args, gd, relays, p, t, y, modes, relay_state, lamp_on, lamp
     dy2 = dy.copy()
     dr2 = draw.copy()
     m2 = modes.copy()
-    evaluate(ops, args, p, ytry, m2, relay_state, v2, raw2, aux2, dy2, dr2, False)
+    evaluate(ops, args, seq, 0, FULL, p, ytry, m2, relay_state, v2, raw2, aux2, dy2, dr2, False)
     for i in range(ops.shape[0]):
         if ops[i, C_KIND] == OP_HG and aux[i] == 0.0:
             modes[ops[i, C_X1]] = -1 if aux2[i] < 0.0 else 1
@@ -486,7 +503,7 @@ def init_modes(ops, args, gd, relays, p, t, y, modes, relay_state, lamp_on, lamp
     for j in range(gd.shape[0]):
         if gd[j, 0] == G_WATCH:
             modes[gd[j, 3]] = -1 if gv[j] < 0.0 else 1
-    evaluate(ops, args, p, y, modes, relay_state, v, raw, aux, dy, draw, False)
+    evaluate(ops, args, seq, 0, FULL, p, y, modes, relay_state, v, raw, aux, dy, draw, False)
     for i in range(ops.shape[0]):
         la = ops[i, C_LAMP]
         if la >= 0 and not lamp_on[la] and abs(raw[ops[i, C_OUT]]) > LINEAR:
@@ -504,7 +521,7 @@ def _rms_norm(x, scale):
 
 
 @njit(cache=True)
-def initial_step(ops, args, p, t, y, f, modes, relay_state, rtol, atol, max_step, v, raw, aux,
+def initial_step(ops, args, seq, p, t, y, f, modes, relay_state, rtol, atol, max_step, v, raw, aux,
                  dyt, dr):
     n = y.shape[0]
     if n == 0:
@@ -520,7 +537,7 @@ def initial_step(ops, args, p, t, y, f, modes, relay_state, rtol, atol, max_step
         h0 = 0.01 * d0 / d1
     h0 = min(h0, max_step)
     y1 = y + h0 * f
-    evaluate(ops, args, p, y1, modes, relay_state, v, raw, aux, dyt, dr, False)
+    evaluate(ops, args, seq, 0, FULL, p, y1, modes, relay_state, v, raw, aux, dyt, dr, False)
     diff = np.empty(n)
     for i in range(n):
         diff[i] = dyt[i] - f[i]
@@ -533,7 +550,7 @@ def initial_step(ops, args, p, t, y, f, modes, relay_state, rtol, atol, max_step
 
 
 @njit(cache=True)
-def _stage(s, y0, h, A, K, ytmp, ops, args, p, modes, relay_state, v, raw, aux, dyt, dr):
+def _stage(s, y0, h, A, K, ytmp, ops, args, seq, p, modes, relay_state, v, raw, aux, dyt, dr):
     """Runge–Kutta stage ``s``: K[s] = f(y0 + h * sum_j A[s, j] K[j])."""
     n = y0.shape[0]
     for i in range(n):
@@ -541,19 +558,19 @@ def _stage(s, y0, h, A, K, ytmp, ops, args, p, modes, relay_state, v, raw, aux, 
         for j in range(s):
             acc += A[s, j] * K[j, i]
         ytmp[i] = y0[i] + h * acc
-    evaluate(ops, args, p, ytmp, modes, relay_state, v, raw, aux, dyt, dr, False)
+    evaluate(ops, args, seq, 0, FULL, p, ytmp, modes, relay_state, v, raw, aux, dyt, dr, False)
     for i in range(n):
         K[s, i] = dyt[i]
 
 
 @njit(cache=True)
-def _dense(ops, args, p, modes, relay_state, t0, h, y0, y1, f0, f1, K, F, v, raw, aux, dyt, dr,
+def _dense(ops, args, seq, p, modes, relay_state, t0, h, y0, y1, f0, f1, K, F, v, raw, aux, dyt, dr,
            A, C, D):
     """Build the 7th-order interpolant of the step (three extra stages)."""
     n = y0.shape[0]
     yt = np.empty(n)
     for s in range(N_STAGES + 1, N_STAGES_EXT):
-        _stage(s, y0, h, A, K, yt, ops, args, p, modes, relay_state, v, raw, aux, dyt, dr)
+        _stage(s, y0, h, A, K, yt, ops, args, seq, p, modes, relay_state, v, raw, aux, dyt, dr)
     for i in range(n):
         dyv = y1[i] - y0[i]
         F[0, i] = dyv
@@ -582,20 +599,22 @@ def interp(t, t0, h, y0, F, out):
 
 
 @njit(cache=True)
-def _guard_at(tq, j, gd, ops, args, p, t0, h, y0, F, modes, relay_state, lamp_on, yq, v, raw,
-              aux, dyt, dr, gv, ge):
+def _guard_at(tq, j, gd, ops, args, seq, p, t0, h, y0, F, modes, relay_state, lamp_on, yq, v,
+              raw, aux, dyt, dr, gv, ge):
+    """Guard ``j``'s value at ``tq`` on the dense segment (its cone evaluated only)."""
     interp(tq, t0, h, y0, F, yq)
-    evaluate(ops, args, p, yq, modes, relay_state, v, raw, aux, dyt, dr, False)
+    evaluate(ops, args, seq, gd[j, G_C0], gd[j, G_C1], p, yq, modes, relay_state, v, raw, aux,
+             dyt, dr, False)
     guards(j, j + 1, gd, ops, p, yq, v, raw, aux, dr, modes, relay_state, lamp_on, gv, ge)
     return gv[j]
 
 
 @njit(cache=True)
-def locate(j, expect, ta, tb, gb, gd, ops, args, p, t0, h, y0, F, modes, relay_state, lamp_on, yq,
-           v, raw, aux, dyt, dr, gv, ge):
+def locate(j, expect, ta, tb, gb, gd, ops, args, seq, p, t0, h, y0, F, modes, relay_state,
+           lamp_on, yq, v, raw, aux, dyt, dr, gv, ge):
     """Illinois root finding; returns the first time on the crossed side."""
     ga = float(expect) * 1e-300
-    fa = _guard_at(ta, j, gd, ops, args, p, t0, h, y0, F, modes, relay_state, lamp_on, yq, v,
+    fa = _guard_at(ta, j, gd, ops, args, seq, p, t0, h, y0, F, modes, relay_state, lamp_on, yq, v,
                    raw, aux, dyt, dr, gv, ge)
     if fa * expect <= 0.0:
         fa = ga
@@ -612,8 +631,8 @@ def locate(j, expect, ta, tb, gb, gd, ops, args, p, t0, h, y0, F, modes, relay_s
         if not (ta < tc < tb):
             tc = 0.5 * (ta + tb)
         # keep the bracket shrinking: bisect when one end has not moved twice
-        fc = _guard_at(tc, j, gd, ops, args, p, t0, h, y0, F, modes, relay_state, lamp_on, yq, v,
-                       raw, aux, dyt, dr, gv, ge)
+        fc = _guard_at(tc, j, gd, ops, args, seq, p, t0, h, y0, F, modes, relay_state, lamp_on, yq,
+                       v, raw, aux, dyt, dr, gv, ge)
         if fc * expect < 0.0:
             tb = tc
             fb = fc
@@ -630,7 +649,7 @@ def locate(j, expect, ta, tb, gb, gd, ops, args, p, t0, h, y0, F, modes, relay_s
 
 
 @njit(cache=True)
-def _samples(lim, k_next, sample_dt, t0, h, y0, F, ops, args, p, modes, relay_state, v, raw,
+def _samples(lim, k_next, sample_dt, t0, h, y0, F, ops, args, seq, p, modes, relay_state, v, raw,
              aux, yq, ytmp, dr, out_t, out_v, n_out):
     """Samples at ``k * sample_dt`` up to ``lim`` from one dense segment, with the modes
     given; returns ``(n_out, k_next)``."""
@@ -638,7 +657,7 @@ def _samples(lim, k_next, sample_dt, t0, h, y0, F, ops, args, p, modes, relay_st
     while k_next * sample_dt <= lim and n_out < out_t.shape[0]:
         tk = k_next * sample_dt
         interp(tk, t0, h, y0, F, yq)
-        evaluate(ops, args, p, yq, modes, relay_state, v, raw, aux, ytmp, dr, False)
+        evaluate(ops, args, seq, 0, FULL, p, yq, modes, relay_state, v, raw, aux, ytmp, dr, False)
         out_t[n_out] = tk
         for sidx in range(n_sig):
             out_v[n_out, sidx] = v[sidx]
@@ -648,7 +667,7 @@ def _samples(lim, k_next, sample_dt, t0, h, y0, F, ops, args, p, modes, relay_st
 
 
 @njit(cache=True)
-def advance(ops, args, gd, relays, p, A, B, C, E3, E5, D,
+def advance(ops, args, seq, gd, relays, p, A, B, C, E3, E5, D,
             y, f, modes, relay_state, pend_t, pend_target, lamp_on, lamp_t,
             fs, is_, seg_y0, seg_F, seg_modes, seg_relays, pend_g,
             t_end, sample_dt, rtol, atol, max_step, out_t, out_v, ev_t, ev_i, ev_v):
@@ -688,7 +707,7 @@ def advance(ops, args, gd, relays, p, A, B, C, E3, E5, D,
             # in force before it (a call that ended between them left them unsampled)
             if sample_dt > 0.0 and is_[I_SEG_OK] == 1:
                 n_out, is_[I_NEXT_K] = _samples(te, is_[I_NEXT_K], sample_dt, fs[F_SEG_T0],
-                                                fs[F_SEG_H], seg_y0, seg_F, ops, args, p,
+                                                fs[F_SEG_H], seg_y0, seg_F, ops, args, seq, p,
                                                 modes, relay_state, v, raw, aux, yq, ytmp, dr,
                                                 out_t, out_v, n_out)
                 if n_out >= cap_out:
@@ -701,7 +720,7 @@ def advance(ops, args, gd, relays, p, A, B, C, E3, E5, D,
             if is_[I_CHATTER] > CHATTER_LIMIT:
                 return n_out, n_ev, ST_HALT_CHATTER
             # every event of this instant carries the signals just before it
-            evaluate(ops, args, p, y, modes, relay_state, v, raw, aux, dyt, dr, False)
+            evaluate(ops, args, seq, 0, FULL, p, y, modes, relay_state, v, raw, aux, dyt, dr, False)
             snap = v.copy()
             n_ev0 = n_ev
             for q in range(is_[I_NPEND]):
@@ -726,7 +745,8 @@ def advance(ops, args, gd, relays, p, A, B, C, E3, E5, D,
             n_ev0 = n_ev
             # cascades: anything now on the wrong side fires at the same instant
             for _ in range(MAX_CASCADE):
-                evaluate(ops, args, p, y, modes, relay_state, v, raw, aux, dyt, dr, False)
+                evaluate(ops, args, seq, 0, FULL, p, y, modes, relay_state, v, raw, aux, dyt, dr,
+                         False)
                 guards(0, n_g, gd, ops, p, y, v, raw, aux, dr, modes, relay_state, lamp_on, gv1,
                        ge1)
                 fired = False
@@ -744,10 +764,10 @@ def advance(ops, args, gd, relays, p, A, B, C, E3, E5, D,
             for q in range(n_ev0, min(n_ev, cap_ev)):
                 for sidx in range(n_sig):
                     ev_v[q, sidx] = snap[sidx]
-            evaluate(ops, args, p, y, modes, relay_state, v, raw, aux, f, dr, False)
+            evaluate(ops, args, seq, 0, FULL, p, y, modes, relay_state, v, raw, aux, f, dr, False)
             is_[I_NRHS] += 1
             # the derivatives jumped: a fresh step-size estimate avoids rejected steps
-            h0 = initial_step(ops, args, p, te, y, f, modes, relay_state, rtol, atol, max_step,
+            h0 = initial_step(ops, args, seq, p, te, y, f, modes, relay_state, rtol, atol, max_step,
                               v, raw, aux, dyt, dr)
             is_[I_NRHS] += 1
             if h0 < fs[F_H]:
@@ -787,7 +807,7 @@ def advance(ops, args, gd, relays, p, A, B, C, E3, E5, D,
                     for i in range(n):
                         K[0, i] = f[i]
                     continue
-                _stage(s, y, h, A, K, ytmp, ops, args, p, modes, relay_state, v, raw, aux, dyt,
+                _stage(s, y, h, A, K, ytmp, ops, args, seq, p, modes, relay_state, v, raw, aux, dyt,
                        dr)
             finite = True
             for i in range(n):
@@ -803,7 +823,8 @@ def advance(ops, args, gd, relays, p, A, B, C, E3, E5, D,
                 relay_cut = False
                 is_[I_NREJ] += 1
                 continue
-            evaluate(ops, args, p, ynew, modes, relay_state, v, raw, aux, dyt, dr, False)
+            evaluate(ops, args, seq, 0, FULL, p, ynew, modes, relay_state, v, raw, aux, dyt, dr,
+                     False)
             is_[I_NRHS] += 1
             for i in range(n):
                 K[N_STAGES, i] = dyt[i]
@@ -869,7 +890,7 @@ def advance(ops, args, gd, relays, p, A, B, C, E3, E5, D,
         fs[F_SEG_H] = h
         t_cut = t_new
         if need_dense:
-            _dense(ops, args, p, modes, relay_state, t, h, y, ynew, f, dyt, K, seg_F, v, raw,
+            _dense(ops, args, seq, p, modes, relay_state, t, h, y, ynew, f, dyt, K, seg_F, v, raw,
                    aux, yq, dr, A, C, D)
             is_[I_NRHS] += 3
         if any_cross:
@@ -883,14 +904,14 @@ def advance(ops, args, gd, relays, p, A, B, C, E3, E5, D,
                     if t_first < np.inf:
                         # a crossing already found: this guard matters only if it has
                         # crossed by then, and then its root lies in [t, t_first]
-                        g_hi = _guard_at(t_first, j, gd, ops, args, p, t, h, y, seg_F, modes,
+                        g_hi = _guard_at(t_first, j, gd, ops, args, seq, p, t, h, y, seg_F, modes,
                                          relay_state, lamp_on, yq, v, raw, aux, ytmp, dr, gv1,
                                          ge1)
                         if g_hi * e >= 0.0:
                             gnew[j] = np.inf
                             continue
                         t_hi = t_first
-                    tj = locate(j, e, t, t_hi, g_hi, gd, ops, args, p, t, h, y, seg_F,
+                    tj = locate(j, e, t, t_hi, g_hi, gd, ops, args, seq, p, t, h, y, seg_F,
                                 modes, relay_state, lamp_on, yq, v, raw, aux, ytmp, dr, gv1,
                                 ge1)
                     gnew[j] = tj  # reuse the buffer: crossing time of guard j
@@ -918,7 +939,7 @@ def advance(ops, args, gd, relays, p, A, B, C, E3, E5, D,
         # samples on the absolute grid inside (.., min(t_cut, t_end)]
         if sample_dt > 0.0:
             n_out, is_[I_NEXT_K] = _samples(min(t_cut, t_end), k_next, sample_dt, t, h, y,
-                                            seg_F, ops, args, p, modes, relay_state, v, raw,
+                                            seg_F, ops, args, seq, p, modes, relay_state, v, raw,
                                             aux, yq, ytmp, dr, out_t, out_v, n_out)
         # move the integrator's point to the end of the segment
         if t_cut < t_new:
@@ -943,18 +964,18 @@ def state_at(t, fs, seg_y0, seg_F, out):
 
 
 @njit(cache=True)
-def signals(ops, args, p, y, modes, relay_state, n_sig):
+def signals(ops, args, seq, p, y, modes, relay_state, n_sig):
     v = np.zeros(n_sig)
     raw = np.zeros(n_sig)
     aux = np.zeros(ops.shape[0])
     dy = np.zeros(y.shape[0])
     dr = np.zeros(y.shape[0])
-    evaluate(ops, args, p, y, modes, relay_state, v, raw, aux, dy, dr, False)
+    evaluate(ops, args, seq, 0, FULL, p, y, modes, relay_state, v, raw, aux, dy, dr, False)
     return v, dy
 
 
 @njit(cache=True)
-def time_rhs(ops, args, p, y, modes, relay_state, n_sig, repeat):
+def time_rhs(ops, args, seq, p, y, modes, relay_state, n_sig, repeat):
     """Evaluate the right-hand side ``repeat`` times (benchmarks: cost of one)."""
     v = np.zeros(n_sig)
     raw = np.zeros(n_sig)
@@ -963,6 +984,6 @@ def time_rhs(ops, args, p, y, modes, relay_state, n_sig, repeat):
     dr = np.zeros(y.shape[0])
     acc = 0.0
     for _ in range(repeat):
-        evaluate(ops, args, p, y, modes, relay_state, v, raw, aux, dy, dr, False)
+        evaluate(ops, args, seq, 0, FULL, p, y, modes, relay_state, v, raw, aux, dy, dr, False)
         acc += dy[0]
     return acc

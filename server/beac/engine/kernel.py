@@ -550,17 +550,24 @@ def initial_step(ops, args, seq, p, t, y, f, modes, relay_state, rtol, atol, max
 
 
 @njit(cache=True)
-def _stage(s, y0, h, A, K, ytmp, ops, args, seq, p, modes, relay_state, v, raw, aux, dyt, dr):
-    """Runge–Kutta stage ``s``: K[s] = f(y0 + h * sum_j A[s, j] K[j])."""
+def _stages(s0, s1, y0, h, A, K, ytmp, ops, args, seq, p, modes, relay_state, v, raw, aux, dyt,
+            dr):
+    """Runge–Kutta stages ``s0 .. s1-1``: K[s] = f(y0 + h * sum_j A[s, j] K[j]).
+
+    One call for all the stages of a step: a numba call that passes this many
+    arrays costs about half a network evaluation.
+    """
     n = y0.shape[0]
-    for i in range(n):
-        acc = 0.0
-        for j in range(s):
-            acc += A[s, j] * K[j, i]
-        ytmp[i] = y0[i] + h * acc
-    evaluate(ops, args, seq, 0, FULL, p, ytmp, modes, relay_state, v, raw, aux, dyt, dr, False)
-    for i in range(n):
-        K[s, i] = dyt[i]
+    for s in range(s0, s1):
+        for i in range(n):
+            acc = 0.0
+            for j in range(s):
+                acc += A[s, j] * K[j, i]
+            ytmp[i] = y0[i] + h * acc
+        evaluate(ops, args, seq, 0, FULL, p, ytmp, modes, relay_state, v, raw, aux, dyt, dr,
+                 False)
+        for i in range(n):
+            K[s, i] = dyt[i]
 
 
 @njit(cache=True)
@@ -569,8 +576,8 @@ def _dense(ops, args, seq, p, modes, relay_state, t0, h, y0, y1, f0, f1, K, F, v
     """Build the 7th-order interpolant of the step (three extra stages)."""
     n = y0.shape[0]
     yt = np.empty(n)
-    for s in range(N_STAGES + 1, N_STAGES_EXT):
-        _stage(s, y0, h, A, K, yt, ops, args, seq, p, modes, relay_state, v, raw, aux, dyt, dr)
+    _stages(N_STAGES + 1, N_STAGES_EXT, y0, h, A, K, yt, ops, args, seq, p, modes, relay_state,
+            v, raw, aux, dyt, dr)
     for i in range(n):
         dyv = y1[i] - y0[i]
         F[0, i] = dyv
@@ -612,7 +619,15 @@ def _guard_at(tq, j, gd, ops, args, seq, p, t0, h, y0, F, modes, relay_state, la
 @njit(cache=True)
 def locate(j, expect, ta, tb, gb, gd, ops, args, seq, p, t0, h, y0, F, modes, relay_state,
            lamp_on, yq, v, raw, aux, dyt, dr, gv, ge):
-    """Illinois root finding; returns the first time on the crossed side."""
+    """Illinois root finding; returns the first time on the crossed side.
+
+    The secant often lands within rounding of the root while the bracket's
+    other end is still far off; bisecting from there would take forty halvings
+    to close the bracket.  So a probe that would fall within ``tol`` of an end
+    is put ``tol`` inside it instead: on the far side of a root that close, it
+    closes the bracket at once (Dekker's rule).  A nudge that does not cross
+    is followed by a bisection, so a root further away costs no extra probes.
+    """
     ga = float(expect) * 1e-300
     fa = _guard_at(ta, j, gd, ops, args, seq, p, t0, h, y0, F, modes, relay_state, lamp_on, yq, v,
                    raw, aux, dyt, dr, gv, ge)
@@ -620,17 +635,25 @@ def locate(j, expect, ta, tb, gb, gd, ops, args, seq, p, t0, h, y0, F, modes, re
         fa = ga
     fb = gb
     side = 0
+    nudged = False
     tol = 4e-16 * max(abs(ta), abs(tb)) + 1e-15
     for _ in range(100):
         if tb - ta <= tol:
             break
-        if fb != fa:
-            tc = tb - fb * (tb - ta) / (fb - fa)
+        mid = 0.5 * (ta + tb)
+        if nudged or fb == fa or tb - ta <= 4.0 * tol:
+            tc = mid
+            nudged = False
         else:
-            tc = 0.5 * (ta + tb)
-        if not (ta < tc < tb):
-            tc = 0.5 * (ta + tb)
-        # keep the bracket shrinking: bisect when one end has not moved twice
+            tc = tb - fb * (tb - ta) / (fb - fa)
+            if tc != tc:
+                tc = mid
+            elif tc < ta + tol:
+                tc = ta + tol
+                nudged = True
+            elif tc > tb - tol:
+                tc = tb - tol
+                nudged = True
         fc = _guard_at(tc, j, gd, ops, args, seq, p, t0, h, y0, F, modes, relay_state, lamp_on, yq,
                        v, raw, aux, dyt, dr, gv, ge)
         if fc * expect < 0.0:
@@ -802,13 +825,10 @@ def advance(ops, args, seq, gd, relays, p, A, B, C, E3, E5, D,
                     # the relay time is (numerically) now
                     break
                 return n_out, n_ev, ST_HALT_STEP
-            for s in range(N_STAGES):
-                if s == 0:
-                    for i in range(n):
-                        K[0, i] = f[i]
-                    continue
-                _stage(s, y, h, A, K, ytmp, ops, args, seq, p, modes, relay_state, v, raw, aux, dyt,
-                       dr)
+            for i in range(n):
+                K[0, i] = f[i]
+            _stages(1, N_STAGES, y, h, A, K, ytmp, ops, args, seq, p, modes, relay_state, v, raw,
+                    aux, dyt, dr)
             finite = True
             for i in range(n):
                 acc = 0.0

@@ -1,10 +1,12 @@
-"""Each guard's cone gives the guard's value exactly as a whole-network evaluation does.
+"""Guards: each cone reads what the whole network gives, and crossings are located exactly.
 
 Locating a crossing evaluates only the guard's cone (the ops its value depends
-on).  The reference here is the full evaluation of the same state: the cone's
-signals start as NaN, so any input missing from a cone shows, and the values
-must agree bit for bit, for every guard of every patch, in the modes the
-machine really passes through.
+on).  The reference for a cone is the full evaluation of the same state: the
+cone's signals start as NaN, so any input missing from a cone shows, and the
+values must agree bit for bit, for every guard of every patch, in the modes
+the machine really passes through.  The reference for a located time is the
+guard itself on the step's interpolant: crossed at that time, not crossed a
+few rounding units before.
 """
 
 from __future__ import annotations
@@ -76,3 +78,47 @@ def test_cones_are_small_parts_of_the_network() -> None:
     assert lims and max(lims) == 0
     full = net.ops.shape[0] + net.n_states
     assert max(size.values()) < full / 2
+
+
+def _on_located_step(m: Machine, tq: float, j: int) -> tuple[float, int]:
+    """Guard ``j`` at ``tq`` on the machine's present step, in the modes of that step."""
+    net, b = m.net, m.sim.b
+    ng = net.guards.shape[0]
+    gv, ge = np.zeros(ng), np.zeros(ng, np.int64)
+    val = K._guard_at(tq, j, net.guards, net.ops, net.args, net.seq, m.sim.p,
+                      b.fs[K.F_SEG_T0], b.fs[K.F_SEG_H], b.seg_y0, b.seg_F, b.seg_modes,
+                      b.seg_relays, b.lamp_on, np.zeros(net.n_states), np.zeros(net.n_signals),
+                      np.zeros(net.n_signals), np.zeros(len(net.ops)), np.zeros(net.n_states),
+                      np.zeros(net.n_states), gv, ge)
+    return val, int(ge[j])
+
+
+@pytest.mark.parametrize("rtol", [1e-5, 1e-10])
+def test_each_switching_is_located_to_rounding_on_its_own_step(rtol: float) -> None:
+    """A located crossing time is the first on the crossed side: the guard, evaluated on
+    the step's own interpolant in the modes before the switching, has crossed at the time
+    given and had not crossed a few rounding units of time earlier."""
+    from beac.engine.compile import parse_assignments
+    from beac.engine.machine import options_for
+    m0 = Machine("pescara")
+    net, patch = m0.net, m0.patch
+    opts = options_for(patch, rtol=rtol, atol=rtol)
+
+    def machine() -> Machine:
+        return Machine(patch, parse_assignments({}, net), opts, network=net)
+
+    times = sorted({e.t for e in machine().run_until(60.0).events if e.t > 30.0})[:20]
+    assert len(times) == 20
+    for te in times:
+        m = machine()
+        m.run_until(te - 1e-9)          # stops on the step that located te
+        b = m.sim.b
+        assert b.fs[K.F_SEG_END] == te and b.is_[K.I_NPEND] > 0
+        pending = [int(j) for j in b.pend_g[:b.is_[K.I_NPEND]] if j >= 0]
+        assert pending
+        tol = 4e-16 * abs(te) + 1e-15
+        for j in pending:
+            at, e = _on_located_step(m, te, j)
+            assert at * e < 0.0
+            before, _ = _on_located_step(m, te - 3 * tol, j)
+            assert before * e >= 0.0, (te, j)

@@ -245,6 +245,29 @@ def test_an_unreachable_dask_scheduler_is_a_clear_error(capsys: pytest.CaptureFi
     assert "cannot reach the Dask scheduler" in capsys.readouterr().err
 
 
+def _engine_missing() -> None:
+    raise ModuleNotFoundError("No module named 'beac'")
+
+
+def test_dask_workers_that_cannot_run_the_engine_are_a_clear_error(
+        monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    """Workers are warmed when the executor connects: one that cannot load the engine (as
+    a worker without this package) fails the sweep at once, with what to install."""
+    from distributed import LocalCluster
+
+    from beac.jobs import executor
+
+    monkeypatch.setattr(executor, "warm", _engine_missing)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                      dashboard_address=None) as cluster:
+        rc = main(["sweep", "pescara", "--grid", "fuel_energy=40000:46000:3", "--until",
+                   "10", "--dask", cluster.scheduler_address])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert "cannot run the engine" in err and "No module named 'beac'" in err
+    assert "install this package" in err
+
+
 def test_delete_cancels_a_sweep_and_freezes_its_table(client: TestClient) -> None:
     body = {"patch": "pescara", "until_real": 2.0,
             "grid": {"fuel_energy": {"start": 30000, "stop": 50000, "count": 200}}}

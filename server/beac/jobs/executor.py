@@ -56,6 +56,16 @@ class DaskExecutor:
                                field="dask") from None
         info = self._client.scheduler_info()
         self.workers = max(1, sum(w.get("nthreads", 1) for w in info["workers"].values()))
+        # load the compiled kernel on every worker now, as the local pool's initializer
+        # does: the first batch on each worker then runs at full speed, and a worker
+        # without this package fails here with a message rather than on every batch
+        try:
+            self._client.run(warm)
+        except Exception as exc:
+            self._client.close()
+            raise SettingError(f"the Dask workers at {address!r} cannot run the engine "
+                               f"({type(exc).__name__}: {exc}): install this package, with "
+                               "the same version, on every worker", field="dask") from None
 
     def submit(self, task: dict[str, Any]) -> Any:
         return self._client.submit(run_batch, task, pure=False)

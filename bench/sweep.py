@@ -9,7 +9,8 @@ Measured in one run, on the same points:
 and Dask LocalCluster with one and with two worker processes.
 
 (b) and (c) run on a sample of the points (they are slow); rates are points
-per wall second; each sweep figure is the best of two sweeps.  Usage: ``python bench/sweep.py [--points 400]``.
+per wall second; each sweep figure is the best of two sweeps.
+Usage: ``python bench/sweep.py [--points 400]``.
 """
 
 from __future__ import annotations

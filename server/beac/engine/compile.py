@@ -398,23 +398,7 @@ def _topo_order(patch: Patch, algebraic: list[str]) -> list[str]:
     return order
 
 
-def _op_inputs(ops: np.ndarray, args: np.ndarray, i: int) -> list[int]:
-    """The signals op ``i`` reads."""
-    row = ops[i]
-    k = row[K.C_KIND]
-    sigs = [int(args[a, 0]) for a in range(row[K.C_A0], row[K.C_A1])]
-    if k in (K.OP_POT, K.OP_FG):
-        sigs.append(int(row[K.C_X1]))
-    elif k == K.OP_SW:
-        sigs += [int(row[K.C_X2]), int(row[K.C_X3])]
-    elif k == K.OP_MUL:
-        sigs += [int(row[K.C_X1]), int(row[K.C_X2])]
-    elif k == K.OP_DIV:
-        sigs.append(int(row[K.C_X1]))
-    return sigs
-
-
-def evaluation_sequence(ops: np.ndarray, args: np.ndarray,
+def evaluation_sequence(ops: np.ndarray, reads: list[list[int]],
                         guards: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The sequence ``kernel.evaluate`` runs, and each guard's cone in it.
 
@@ -423,8 +407,9 @@ def evaluation_sequence(ops: np.ndarray, args: np.ndarray,
     integrators' derivatives.  Then, for each guard, its cone: the part of that
     sequence the guard's value depends on.  Locating a crossing evaluates one
     guard many times on the dense output, and its cone is usually a few ops of
-    the whole network.  Returns the sequence and the guard table with the cone
-    bounds in columns ``G_C0`` and ``G_C1``.
+    the whole network.  ``reads[i]`` lists the signals op ``i`` reads.  Returns
+    the sequence and the guard table with the cone bounds in columns ``G_C0``
+    and ``G_C1``.
     """
     producer = {int(ops[i, K.C_OUT]): i for i in range(ops.shape[0])}
     is_int = [ops[i, K.C_KIND] == K.OP_INT for i in range(ops.shape[0])]
@@ -442,7 +427,7 @@ def evaluation_sequence(ops: np.ndarray, args: np.ndarray,
             if i not in need:
                 need.add(i)
                 if not is_int[i]:
-                    todo += [s for s in _op_inputs(ops, args, i) if s != 0]
+                    todo += [s for s in reads[i] if s != 0]
         return need
 
     ints = [i for i in range(ops.shape[0]) if is_int[i]]
@@ -454,7 +439,7 @@ def evaluation_sequence(ops: np.ndarray, args: np.ndarray,
         if kind in (K.G_AMP_HI, K.G_AMP_LO, K.G_LAMP_HI, K.G_LAMP_LO, K.G_CMP, K.G_DIV):
             need = close([int(ops[i, K.C_OUT])])
         elif kind == K.G_INT_REL:
-            need = close(_op_inputs(ops, args, i))
+            need = close(reads[i])
             derivs = [int(i)]
         elif kind in (K.G_QX, K.G_FG_LO, K.G_FG_HI):
             need = close([int(ops[i, K.C_X1])])
@@ -633,10 +618,12 @@ def compile_patch(patch: Patch, *, validate_with: Settings | None = None) -> Net
         watch_index[name] = len(guards)
         guards.append((K.G_WATCH, -1, signal_index[s], slot))
 
-    args_arr = np.array(args_rows, dtype=np.int64).reshape(-1, 2)
-    seq, gd = evaluation_sequence(ops, args_arr, np.array(guards, dtype=np.int64).reshape(-1, 4))
+    reads = [[0 if ref == GROUND else signal_index[ref] for _, ref in els[eid].signal_refs()]
+             for eid in order]
+    seq, gd = evaluation_sequence(ops, reads, np.array(guards, dtype=np.int64).reshape(-1, 4))
     net = Network(
-        patch=patch, ops=ops, args=args_arr, seq=seq, guards=gd,
+        patch=patch, ops=ops, args=np.array(args_rows, dtype=np.int64).reshape(-1, 2),
+        seq=seq, guards=gd,
         relays=relays, n_params=n_par, n_modes=max(n_modes, 1), n_lamps=len(lamp_index),
         n_states=len(state_index), signal_names=signal_names, signal_index=signal_index,
         op_index=op_index, state_index=state_index, lamp_index=lamp_index,

@@ -78,8 +78,6 @@ G_RELAY = 15  # not a guard: the event code of a delayed relay switching
 
 # guard table columns: kind, op, two kind-specific fields, and the guard's cone
 # (``seq[G_C0:G_C1]``: the entries of the evaluation sequence its value reads)
-G_KIND = 0
-G_OP = 1
 G_C0 = 4
 G_C1 = 5
 N_GCOLS = 6

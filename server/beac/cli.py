@@ -157,6 +157,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     req = SweepRequest(patch=None if text is not None else args.patch, patch_text=text,
                        settings=_assignments(args.set or []), until=args.until,
                        until_real=args.until_real, grid=grid, rtol=args.rtol)
+    if not args.dask and not _kernel_cached():
+        # compile once here: the local workers then load it from the cache, rather than
+        # each compiling its own copy at the same time
+        from .jobs.points import warm
+        warm()
     tmp = None if args.store else tempfile.TemporaryDirectory(prefix="beac-sweep-")
     store_dir = args.store or (tmp.name if tmp else "")
     svc = JobService(store_dir, Limits(args.max_points, 1e6, 10**9), max_active=1_000_000,
@@ -301,14 +306,18 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _warn_if_cold() -> None:
-    """The compiled kernel is cached on first use; say so when that first use is now."""
+def _kernel_cached() -> bool:
+    """True when numba's cache holds the compiled kernel (it is compiled on first use)."""
     import importlib.util
     spec = importlib.util.find_spec("beac.engine.kernel")
     if spec is None or spec.origin is None:
-        return
+        return True
     cache = Path(spec.origin).parent / "__pycache__"
-    if not any(cache.glob("kernel.advance-*.nbi")):
+    return any(cache.glob("kernel.advance-*.nbi"))
+
+
+def _warn_if_cold() -> None:
+    if not _kernel_cached():
         print("beac: compiling the engine's kernel once (about half a minute)...",
               file=sys.stderr, flush=True)
 

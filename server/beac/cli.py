@@ -142,6 +142,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from .jobs import tables
     from .jobs.service import JobService
     from .jobs.spec import Limits, SweepRequest, parse_grid_option
+    from .jobs.store import FINAL
     if not args.grid:
         raise BeacError("give at least one --grid NAME=START:STOP:COUNT", field="--grid")
     grid = dict(parse_grid_option(g) for g in args.grid)
@@ -175,7 +176,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         while True:
             job = svc.store.get(jid) or job
             done = job["n_done"] + job["n_failed"]
-            if job["status"] in ("done", "failed", "cancelled"):
+            if job["status"] in FINAL:
                 break
             if time.monotonic() - last >= (0.25 if sys.stderr.isatty() else 5.0):
                 _progress(done, total, t0)
@@ -241,6 +242,17 @@ def _duration_options(p: argparse.ArgumentParser, what: str) -> None:
                                               "patch's [run] rtol)")
 
 
+def _run_options(p: argparse.ArgumentParser) -> None:
+    """The options of one run, as ``_run_from_args`` reads them (run, report, plot)."""
+    p.add_argument("patch", help="a patch id (see 'beac patches') or a path to a .toml file")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="a pot (P14.1=0.654), a parameter with units "
+                        "(fuel_energy='44000 ft*lbf') or a hardware error (M2.gain_pn=0.01, "
+                        "M2.errors=on); repeatable")
+    _duration_options(p, "to run")
+    p.add_argument("--errors", choices=["on", "off"], help="switch every hardware error")
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="beac", description="The BEAC console: a virtual Boeing "
                                  "Electronic Analog Computer.")
@@ -250,24 +262,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_patches)
     r = sub.add_parser("run", help="run a patch and print its metrics")
-    r.add_argument("patch", help="a patch id (see 'beac patches') or a path to a .toml file")
-    r.add_argument("--set", action="append", metavar="NAME=VALUE",
-                   help="a pot (P14.1=0.654), a parameter with units "
-                        "(fuel_energy='44000 ft*lbf') or a hardware error (M2.gain_pn=0.01, "
-                        "M2.errors=on); repeatable")
-    _duration_options(r, "to run")
-    r.add_argument("--errors", choices=["on", "off"], help="switch every hardware error")
+    _run_options(r)
     r.add_argument("--sample-dt", type=float, help="sample interval, computer seconds")
     r.add_argument("--json", action="store_true", help="print one JSON object")
     r.set_defaults(func=cmd_run)
     for name, helptext in (("report", "run a patch and write its report (HTML or PDF)"),
                            ("plot", "run a patch and write one figure (PNG, SVG, PDF, HTML)")):
         q = sub.add_parser(name, help=helptext)
-        q.add_argument("patch", help="a patch id or a path to a .toml file")
-        q.add_argument("--set", action="append", metavar="NAME=VALUE",
-                       help="a pot, a parameter with units or a hardware error; repeatable")
-        _duration_options(q, "to run")
-        q.add_argument("--errors", choices=["on", "off"], help="switch every hardware error")
+        _run_options(q)
         q.add_argument("--out", required=True, metavar="FILE",
                        help="FILE.html or FILE.pdf" if name == "report"
                        else "FILE.png, .svg, .pdf or .html")

@@ -18,6 +18,7 @@ import math
 import secrets
 import threading
 from collections import OrderedDict
+from collections.abc import Callable
 from typing import Any, Literal
 
 import numpy as np
@@ -31,6 +32,7 @@ from ..engine.patch import loads_patch
 from ..jobs import tables
 from ..jobs.service import IdempotencyConflict, JobsBusy, JobService
 from ..jobs.spec import RunJobRequest, SweepRequest
+from ..jobs.store import ACTIVE
 from ..report import document
 from ..report.figures import Series, run_figure, run_figure_names, time_figure, xy_figure
 from ..report.render import MEDIA_TYPES, RendererUnavailable, renderer
@@ -116,10 +118,13 @@ def jobs_router(cfg: ServerSettings, service: JobService, sessions: Any) -> APIR
     cache: OrderedDict[str, RunResult] = OrderedDict()
     cache_lock = threading.Lock()
 
-    def _job(jid: str, kind: str) -> dict[str, Any]:
+    def _job(jid: str, kind: str, wait: float = 0.0) -> dict[str, Any]:
+        """The job, after waiting up to ``wait`` seconds for it to finish (a long poll)."""
         job = service.store.get(jid)
         if job is None or job["kind"] != kind:
             raise HTTPException(404, f"no {kind} '{jid}'")
+        if wait and job["status"] in ACTIVE:
+            job = service.runner.wait(jid, wait) or job
         return job
 
     def _cancel(jid: str, kind: str) -> dict[str, Any]:
@@ -150,13 +155,17 @@ def jobs_router(cfg: ServerSettings, service: JobService, sessions: Any) -> APIR
                 cache.popitem(last=False)
         return res
 
-    def _render(fig: Any, fmt: str, filename: str) -> Response:
+    def _rendered(make: Callable[[], bytes], fmt: str, filename: str) -> Response:
+        """What the headless Chromium makes, or 503 with what to install without it."""
         try:
-            data = renderer().figure(fig, fmt)
+            data = make()
         except RendererUnavailable as exc:
             raise HTTPException(503, exc.message) from None
         return Response(data, media_type=MEDIA_TYPES[fmt],
                         headers={"Content-Disposition": f'inline; filename="{filename}"'})
+
+    def _render(fig: Any, fmt: str, filename: str) -> Response:
+        return _rendered(lambda: renderer().figure(fig, fmt), fmt, filename)
 
     def _submit(req: RunJobRequest | SweepRequest, key: str | None, base: str) -> JSONResponse:
         if key is not None and not (0 < len(key) <= 200):
@@ -191,9 +200,7 @@ def jobs_router(cfg: ServerSettings, service: JobService, sessions: Any) -> APIR
     def get_run(jid: str, wait: float = Query(0.0, ge=0.0, le=60.0,
                                               description="seconds to wait for the end")
                 ) -> dict[str, Any]:
-        job = _job(jid, "run")
-        if wait and job["status"] in ("queued", "running"):
-            job = service.runner.wait(jid, wait) or job
+        job = _job(jid, "run", wait)
         view = _job_view(job, "/api/runs")
         if job["status"] in ("done", "failed"):
             res = service.store.points(jid)[0]["result"] or {}
@@ -257,12 +264,7 @@ def jobs_router(cfg: ServerSettings, service: JobService, sessions: Any) -> APIR
         rep = document.build(_result(job))
         if fmt == "html":
             return Response(document.to_html(rep), media_type=MEDIA_TYPES["html"])
-        try:
-            data = document.to_pdf(rep)
-        except RendererUnavailable as exc:
-            raise HTTPException(503, exc.message) from None
-        return Response(data, media_type=MEDIA_TYPES["pdf"],
-                        headers={"Content-Disposition": f'inline; filename="report-{jid}.pdf"'})
+        return _rendered(lambda: document.to_pdf(rep), "pdf", f"report-{jid}.pdf")
 
     # -- sweeps -----------------------------------------------------------------------
     @r.post("/api/sweeps", status_code=202, summary="Queue a parameter sweep")
@@ -275,9 +277,7 @@ def jobs_router(cfg: ServerSettings, service: JobService, sessions: Any) -> APIR
     def get_sweep(jid: str, along: str | None = Query(None, description="also give the "
                   "steady range of this swept name for each value of the others"),
                   wait: float = Query(0.0, ge=0.0, le=60.0)) -> dict[str, Any]:
-        job = _job(jid, "sweep")
-        if wait and job["status"] in ("queued", "running"):
-            job = service.runner.wait(jid, wait) or job
+        job = _job(jid, "sweep", wait)
         pts = service.store.points(jid)
         cols, rows = tables.rows(job, pts)
         view = _job_view(job, "/api/sweeps")

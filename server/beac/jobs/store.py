@@ -207,7 +207,7 @@ class JobStore:
     def finish_if_complete(self, jid: str) -> str | None:
         """Mark a job done (or failed) once no point is pending; returns the new status."""
         with self._tx() as db:
-            row = db.execute("SELECT status FROM jobs WHERE id = ?", (jid,)).fetchone()
+            row = db.execute("SELECT status, kind FROM jobs WHERE id = ?", (jid,)).fetchone()
             if row is None or row["status"] in FINAL:
                 return None
             left = db.execute("SELECT COUNT(*) FROM points WHERE job_id = ? AND status = "
@@ -216,8 +216,7 @@ class JobStore:
                 return None
             failed = db.execute("SELECT COUNT(*), MIN(result) FROM points WHERE job_id = ? "
                                 "AND status = 'failed'", (jid,)).fetchone()
-            kind = db.execute("SELECT kind FROM jobs WHERE id = ?", (jid,)).fetchone()[0]
-            status = "failed" if (kind == "run" and failed[0]) else "done"
+            status = "failed" if (row["kind"] == "run" and failed[0]) else "done"
             error = json.loads(failed[1]).get("error") if (failed[0] and failed[1]) else None
             db.execute("UPDATE jobs SET status = ?, error = ?, updated = ? WHERE id = ?",
                        (status, error, time.time(), jid))

@@ -41,8 +41,13 @@ def stroke_omega() -> float:
 
 @pytest.fixture(scope="session")
 def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
-    """``host:port`` of a ``beac serve`` subprocess (client queues capped at 64 KiB)."""
+    """``host:port`` of a ``beac serve`` subprocess (client queues capped at 64 KiB).
+
+    Every test comes from 127.0.0.1, so the per-address session limits are raised to
+    what the whole suite makes."""
     store = tmp_path_factory.mktemp("live-store")
     with running_server({"BEAC_CLIENT_QUEUE_BYTES": str(64 * 1024),
-                         "BEAC_STORE_DIR": str(store)}) as (base, _):
+                         "BEAC_STORE_DIR": str(store), "BEAC_MAX_SESSIONS": "200",
+                         "BEAC_MAX_SESSIONS_PER_ADDRESS": "200",
+                         "BEAC_SESSIONS_PER_MINUTE": "600"}) as (base, _):
         yield base

@@ -19,7 +19,7 @@ const ui = {
 };
 
 const st = {
-  session: null, token: null, ws: null, hello: null, controller: false,
+  session: null, token: null, viewer: null, ws: null, hello: null, controller: false,
   nextId: 1, pending: new Map(), retry: 0, closedByUs: false,
   penDown: true, recorder: [], lastT: 0, dirty: false, relayTimes: [],
   xyNew: { x: [], y: [] }, recNew: null, frames: 0, gaps: 0, acks: [], errors: [],
@@ -36,7 +36,7 @@ function toast(text) {
 // -- sessions ------------------------------------------------------------------
 function readHash() {
   const h = new URLSearchParams(location.hash.slice(1));
-  return { session: h.get("session"), token: h.get("token") };
+  return { session: h.get("session"), token: h.get("token"), viewer: h.get("viewer") };
 }
 
 async function newSession(patch) {
@@ -46,13 +46,14 @@ async function newSession(patch) {
   });
   if (!r.ok) throw new Error((await r.json()).detail ?? r.statusText);
   const s = await r.json();
-  location.hash = `session=${s.id}&token=${s.token}`;
+  location.hash = `session=${s.id}&token=${s.token}&viewer=${s.viewer}`;
   return s;
 }
 
 function shareLink() {
   const url = new URL(location.href);
-  url.hash = `session=${st.session}`;
+  // the viewer id names the same machine but can never control it
+  url.hash = `session=${st.viewer ?? st.session}`;
   ui.share.href = url.toString();
   ui.share.textContent = url.toString();
 }
@@ -108,6 +109,7 @@ function onHello(h) {
   const samePatch = st.hello && st.hello.patch.id === h.patch.id;
   st.hello = h;
   st.controller = h.role === "controller";
+  if (h.viewer) st.viewer = h.viewer;     // the controller learns its viewer link
   document.body.classList.toggle("viewer", !st.controller);
   ui.role.textContent = st.controller ? "controller" : "viewer (read-only)";
   for (const el of document.querySelectorAll("#live-controls, #pots, #params, #errors")) {
@@ -303,7 +305,8 @@ async function makeReport() {
   ui.reportLink.hidden = true;
   ui.reportPdf.hidden = true;
   try {
-    const r = await fetch(`/api/sessions/${st.session}/report`, { method: "POST" });
+    const r = await fetch(`/api/sessions/${st.session}/report`,
+      { method: "POST", headers: { "X-Session-Token": st.token ?? "" } });
     if (!r.ok) { toast(`report: ${await errorText(r)}`); return; }
     let job = await r.json();
     toast("report: running the patch from RESET with these settings…");
@@ -631,6 +634,7 @@ async function startFresh() {
   const s = await newSession(new URLSearchParams(location.search).get("patch") || "pescara");
   st.session = s.id;
   st.token = s.token;
+  st.viewer = s.viewer;
   connect();
 }
 
@@ -640,6 +644,7 @@ async function main() {
   if (h.session) {
     st.session = h.session;
     st.token = h.token;
+    st.viewer = h.viewer;
     connect();
   } else {
     await startFresh();

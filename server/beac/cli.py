@@ -228,8 +228,11 @@ def cmd_serve(args: argparse.Namespace) -> int:
     overrides = {k: v for k, v in (("host", args.host), ("port", args.port)) if v is not None}
     cfg = ServerSettings(**overrides)
     # float32 sample frames do not compress: per-message deflate would only burn CPU
+    # a websocket message larger than the largest control is refused by uvicorn (1009)
+    # before it is held in memory
     uvicorn.run(create_app(cfg), host=cfg.host, port=cfg.port, log_level="info",
-                ws_per_message_deflate=False)
+                ws_per_message_deflate=False, ws_max_size=4 * cfg.max_message_bytes,
+                h11_max_incomplete_event_size=64 * 1024, timeout_graceful_shutdown=5)
     return 0
 
 

@@ -11,11 +11,15 @@ from beac.analysis.runs import run_patch
 from beac.api.app import create_app
 from beac.api.settings import ServerSettings
 
+LOCAL = "http://127.0.0.1"
+"""TestClient's base URL: a Host this server answers to."""
+
 
 @pytest.fixture(scope="module")
 def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
     store = tmp_path_factory.mktemp("store")
-    with TestClient(create_app(ServerSettings(max_sessions=2, store_dir=store))) as c:
+    with TestClient(create_app(ServerSettings(max_sessions=2, store_dir=store)),
+                    base_url=LOCAL) as c:
         yield c
 
 
@@ -90,9 +94,14 @@ def test_sessions_create_get_delete_and_the_cap(client: TestClient) -> None:
     second = client.post("/api/sessions", json={"patch": "fig06_mass_spring"}).json()
     full = client.post("/api/sessions", json={"patch": "fig06_mass_spring"})
     assert full.status_code == 503 and "sessions are in use" in full.json()["detail"]
-    assert client.delete(f"/api/sessions/{s['id']}").status_code == 204
+    assert client.delete(f"/api/sessions/{s['id']}").status_code == 403     # no token
+    assert client.delete(f"/api/sessions/{s['viewer']}",
+                         headers={"X-Session-Token": s["token"]}).status_code == 404
+    assert client.delete(f"/api/sessions/{s['id']}",
+                         headers={"X-Session-Token": s["token"]}).status_code == 204
     assert client.get(f"/api/sessions/{s['id']}").status_code == 404
-    assert client.delete(f"/api/sessions/{second['id']}").status_code == 204
+    assert client.delete(f"/api/sessions/{second['id']}",
+                         headers={"X-Session-Token": second["token"]}).status_code == 204
     bad = client.post("/api/sessions", json={"patch": "pescara", "settings": {"P14.1": 2}})
     assert bad.status_code == 422
 

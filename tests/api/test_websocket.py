@@ -15,7 +15,7 @@ from beac.api.stream import decode_samples
 
 @pytest.fixture()
 def client() -> TestClient:
-    return TestClient(create_app(ServerSettings()))
+    return TestClient(create_app(ServerSettings(allowed_hosts=["testserver"])))
 
 
 def _session(client: TestClient, patch: str, **settings: object) -> dict:
@@ -144,7 +144,7 @@ def test_wrong_token_and_unknown_session_are_refused(client: TestClient) -> None
     with pytest.raises(WebSocketDisconnect) as exc, \
             client.websocket_connect(f"/ws/sessions/{s['id']}?token=forged") as ws:
         ws.receive_text()
-    assert exc.value.code == 1008
+    assert exc.value.code == 4403
     with pytest.raises(WebSocketDisconnect) as exc, \
             client.websocket_connect("/ws/sessions/nope") as ws:
         ws.receive_text()
@@ -152,7 +152,7 @@ def test_wrong_token_and_unknown_session_are_refused(client: TestClient) -> None
     with pytest.raises(WebSocketDisconnect) as exc, client.websocket_connect(
             f"/ws/sessions/{s['id']}", headers={"origin": "http://evil.example"}) as ws:
         ws.receive_text()
-    assert exc.value.code == 1008
+    assert exc.value.code == 4403
 
 
 def test_disconnect_mid_stream_leaves_no_task_running(client: TestClient) -> None:

@@ -28,12 +28,15 @@ GRID = {"fuel_energy": {"start": 40000, "stop": 46000, "count": 3},
 UNTIL_REAL = 3.0
 KEYS = ("frequency_cpm", "stroke_in", "engine_clearance_in", "bounce_clearance_in")
 
+LOCAL = "http://127.0.0.1"
+"""TestClient's base URL: a Host this server answers to."""
+
 
 @pytest.fixture(scope="module")
 def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
     store = tmp_path_factory.mktemp("jobs")
     with TestClient(create_app(ServerSettings(store_dir=store, max_sweep_points=1000,
-                                              max_active_jobs=4))) as c:
+                                              max_active_jobs=4)), base_url=LOCAL) as c:
         yield c
 
 
@@ -157,7 +160,7 @@ def test_bad_sweeps_are_refused_and_nothing_is_queued(client: TestClient, body: 
 
 def test_beyond_loopback_the_job_endpoints_need_the_key(tmp_path: Path) -> None:
     cfg = ServerSettings(host="0.0.0.0", api_key="s3cret-key-for-tests", store_dir=tmp_path)
-    with TestClient(create_app(cfg)) as c:
+    with TestClient(create_app(cfg), base_url=LOCAL) as c:
         body = {"patch": "fig06_mass_spring", "until": 1}
         assert c.post("/api/runs", json=body).status_code == 401
         assert c.post("/api/runs", json=body,
@@ -166,7 +169,7 @@ def test_beyond_loopback_the_job_endpoints_need_the_key(tmp_path: Path) -> None:
         assert ok.status_code == 202
         assert c.get("/api/patches").status_code == 200        # the console stays open
     off = ServerSettings(host="0.0.0.0", store_dir=tmp_path / "b")
-    with TestClient(create_app(off)) as c:
+    with TestClient(create_app(off), base_url=LOCAL) as c:
         r = c.post("/api/runs", json={"patch": "fig06_mass_spring"})
         assert r.status_code == 403 and "BEAC_API_KEY" in r.json()["detail"]
 

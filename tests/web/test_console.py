@@ -162,6 +162,7 @@ def test_the_viewer_link_shows_the_same_traces_read_only(browser: Browser,
     ctl = Console(browser, live_server, "/?patch=fig23_friction")
     share = ctl.page.locator("#share").get_attribute("href")
     assert share and "token" not in share
+    assert ctl.js("window.beacConsole.session") not in share     # the viewer id, not the id
     view = Console(browser, live_server, urlparse(share).path + "#" + urlparse(share).fragment)
     assert view.js("window.beacConsole.hello.role") == "viewer"
     assert view.page.locator("#pot-P13").is_disabled()
@@ -190,7 +191,8 @@ def test_the_console_reconnects_when_the_server_closes_the_socket(browser: Brows
     c.run_until(1.0)
     sid = c.js("window.beacConsole.session")
     token = c.js("window.beacConsole.token")
-    r = httpx.post(f"http://{live_server}/api/sessions/{sid}/disconnect", params={"token": token})
+    r = httpx.post(f"http://{live_server}/api/sessions/{sid}/disconnect",
+                   headers={"X-Session-Token": token})
     assert r.status_code == 204
     c.page.wait_for_function("document.querySelector('#conn').textContent.startsWith('reconnect')")
     c.page.wait_for_function("document.querySelector('#conn').textContent === 'connected'",

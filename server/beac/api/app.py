@@ -1,68 +1,108 @@
-"""The FastAPI application: health, patches, sessions, jobs (runs and sweeps).
+"""The FastAPI application: its settings, its guards, its routers, its error shapes.
 
 Errors the engine raises on purpose (:class:`~beac.engine.errors.BeacError`)
-become 422 responses naming the field; an unknown patch or session is 404.
-Nothing from a request is evaluated as code or used as a file path: a patch
-is named by its id and looked up among the files of ``patches/``.
+become 422 responses naming the field; an unknown patch, session or job is
+404.  Nothing from a request is evaluated as code or used as a file path: a
+patch is named by its id and looked up among the files of ``patches/``.
+Every response is JSON in ASCII, so a lone surrogate a client sent comes
+back escaped instead of breaking the response.
 """
 
 from __future__ import annotations
 
-import math
+import asyncio
+import contextlib
+import json
+import logging
 import os
-import re
-import secrets
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Any
 
-from fastapi import FastAPI, HTTPException, Request, WebSocket
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from .. import __version__
-from ..engine.compile import compile_patch
-from ..engine.errors import BeacError, PatchError
-from ..engine.machine import Machine
-from ..engine.patch import Patch, list_patches, load_patch
+from ..engine.errors import BeacError
 from ..jobs.service import JobService
 from ..jobs.spec import Limits
-from .jobs import jobs_router
-from .schemas import SessionCreated, SessionRequest
+from .guards import Buckets, EdgeGuard, HostPolicy
+from .routes import health, patches, render, runs, sessions, sweeps
 from .sessions import SessionStore
 from .settings import ServerSettings
-from .stream import Live, serve_client
+from .stream import WS_EXPIRED, Doorman
 
-PATCH_ID = re.compile(r"^[A-Za-z0-9_]{1,80}$")
-
-
-def _patch(patch_id: str) -> Patch:
-    if not PATCH_ID.match(patch_id):
-        raise HTTPException(404, f"no patch '{patch_id}'")
-    try:
-        p = load_patch(patch_id)
-    except PatchError as exc:
-        if exc.field == "patch":
-            raise HTTPException(404, f"no patch '{patch_id}'") from None
-        raise
-    if p.kind != "patch":
-        raise HTTPException(404, f"'{patch_id}' is a sub-circuit, not a runnable patch")
-    return p
+log = logging.getLogger("beac.api")
+EXPIRY_TICK_S = 5.0
 
 
-def _patch_or_error(patch_id: Any) -> Patch:
-    """_patch for the websocket: a BeacError instead of an HTTP error."""
-    if not isinstance(patch_id, str):
-        raise BeacError("'patch' must be a patch id", field="patch")
-    try:
-        return _patch(patch_id)
-    except HTTPException as exc:
-        raise BeacError(str(exc.detail), field="patch") from None
+class AsciiJSON(JSONResponse):
+    """JSON with every non-ASCII character escaped: any text a client sent (a lone
+    surrogate included) can be echoed in an error without failing to encode."""
+
+    def render(self, content: Any) -> bytes:
+        return json.dumps(content, ensure_ascii=True, allow_nan=False,
+                          separators=(",", ":")).encode("ascii")
 
 
-def _finite(x: float | None) -> float | None:
-    return None if x is None or not math.isfinite(x) else x
+def _short(value: Any, limit: int = 80) -> Any:
+    """A value as it may be echoed: scalars and short strings as they are, anything
+    else as the start of its repr and its length."""
+    if value is None or isinstance(value, bool | float):
+        return value
+    if isinstance(value, int):
+        text = str(value) if value.bit_length() < 200 else "a number of over 60 digits"
+        return value if len(text) <= 20 else text[:20] + "..."
+    text = value if isinstance(value, str) else repr(value)
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
+
+
+def _error(status: int, detail: Any, headers: dict[str, str] | None = None) -> AsciiJSON:
+    return AsciiJSON({"detail": detail}, status_code=status, headers=headers)
+
+
+def _install_error_handlers(app: FastAPI) -> None:
+    @app.exception_handler(BeacError)
+    async def beac_error(_: Request, exc: BeacError) -> JSONResponse:
+        loc = ["body"] + [x for x in (exc.element, exc.field) if x]
+        return _error(422, [{"loc": loc, "msg": exc.message, "type": type(exc).__name__,
+                             "source": exc.source}])
+
+    @app.exception_handler(RequestValidationError)
+    async def invalid(_: Request, exc: RequestValidationError) -> JSONResponse:
+        # pydantic echoes the offending input: shortened, so a huge value is not sent back
+        out = [{"loc": list(e.get("loc", ())), "msg": e.get("msg", ""),
+                "type": e.get("type", ""), "input": _short(e.get("input"))}
+               for e in exc.errors()[:20]]
+        return _error(422, out)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def http_error(_: Request, exc: StarletteHTTPException) -> JSONResponse:
+        return _error(exc.status_code, exc.detail, getattr(exc, "headers", None))
+
+    @app.exception_handler(OverflowError)
+    @app.exception_handler(RecursionError)
+    async def too_big(_: Request, exc: Exception) -> JSONResponse:
+        # the engine refuses these itself; this is the net under it
+        log.warning("a request raised %s: %s", type(exc).__name__, exc)
+        what = "too large" if isinstance(exc, OverflowError) else "nested too deeply"
+        return _error(422, [{"loc": ["body"], "msg": f"a value in the request is {what} to "
+                             "use", "type": type(exc).__name__}])
+
+
+async def _expire(store: SessionStore) -> None:
+    """Every few seconds, close the sessions whose controller has gone."""
+    while True:
+        await asyncio.sleep(EXPIRY_TICK_S)
+        for s in store.expired():
+            if s.live is not None:
+                with contextlib.suppress(Exception):
+                    await s.live.stop(code=WS_EXPIRED, reason="the session expired: its "
+                                      "controller has been away too long")
 
 
 def create_app(settings: ServerSettings | None = None) -> FastAPI:
@@ -71,139 +111,52 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
                                             cfg.max_run_samples),
                       max_active=cfg.max_active_jobs, workers=cfg.workers,
                       dask=cfg.dask_address)
+    store = SessionStore(cfg.max_sessions, cfg.session_idle_s, cfg.max_sessions_per_address)
 
     @asynccontextmanager
     async def lifespan(_: FastAPI) -> AsyncIterator[None]:
         jobs.resume()          # carry on with what a previous process left unfinished
+        expiry = asyncio.get_running_loop().create_task(_expire(store))
         yield
+        expiry.cancel()
+        for s in store:
+            if s.live is not None:
+                with contextlib.suppress(Exception):
+                    await s.live.stop(code=1001, reason="the server is stopping")
         jobs.close()
 
     app = FastAPI(title="BEAC console", version=__version__, lifespan=lifespan,
+                  default_response_class=AsciiJSON,
                   description="A virtual Boeing Electronic Analog Computer running the "
                               "circuits of Plow (1959).")
-    store = SessionStore(cfg.max_sessions, cfg.session_idle_s)
     app.state.jobs = jobs
     app.state.settings = cfg
     app.state.sessions = store
+    app.state.doorman = Doorman(cfg)
+    app.state.session_rate = Buckets(cfg.sessions_per_minute / 60.0, cfg.sessions_per_minute)
+    _install_error_handlers(app)
+    for module in (health, patches, sessions, runs, sweeps, render):
+        app.include_router(module.router)
+    _install_static(app)
+    app.add_middleware(EdgeGuard, policy=HostPolicy(cfg.allowed_hosts, cfg.allowed_origins,
+                                                    cfg.host),
+                       max_body_bytes=cfg.max_body_bytes)
+    return app
 
-    @app.exception_handler(BeacError)
-    async def beac_error(_: Request, exc: BeacError) -> JSONResponse:
-        loc = ["body"] + [x for x in (exc.element, exc.field) if x]
-        return JSONResponse(status_code=422, content={"detail": [
-            {"loc": loc, "msg": exc.message, "type": type(exc).__name__, "source": exc.source}]})
 
-    @app.get("/healthz")
-    def healthz() -> dict[str, Any]:
-        return {"status": "ok", "version": __version__, "sessions": len(store)}
-
-    @app.get("/api/patches")
-    def patches() -> list[dict[str, str]]:
-        return [{"id": p.id, "title": p.title, "figure": p.figure, "group": p.group,
-                 "section": p.section, "description": p.description} for p in list_patches()]
-
-    @app.get("/api/patches/{patch_id}")
-    def patch_detail(patch_id: str) -> dict[str, Any]:
-        p = _patch(patch_id)
-        net = compile_patch(p)
-        ns = net.namespace()
-        pots = net.pot_values()
-        chans = net.channels()
-        return {
-            "id": p.id, "title": p.title, "figure": p.figure, "group": p.group,
-            "section": p.section, "description": p.description, "equations": p.equations,
-            "alpha_t": ns.alpha_t,
-            "elements": [{"id": e.id, "type": e.type, "meaning": e.fields.get("meaning", "")}
-                         for e in p.elements.values()],
-            "pots": [{"name": k, "setting": pots[k], "meaning": v.meaning,
-                      "expression": v.setting if isinstance(v.setting, str) else None}
-                     for k, v in p.pots.items()],
-            "parameters": [{"name": k, "value": f"{ns[k]:~g}", "meaning": v.meaning}
-                           for k, v in p.parameters.items()],
-            "channels": [{"name": c.name, "element": c.element, "unit": c.unit,
-                          "per_volt": c.factor, "label": c.label} for c in chans.values()],
-            "relays": p.relays, "amplifiers": p.amplifiers,
-            "hardware_errors": {eid: f for eid, f in net.error_values().items()},
-            "plot": p.plot, "checks": p.checks, "metrics": list(p.metrics),
-        }
-
-    app.include_router(jobs_router(cfg, jobs, store))
-
-    @app.post("/api/sessions", status_code=201)
-    def create_session(req: SessionRequest) -> SessionCreated:
-        p = _patch(req.patch)
-        m = Machine(p, mode="RESET")
-        if req.settings:
-            m.assign(dict(req.settings))
-        s = store.add(m)
-        if s is None:
-            raise HTTPException(503, f"all {cfg.max_sessions} sessions are in use; try later")
-        return SessionCreated(id=s.id, token=s.token, patch=p.id, mode=m.mode)
-
-    @app.get("/api/sessions/{sid}")
-    def get_session(sid: str) -> dict[str, Any]:
-        s = store.get(sid)
-        if s is None:
-            raise HTTPException(404, f"no session '{sid}' (it may have expired)")
-        with s.lock:
-            st = s.state()
-        st["lamps"] = {k: _finite(v) for k, v in st["lamps"].items()}
-        return st
-
-    @app.delete("/api/sessions/{sid}", status_code=204)
-    async def delete_session(sid: str) -> None:
-        s = store.remove(sid)
-        if s is None:
-            raise HTTPException(404, f"no session '{sid}'")
-        if s.live is not None:
-            await s.live.stop()
-
-    @app.post("/api/sessions/{sid}/disconnect", status_code=204)
-    async def disconnect_session(sid: str, token: str) -> None:
-        """Close every websocket of the session (its clients reconnect); needs its token."""
-        s = store.get(sid)
-        if s is None:
-            raise HTTPException(404, f"no session '{sid}'")
-        if not secrets.compare_digest(token, s.token):
-            raise HTTPException(403, "wrong token")
-        if s.live is not None:
-            await s.live.stop(code=1012, reason="closed by the server; reconnect")
-
-    @app.websocket("/ws/sessions/{sid}")
-    async def session_socket(ws: WebSocket, sid: str) -> None:
-        origin = ws.headers.get("origin")
-        if origin is not None:
-            host = ws.headers.get("host", "")
-            same = origin.split("://", 1)[-1] == host
-            if not same and origin not in cfg.allowed_origins:
-                await ws.close(code=1008, reason="origin not allowed")
-                return
-        s = store.get(sid)
-        if s is None:
-            await ws.close(code=4404, reason=f"no session '{sid}'")
-            return
-        if s.live is None:
-            s.live = Live(s, cfg)
-        if len(s.live.clients) >= cfg.max_clients_per_session:
-            await ws.close(code=1013, reason="too many clients on this session")
-            return
-        token = ws.query_params.get("token")
-        controller = token is not None and secrets.compare_digest(token, s.token)
-        if token is not None and not controller:
-            await ws.close(code=1008, reason="wrong token")
-            return
-        await ws.accept()
-        await serve_client(s.live, ws, controller, cfg)
+def _install_static(app: FastAPI) -> None:
+    """The console's files and plotly.js, served from here: a classroom without
+    internet still gets every page."""
+    import plotly
+    vendor = Path(plotly.__file__).parent / "package_data"
 
     @app.get("/vendor/plotly.min.js", include_in_schema=False)
     def plotly_js() -> FileResponse:
         """plotly.js from the plotly Python package: the console loads nothing from a CDN."""
-        import plotly
-        path = Path(plotly.__file__).parent / "package_data" / "plotly.min.js"
-        return FileResponse(path, media_type="text/javascript",
+        return FileResponse(vendor / "plotly.min.js", media_type="text/javascript",
                             headers={"Cache-Control": "public, max-age=86400"})
 
     web = Path(os.environ.get("BEAC_WEB_DIR") or Path(__file__).resolve().parents[3] / "web")
     if web.is_dir():
         # last, so that every route above wins over a file of the same name
         app.mount("/", StaticFiles(directory=web, html=True), name="web")
-    return app

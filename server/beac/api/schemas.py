@@ -1,8 +1,8 @@
-"""Request and response bodies of the HTTP API."""
+"""Request and response bodies of the HTTP API, and the error responses it documents."""
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -17,11 +17,64 @@ class SessionRequest(BaseModel):
 
 
 class SessionCreated(BaseModel):
-    id: str
-    token: str
+    id: str = Field(..., description="the session, with 'token': control it")
+    token: str = Field(..., description="send as X-Session-Token (REST) or ?token= (websocket)")
+    viewer: str = Field(..., description="the read-only id for the viewer link")
     patch: str
     mode: str
 
 
-class ErrorBody(BaseModel):
-    detail: list[dict[str, Any]]
+class SettingsChange(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    values: dict[str, Scalar] = Field(..., min_length=1, max_length=64,
+                                      description="NAME: VALUE, as the websocket's 'set'")
+
+
+class Problem(BaseModel):
+    """An error: what is wrong and what to do (a list of fields for a 422)."""
+
+    detail: str | list[dict[str, Any]]
+
+
+_MEANING = {
+    401: "no X-API-Key, or a wrong one",
+    403: "refused: a missing or wrong token, a page from another origin, or the job "
+         "endpoints off",
+    404: "no such patch, session, job or figure",
+    409: "the job is not done, or an Idempotency-Key reused for another request",
+    413: "the request body is larger than BEAC_MAX_BODY_BYTES",
+    421: "the Host header names another server",
+    422: "a value that cannot be used: the field is named",
+    429: "too many requests or jobs: try later (see Retry-After)",
+    503: "figure export needs Chromium, or a render took too long",
+}
+
+
+def errors(*codes: int) -> dict[int | str, dict[str, Any]]:
+    """OpenAPI ``responses`` for the error codes a route can answer."""
+    return {c: {"model": Problem, "description": _MEANING[c]} for c in codes}
+
+
+class SeriesBody(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    name: str = Field(..., max_length=40)
+    label: str = Field("", max_length=80)
+    unit: str = Field("", max_length=40)
+    per_volt: float = Field(1.0, description="physical units per volt")
+    volts: list[float | None]
+
+
+class FigureBody(BaseModel):
+    """A figure drawn from the console's own traces (what it has on paper)."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    kind: Literal["xy", "recorder"]
+    title: str = Field("", max_length=200)
+    x: SeriesBody | None = None
+    y: SeriesBody | None = None
+    t: list[float] | None = None
+    channels: list[SeriesBody] = Field(default_factory=list, max_length=8)
+    marks: list[float] = Field(default_factory=list, max_length=5000)

@@ -22,6 +22,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import logging
 import math
 import struct
 import time
@@ -34,7 +35,19 @@ from starlette.websockets import WebSocket, WebSocketDisconnect
 
 from ..engine.errors import BeacError
 from ..engine.machine import MODES, Machine
+from ..engine.patch import load_runnable
+from .guards import Bucket, Buckets
 from .settings import ServerSettings
+
+log = logging.getLogger("beac.stream")
+
+WS_UNKNOWN = 4404
+WS_FORBIDDEN = 4403
+WS_EXPIRED = 4410
+WS_TOO_MANY = 4429
+WS_TOO_LARGE = 1009
+MAX_FAILURES = 3
+"""Unexpected failures of one session's runner in a row before it stops for good."""
 
 FRAME = struct.Struct("<4sBBHIIIdd")
 """magic b'BEAC', version, kind (1 = samples), flags (bit 0: a gap precedes; bit 1: events
@@ -276,6 +289,11 @@ class Live:
         self.lag = 0.0
         self._ref: tuple[float, float] | None = None     # (wall, computer) pacing origin
         self._last_state = 0.0
+        self.failures = 0
+
+    @property
+    def running(self) -> bool:
+        return self.task is not None and not self.task.done()
 
     @property
     def machine(self) -> Machine:
@@ -288,8 +306,9 @@ class Live:
         ns = m.net.namespace(m.settings)
         chans = list(m.channels.values())
         return {
-            "type": "hello", "protocol": 1, "session": self.session.id,
+            "type": "hello", "protocol": 1, "session": self.session.viewer,
             "role": "controller" if client.controller else "viewer",
+            **({"viewer": self.session.viewer} if client.controller else {}),
             "patch": {"id": p.id, "title": p.title, "figure": p.figure, "group": p.group,
                       "description": p.description},
             "channels": [{"index": i, "name": c.name, "element": c.element, "unit": c.unit,
@@ -375,14 +394,11 @@ class Live:
                 self.speed = _speed_value(msg.get("speed"), m)
                 self._ref = None
             elif kind == "patch":
-                from .app import _patch_or_error
-                p = _patch_or_error(msg.get("patch"))
-                new = Machine(p, mode="RESET")
                 settings = msg.get("settings") or {}
-                if not isinstance(settings, dict):
-                    raise BeacError("'settings' must be an object", field="settings")
-                if settings:
-                    new.assign(settings)
+                if not isinstance(settings, dict) or len(settings) > 64:
+                    raise BeacError("'settings' must be an object of at most 64 NAME: VALUE "
+                                    "pairs", field="settings")
+                new = Machine.reset_with(load_runnable(msg.get("patch")), settings)
                 self.session.machine = new
                 self.speed = new.alpha_t
                 self._ref = None
@@ -394,9 +410,43 @@ class Live:
         except BeacError as exc:
             client.push("error", {"type": "error", "id": mid, "message": exc.message,
                                   "field": exc.field, "element": exc.element})
+        except (ArithmeticError, ValueError, TypeError, RecursionError) as exc:
+            # a value the checks above let through: refused, and the session goes on
+            log.warning("control %r refused: %s: %s", kind, type(exc).__name__, exc)
+            client.push("error", {"type": "error", "id": mid, "message": "could not apply "
+                                  f"this {kind}: {type(exc).__name__}", "field": None,
+                                  "element": None})
 
     # -- the runner --------------------------------------------------------------
     async def run(self) -> None:
+        """Stream while anyone watches; an unexpected failure puts the machine in HOLD,
+        tells every client, and the runner goes on (it stops after MAX_FAILURES in a row,
+        closing every connection with 1011 so that nobody waits on a silent stream)."""
+        while self.clients:
+            try:
+                await self._run()
+                return
+            except asyncio.CancelledError:
+                raise
+            except Exception as exc:
+                self.failures += 1
+                log.exception("session %s: the runner failed", self.session.id)
+                with contextlib.suppress(Exception):
+                    self.machine.set_mode("HOLD")
+                msg = (f"the machine stopped at t = {self.machine.t:.6g} s "
+                       f"({type(exc).__name__}); it is in HOLD")
+                self.broadcast("error", {"type": "error", "id": None, "message": msg,
+                                         "field": None, "element": None})
+                self.broadcast("state", self.state())
+                if self.failures >= MAX_FAILURES:
+                    for c in list(self.clients):
+                        with contextlib.suppress(Exception):
+                            await c.ws.close(1011, "the session's machine failed; reload")
+                        c.closed = True
+                    return
+                await asyncio.sleep(0.1)
+
+    async def _run(self) -> None:
         cfg = self.cfg
         tick = 1.0 / cfg.stream_fps
         loop = asyncio.get_running_loop()
@@ -423,8 +473,10 @@ class Live:
                     target = min(target, m.t + cfg.max_chunk_computer_s)
                 target = min(target, cfg.max_session_computer_s)
                 if target > m.t:
-                    chunk = await asyncio.to_thread(m.run_until, target)
+                    async with self.session.lock:
+                        chunk = await asyncio.to_thread(m.run_until, target)
                     self._publish(chunk)
+                    self.failures = 0
                 if not math.isinf(self.speed):
                     self.lag = max(0.0, self._ref[1] + self.speed * (loop.time() - self._ref[0])
                                    - m.t)
@@ -479,57 +531,98 @@ class Live:
             self.broadcast("state", self.state())
 
 
-async def serve_client(live: Live, ws: WebSocket, controller: bool, cfg: ServerSettings) -> None:
-    """One websocket connection: read controls, let the sender write."""
+class Doorman:
+    """Who may hold a websocket, and how fast anyone may talk on one.
+
+    Every message a client sends, of whatever kind (pings, ``seen``, garbage,
+    refused controls, binary), costs a token of its connection's bucket and of
+    its address's; a client that runs either dry is closed with 4429, so a
+    flood costs the event loop a bounded amount of work and other clients
+    and ``/healthz`` do not notice it.
+    """
+
+    def __init__(self, cfg: ServerSettings) -> None:
+        self.cfg = cfg
+        self.per_address = Buckets(cfg.max_messages_per_s_per_address,
+                                   2 * cfg.max_messages_per_s_per_address)
+        self.open: dict[str, int] = {}
+
+    def connection_bucket(self) -> Bucket:
+        return Bucket(self.cfg.max_messages_per_s, 2 * self.cfg.max_messages_per_s)
+
+    def admit(self, address: str) -> bool:
+        if self.open.get(address, 0) >= self.cfg.max_connections_per_address:
+            return False
+        self.open[address] = self.open.get(address, 0) + 1
+        return True
+
+    def leave(self, address: str) -> None:
+        n = self.open.get(address, 0) - 1
+        if n > 0:
+            self.open[address] = n
+        else:
+            self.open.pop(address, None)
+
+
+async def serve_client(live: Live, ws: WebSocket, controller: bool, cfg: ServerSettings,
+                       doorman: Doorman, address: str) -> None:
+    """One accepted websocket connection: read controls, let the sender write."""
     client = Client(ws, controller, cfg.client_queue_bytes)
     send_task = asyncio.get_running_loop().create_task(sender(client))
     live.attach(client)
+    bucket = doorman.connection_bucket()
+
+    def refuse(mid: Any, message: str) -> None:
+        client.push("error", {"type": "error", "id": mid, "message": message})
+
     try:
-        while True:
+        while not client.closed:
             msg = await ws.receive()
             if msg["type"] == "websocket.disconnect":
                 break
+            if not (bucket.take() and doorman.per_address.take(address)):
+                await ws.close(WS_TOO_MANY, f"more than {cfg.max_messages_per_s:g} messages "
+                               "a second")
+                break
+            if controller:
+                live.session.touch()
             text = msg.get("text")
             if text is None:
-                client.push("error", {"type": "error", "message": "send controls as JSON text "
-                                      "messages, not binary"})
+                refuse(None, "send controls as JSON text messages, not binary")
                 continue
             if len(text) > cfg.max_message_bytes:
-                client.push("error", {"type": "error", "message": f"message longer than "
-                                      f"{cfg.max_message_bytes} bytes"})
+                refuse(None, f"message longer than {cfg.max_message_bytes} bytes")
                 continue
             try:
                 data = json.loads(text)
-            except ValueError:
-                client.push("error", {"type": "error", "message": "not JSON: a control is "
-                                      "{\"type\": \"set\"|\"mode\"|\"speed\"|\"patch\", ...}"})
+            except (ValueError, RecursionError):
+                refuse(None, "not JSON: a control is {\"type\": \"set\"|\"mode\"|"
+                       "\"speed\"|\"patch\", ...}")
                 continue
             if not isinstance(data, dict) or not isinstance(data.get("type"), str):
-                client.push("error", {"type": "error", "message": "a message is a JSON object "
-                                      "with a string 'type'"})
+                refuse(None, "a message is a JSON object with a string 'type'")
                 continue
             kind = data["type"]
+            mid = data.get("id")
+            if not (mid is None or isinstance(mid, int | str)) or len(str(mid)) > 64:
+                mid = None
             if kind == "seen":
                 seq = data.get("seq")
                 if isinstance(seq, int) and not isinstance(seq, bool):
                     client.last_seen = seq
                 continue
             if kind == "ping":
-                client.push("pong", {"type": "pong", "id": data.get("id")})
+                client.push("pong", {"type": "pong", "id": mid})
                 continue
             if kind not in ("set", "mode", "speed", "patch"):
-                client.push("error", {"type": "error", "id": data.get("id"), "message":
-                                      f"unknown message type {kind!r} (set, mode, speed, "
-                                      "patch, ping, seen)"})
+                refuse(mid, f"unknown message type {kind[:40]!r} (set, mode, speed, patch, "
+                       "ping, seen)")
                 continue
             if not client.controller:
-                client.push("error", {"type": "error", "id": data.get("id"), "message":
-                                      "this connection only watches: controls need the "
-                                      "session's token"})
+                refuse(mid, "this connection only watches: controls need the session's token")
                 continue
             if not client.allow_control(cfg.max_controls_per_s):
-                client.push("error", {"type": "error", "id": data.get("id"), "message":
-                                      f"more than {cfg.max_controls_per_s} controls a second"})
+                refuse(mid, f"more than {cfg.max_controls_per_s:g} controls a second")
                 continue
             await live.controls.put((client, data))
     except WebSocketDisconnect:

@@ -59,6 +59,14 @@ class Machine:
         self.mode = "OPERATE"
         self.set_mode(mode)
 
+    @classmethod
+    def reset_with(cls, patch: Patch, items: Mapping[str, Any] | None = None) -> Machine:
+        """A machine in RESET with ``NAME=VALUE`` settings (what a console session starts
+        from): the settings are read before the machine is built, so it is built once."""
+        net = compile_patch(patch)
+        return cls(patch, parse_assignments(dict(items or {}), net), mode="RESET",
+                   network=net)
+
     # -- settings --------------------------------------------------------------
     @property
     def alpha_t(self) -> float:

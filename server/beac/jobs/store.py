@@ -131,12 +131,13 @@ class JobStore:
             return self._db.execute("SELECT 1 FROM jobs WHERE idempotency_key = ?",
                                     (key,)).fetchone() is not None
 
-    def get(self, jid: str) -> dict[str, Any] | None:
+    def get(self, jid: str, owner: str | None = None) -> dict[str, Any] | None:
         with self._lock:
             row = self._db.execute("SELECT * FROM jobs WHERE id = ?", (jid,)).fetchone()
             return None if row is None else self._job(row)
 
-    def list(self, kind: str | None = None, limit: int = 100) -> list[dict[str, Any]]:
+    def list(self, kind: str | None = None, limit: int = 100, owner: str | None = None
+             ) -> list[dict[str, Any]]:
         with self._lock:
             q = "SELECT * FROM jobs" + (" WHERE kind = ?" if kind else "") + \
                 " ORDER BY created DESC LIMIT ?"

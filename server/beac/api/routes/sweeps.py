@@ -1,0 +1,74 @@
+"""Parameter sweeps: queue one, follow it, its table and its map."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, HTTPException, Query, Response
+from fastapi.responses import PlainTextResponse
+
+from ...jobs import tables
+from ...jobs.spec import SweepRequest
+from ..deps import JobsDep, OwnerDep
+from ..schemas import errors
+from .jobs import cancel, find_job, job_view, submit, wait_job
+from .render import Fmt, rendered
+from .runs import IdempotencyKey
+
+router = APIRouter(tags=["sweeps"], responses=errors(401, 403))
+
+
+@router.get("/api/sweeps", summary="The latest sweeps")
+def list_sweeps(jobs: JobsDep, owner: OwnerDep,
+                limit: int = Query(50, ge=1, le=500)) -> list[dict[str, Any]]:
+    return [job_view(j, "/api/sweeps") for j in jobs.store.list("sweep", limit, owner=owner)]
+
+
+@router.post("/api/sweeps", status_code=202, summary="Queue a parameter sweep",
+             responses=errors(409, 413, 422, 429))
+async def post_sweep(req: SweepRequest, jobs: JobsDep, owner: OwnerDep,
+                     idempotency_key: IdempotencyKey = None) -> Any:
+    return await submit(jobs, req, idempotency_key, owner, "/api/sweeps")
+
+
+@router.get("/api/sweeps/{jid}", summary="Progress and the table of points",
+            responses=errors(404, 422))
+async def get_sweep(jid: str, jobs: JobsDep, owner: OwnerDep,
+                    along: str | None = Query(None, max_length=80, description="also give the "
+                                              "steady range of this swept name for each value "
+                                              "of the others"),
+                    wait: float = Query(0.0, ge=0.0, le=60.0)) -> dict[str, Any]:
+    job = await wait_job(jobs, jid, "sweep", owner, wait)
+    pts = jobs.store.points(jid)
+    cols, rows = tables.rows(job, pts)
+    view = job_view(job, "/api/sweeps")
+    view.update(columns=cols, units=tables.units(job, pts), table=rows)
+    if along is not None:
+        if along not in tables.swept_names(job, pts):
+            raise HTTPException(422, f"'{along}' is not swept in this sweep")
+        view["steady_ranges"] = tables.steady_ranges(job, pts, along)
+    return view
+
+
+@router.get("/api/sweeps/{jid}/table.csv", summary="The table of points as CSV",
+            responses=errors(404))
+def sweep_csv(jid: str, jobs: JobsDep, owner: OwnerDep) -> PlainTextResponse:
+    job = find_job(jobs, jid, "sweep", owner)
+    cols, rows = tables.rows(job, jobs.store.points(jid))
+    return PlainTextResponse(tables.to_csv(cols, rows), media_type="text/csv",
+                             headers={"Content-Disposition":
+                                      f'attachment; filename="sweep-{jid}.csv"'})
+
+
+@router.get("/api/sweeps/{jid}/plots/map.{fmt}", summary="The sweep's map (state heat map)",
+            responses=errors(404, 503))
+async def sweep_map(jid: str, fmt: Fmt, jobs: JobsDep, owner: OwnerDep,
+                    metric: str = Query("state", max_length=80)) -> Response:
+    job = find_job(jobs, jid, "sweep", owner)
+    return await rendered(jobs.sweep_map(job, metric, fmt), fmt, f"sweep-{jid}-map.{fmt}")
+
+
+@router.delete("/api/sweeps/{jid}", summary="Cancel a sweep (its table stays as it is)",
+               responses=errors(404))
+def delete_sweep(jid: str, jobs: JobsDep, owner: OwnerDep) -> dict[str, Any]:
+    return cancel(jobs, jid, "sweep", owner)

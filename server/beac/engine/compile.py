@@ -30,7 +30,7 @@ from .errors import BeacError, CompileError, PatchError, SettingError
 from .expressions import evaluate, float_function
 from .patch import GROUND, Patch
 from .scaling import Namespace, channel_factor, namespace, number
-from .units import Q_, to_float, ureg
+from .units import Q_, parse_unit, to_float
 
 NumberFn = Callable[[Any, str, "str | None", str, "str | None"], float]
 """(expression, unit, element, field, dimensionless_as) -> float."""
@@ -49,7 +49,7 @@ def _root(v: Any) -> float:
 
 @lru_cache(maxsize=256)
 def _root_factor(unit: str) -> float:
-    return float(Q_(1.0, unit).to_root_units().magnitude) if unit else 1.0
+    return float(Q_(1.0, parse_unit(unit)).to_root_units().magnitude) if unit else 1.0
 
 
 def _roots(ns: Namespace) -> dict[str, float] | None:
@@ -351,11 +351,7 @@ class Network:
                 raw = float_function(str(ch.scale))(fv)  # type: ignore[arg-type]
                 factor = raw if kind in ("V", "") else raw / _root_factor(kind)
             else:
-                try:
-                    ureg.Unit(ch.unit)
-                except Exception:
-                    raise PatchError(f"unknown unit '{ch.unit}'", source=self.patch.source,
-                                     field=f"channels.{name}.unit") from None
+                parse_unit(ch.unit, source=self.patch.source, field=f"channels.{name}.unit")
                 factor = channel_factor(ch.scale, ch.unit, ns, self.patch.source, name)
                 q = evaluate(ch.scale, ns.values, source=self.patch.source)
                 kinds[name] = "V" if ch.unit == "V" else ("" if q.dimensionless

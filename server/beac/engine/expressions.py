@@ -16,7 +16,9 @@ from collections.abc import Callable, Mapping
 from functools import lru_cache
 from typing import Any
 
-from .errors import ExpressionError
+import pint
+
+from .errors import ExpressionError, finite_float, listing, shown
 from .units import Q_, ureg
 
 _MAX_LEN = 500
@@ -55,12 +57,12 @@ def names_in(text: str) -> set[str]:
 
 def _parse(text: str, source: str | None, element: str | None, field: str | None) -> ast.AST:
     if len(text) > _MAX_LEN:
-        raise ExpressionError(f"expression longer than {_MAX_LEN} characters",
+        raise ExpressionError(f"expression longer than {_MAX_LEN} characters ({len(text)})",
                               source=source, element=element, field=field)
     try:
         return ast.parse(text.strip(), mode="eval")
     except SyntaxError as exc:
-        raise ExpressionError(f"cannot parse expression {text!r}: {exc.msg}",
+        raise ExpressionError(f"cannot parse expression {shown(text)}: {exc.msg}",
                               source=source, element=element, field=field) from None
 
 
@@ -75,10 +77,8 @@ def evaluate(text: str | int | float, names: Mapping[str, Any], *, source: str |
         raise ExpressionError("expected a number or an expression, got a boolean",
                               source=source, element=element, field=field)
     if isinstance(text, int | float):
-        value = float(text)
-        if not math.isfinite(value):
-            raise ExpressionError(f"value {text!r} is not finite", source=source,
-                                  element=element, field=field)
+        value = finite_float(text, error=ExpressionError, source=source, element=element,
+                             field=field)
         return Q_(value, ureg.dimensionless)
     if not isinstance(text, str):
         raise ExpressionError(f"expected a number or an expression string, got "
@@ -87,46 +87,95 @@ def evaluate(text: str | int | float, names: Mapping[str, Any], *, source: str |
     tree = _parse(text, source, element, field)
 
     def fail(msg: str) -> ExpressionError:
-        return ExpressionError(f"{msg} in {text!r}", source=source, element=element, field=field)
+        return ExpressionError(f"{msg} in {shown(text)}", source=source, element=element,
+                               field=field)
 
-    def walk(node: ast.AST, depth: int) -> Any:
+    def lookup(name: str) -> Any:
+        if name in names:
+            v = names[name]
+            return v if hasattr(v, "units") else Q_(float(v), ureg.dimensionless)
+        if name in _CONSTS:
+            return Q_(_CONSTS[name], ureg.dimensionless)
+        known = sorted(names)
+        raise fail(f"unknown name {shown(name)} (known names: {listing(known)})")
+
+    result = walk(tree, lookup, fail, constants=True)
+    if not hasattr(result, "units"):
+        result = Q_(result, ureg.dimensionless)
+    mag = result.magnitude
+    if not isinstance(mag, int | float) or not _finite(mag):
+        raise ExpressionError(f"{shown(text)} evaluates to {shown(mag)}, not a finite number",
+                              source=source, element=element, field=field)
+    return result
+
+
+MAX_EXPONENT = 64
+"""The largest exponent ``**`` takes (``9**9**9`` would hold the process for minutes)."""
+MAX_INT_BITS = 1023
+"""An integer magnitude longer than this is no float any more (``float(2**1024)`` overflows)."""
+
+
+def _finite(mag: Any) -> bool:
+    if isinstance(mag, int):
+        return mag.bit_length() <= MAX_INT_BITS
+    try:
+        return math.isfinite(float(mag))
+    except (TypeError, ValueError, OverflowError):
+        return False
+
+
+def _magnitude(v: Any) -> Any:
+    return v.magnitude if hasattr(v, "magnitude") else v
+
+
+def walk(tree: ast.AST, lookup: Callable[[str], Any], fail: Callable[[str], Exception], *,
+         constants: bool) -> Any:
+    """Evaluate a parsed expression node by node: the one walker of user arithmetic.
+
+    ``lookup`` gives the value of a name (a quantity, a unit or a plain number);
+    ``constants`` allows number literals in the tree (the quantity reader passes
+    numbers as names instead).  Every intermediate result must stay a finite
+    number and every exponent at most :data:`MAX_EXPONENT`, so no input can
+    make the walk slow or its numbers huge.
+    """
+
+    def step(node: ast.AST, depth: int) -> Any:
         if depth > _MAX_DEPTH:
             raise fail("expression nested too deeply")
         if isinstance(node, ast.Expression):
-            return walk(node.body, depth + 1)
-        if isinstance(node, ast.Constant):
+            return step(node.body, depth + 1)
+        if isinstance(node, ast.Constant) and constants:
             if isinstance(node.value, bool) or not isinstance(node.value, int | float):
-                raise fail(f"constant {node.value!r} is not a number")
+                raise fail(f"constant {shown(node.value)} is not a number")
+            if not _finite(node.value):
+                raise fail(f"number {shown(node.value)} is too large")
             return Q_(float(node.value), ureg.dimensionless)
         if isinstance(node, ast.Name):
-            if node.id in names:
-                v = names[node.id]
-                return v if hasattr(v, "units") else Q_(float(v), ureg.dimensionless)
-            if node.id in _CONSTS:
-                return Q_(_CONSTS[node.id], ureg.dimensionless)
-            known = ", ".join(sorted(names)) or "none"
-            raise fail(f"unknown name '{node.id}' (known names: {known})")
+            return lookup(node.id)
         if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub | ast.UAdd):
-            v = walk(node.operand, depth + 1)
+            v = step(node.operand, depth + 1)
             return -v if isinstance(node.op, ast.USub) else v
         if isinstance(node, ast.BinOp) and type(node.op) in _BINOPS:
-            a = walk(node.left, depth + 1)
-            b = walk(node.right, depth + 1)
+            a = step(node.left, depth + 1)
+            b = step(node.right, depth + 1)
             if isinstance(node.op, ast.Pow):
-                if not b.dimensionless:
-                    raise fail("an exponent must be dimensionless")
-                b = float(b.to("").magnitude)
-                if abs(b) > 64:
-                    raise fail("exponent larger than 64")
+                b = _exponent(b, fail)
             try:
-                return _BINOPS[type(node.op)](a, b)
+                out = _BINOPS[type(node.op)](a, b)
             except ZeroDivisionError:
                 raise fail("division by zero") from None
+            except OverflowError:
+                raise fail("a result too large for a number") from None
             except Exception as exc:
                 raise fail(f"cannot combine quantities ({exc})") from None
-        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and not node.keywords:
+            mag = _magnitude(out)
+            if isinstance(mag, int | float) and not _finite(mag):
+                raise fail("a result too large for a number")
+            return out
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and not node.keywords \
+                and constants:
             fname = node.func.id
-            args = [walk(a, depth + 1) for a in node.args]
+            args = [step(a, depth + 1) for a in node.args]
             if fname in _FUNCS:
                 try:
                     return _FUNCS[fname](*args)
@@ -140,16 +189,28 @@ def evaluate(text: str | int | float, names: Mapping[str, Any], *, source: str |
                               ureg.dimensionless)
                 except (ValueError, OverflowError) as exc:
                     raise fail(f"{fname}() failed ({exc})") from None
-            raise fail(f"function '{fname}' is not allowed")
+            raise fail(f"function {shown(fname)} is not allowed")
+        if not constants:
+            raise fail("only numbers, unit names, * / ** ^ + - and parentheses are allowed")
         raise fail(f"'{type(node).__name__}' is not allowed (only numbers, names, + - * / ** "
                    "and sqrt, abs, min, max, exp, log, sin, cos, tan)")
 
-    result = walk(tree, 0)
-    mag = result.magnitude
-    if not isinstance(mag, int | float) or not math.isfinite(float(mag)):
-        raise ExpressionError(f"{text!r} evaluates to {mag}, not a finite number",
-                              source=source, element=element, field=field)
-    return result
+    return step(tree, 0)
+
+
+def _exponent(b: Any, fail: Callable[[str], Exception]) -> Any:
+    """An exponent as a plain number: dimensionless and at most MAX_EXPONENT."""
+    if isinstance(b, pint.Unit):
+        raise fail("an exponent must be a number, not a unit")
+    if hasattr(b, "units"):
+        if not b.dimensionless:
+            raise fail("an exponent must be dimensionless")
+        b = b.to("").magnitude
+    if not isinstance(b, int):
+        b = float(b)
+    if not _finite(b) or abs(b) > MAX_EXPONENT:
+        raise fail(f"exponent larger than {MAX_EXPONENT}")
+    return b
 
 
 FloatFn = Callable[[Mapping[str, float]], float]

@@ -125,7 +125,7 @@ def finite_float(value: object, *, error: type[BeacError], what: str = "a number
         raise error(f"{shown(value)} is too large (at most about 1e308)", source=source,
                     element=element, field=field) from None
     if out != out or out in (float("inf"), float("-inf")):
-        raise error(f"{shown(value)} is not a finite number", source=source,
+        raise error(f"value {shown(value)} is not finite", source=source,
                     element=element, field=field)
     return out
 

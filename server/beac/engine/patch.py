@@ -22,7 +22,7 @@ field.
 from __future__ import annotations
 
 import contextlib
-import math
+import difflib
 import os
 import re
 import tomllib
@@ -32,14 +32,36 @@ from pathlib import Path
 from typing import Any
 
 from .elements import TYPES
-from .errors import PatchError
+from .errors import PatchError, finite_float, shown
 
 ID_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*(\.[A-Za-z][A-Za-z0-9_]*)*$")
-POT_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*(\.[A-Za-z0-9_]+)*$")
-NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+POT_RE = re.compile(r"^(?=.{1,80}$)[A-Za-z][A-Za-z0-9_]*(\.[A-Za-z0-9_]+)*$")
+NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]{0,79}$")
 GROUND = "0"
 MAX_FILE_BYTES = 1_000_000
 MAX_INCLUDE_DEPTH = 8
+# Bounds on the work one patch can ask for.  The largest patch of the library
+# (pescara_fix2) has 40 elements, 30 wires, at most 4 inputs on an element and 8
+# includes; these limits are far above that and keep the worst case to seconds.
+MAX_ELEMENTS = 10_000
+"""Elements of a patch, its includes' elements counted."""
+MAX_INPUTS_PER_ELEMENT = 32
+"""Inputs (wires) into one element."""
+MAX_INPUTS = 40_000
+"""Inputs (wires) of a whole patch."""
+MAX_INCLUDES = 64
+"""Includes of a patch in all, nested ones counted."""
+MAX_INCLUDED_ELEMENTS = 10_000
+"""Elements brought in by includes in all (dropped ones counted)."""
+MAX_POINTS = 256
+"""Breakpoints of one function generator."""
+MAX_NESTING = 32
+"""Nesting of TOML arrays and tables (tomllib recurses once per level)."""
+PATCH_ID_RE = re.compile(r"^[A-Za-z0-9_]{1,80}$")
+"""A runnable patch's id, as the API accepts it."""
+LIBRARY_ID_RE = re.compile(r"^[A-Za-z0-9_]{1,80}(/[A-Za-z0-9_]{1,80})?$")
+"""An id of the library: a patch (``pescara``) or a part (``parts/engine``)."""
+INCLUDE_HINT = "includes name a patch of the library (see 'beac patches --parts')"
 
 PATCH_DIR = Path(os.environ.get("BEAC_PATCH_DIR") or
                  Path(__file__).resolve().parents[3] / "patches")
@@ -151,36 +173,100 @@ def _check_keys(table: Mapping[str, Any], allowed: set[str], source: str, where:
                 element: str | None = None) -> None:
     for key in table:
         if key not in allowed:
-            raise _fail(f"unknown key '{key}' in {where} (allowed: {', '.join(sorted(allowed))})",
-                        source, element, key)
+            raise _fail(f"unknown key {shown(key)} in {where} (allowed: "
+                        f"{', '.join(sorted(allowed))})", source, element, shown(key)[1:-1])
 
 
 def _expr_value(v: Any, source: str, element: str | None, fld: str) -> Any:
     if isinstance(v, bool) or not isinstance(v, int | float | str):
         raise _fail(f"expected a number or an expression string, got {type(v).__name__}",
                     source, element, fld)
-    if isinstance(v, float) and not math.isfinite(v):
-        raise _fail(f"value {v} is not finite", source, element, fld)
+    if not isinstance(v, str):
+        finite_float(v, error=PatchError, source=source, element=element, field=fld)
     return v
 
 
+def library_ids(parts: bool = True) -> list[str]:
+    """The ids of the library's patches (and parts), sorted."""
+    ids = sorted(p.stem for p in PATCH_DIR.glob("*.toml"))
+    if parts:
+        ids += sorted(f"parts/{p.stem}" for p in (PATCH_DIR / "parts").glob("*.toml"))
+    return ids
+
+
+def _unknown(ref: str, candidates: list[str], hint: str) -> str:
+    close = difflib.get_close_matches(ref, candidates, n=3, cutoff=0.6)
+    guess = (": did you mean " + " or ".join(repr(c) for c in close) + "?") if close else ""
+    return f"no patch {shown(ref)}{guess} ({hint})"
+
+
+def library_path(ref: Any, *, field: str = "patch", hint: str = INCLUDE_HINT) -> Path:
+    """The file of library id ``ref`` (``pescara``, ``parts/engine``), never a path.
+
+    Includes and the API name patches only by id, so no request can make the
+    engine read (and echo) a file outside ``PATCH_DIR``.
+    """
+    if not isinstance(ref, str) or not LIBRARY_ID_RE.match(ref):
+        raise PatchError(f"{shown(ref)} is not a patch id: {hint}", field=field)
+    root = PATCH_DIR.resolve()
+    cand = (PATCH_DIR / f"{ref}.toml").resolve()
+    try:
+        cand.relative_to(root)
+    except ValueError:
+        raise PatchError(f"{shown(ref)} is not in the patch library: {hint}",
+                         field=field) from None
+    if not cand.is_file():
+        raise PatchError(_unknown(ref, library_ids(), hint), field=field)
+    return cand
+
+
 def resolve_path(ref: str, base: Path | None = None) -> Path:
-    """A patch id (``fig06_mass_spring``, ``parts/engine``) or a file path."""
+    """A patch id (``fig06_mass_spring``, ``parts/engine``) or a file path.
+
+    A path is for the command line (a user's own patch file); its includes
+    still resolve in the library only.  ``base`` is accepted for callers of
+    the old signature and not used: nothing is looked up beside a file.
+    """
+    del base
     if not isinstance(ref, str) or not ref or len(ref) > 300:
-        raise PatchError(f"bad patch reference {ref!r}", field="patch")
-    p = Path(ref)
-    if p.suffix == ".toml" and p.exists():
-        return p
-    if re.fullmatch(r"[A-Za-z0-9_]+(/[A-Za-z0-9_]+)?", ref):
+        raise PatchError(f"bad patch reference {shown(ref)}", field="patch")
+    if LIBRARY_ID_RE.match(ref):
         cand = PATCH_DIR / f"{ref}.toml"
         if cand.exists():
             return cand
-        if base is not None:
-            cand = base / f"{ref}.toml"
-            if cand.exists():
-                return cand
-    raise PatchError(f"no patch '{ref}': give a patch id from 'beac patches' or a path to "
-                     "a .toml file", field="patch")
+    p = Path(ref)
+    if p.suffix == ".toml" and p.is_file():
+        return p
+    raise PatchError(_unknown(ref, library_ids(parts=False), "give a patch id from "
+                              "'beac patches' or a path to a .toml file"), field="patch")
+
+
+def load_runnable(patch_id: str) -> Patch:
+    """The runnable patch ``patch_id`` of the library: what a request may name.
+
+    Only an id (``^[A-Za-z0-9_]{1,80}$``) is accepted, never a path; a part
+    (``parts/engine``) is refused, and an unknown id gets suggestions.
+    """
+    hint = "see /api/patches or 'beac patches'"
+    if not isinstance(patch_id, str):
+        raise PatchError(f"'patch' must be a patch id string, got {type(patch_id).__name__}",
+                         field="patch")
+    if LIBRARY_ID_RE.match(patch_id) and not PATCH_ID_RE.match(patch_id):
+        path = PATCH_DIR / f"{patch_id}.toml"
+        if path.is_file():
+            raise PatchError(f"'{patch_id}' is a sub-circuit, not a runnable patch ({hint})",
+                             field="patch")
+    if not PATCH_ID_RE.match(patch_id):
+        raise PatchError(f"{shown(patch_id)} is not a patch id (letters, digits and _; {hint})",
+                         field="patch")
+    path = PATCH_DIR / f"{patch_id}.toml"
+    if not path.is_file():
+        raise PatchError(_unknown(patch_id, library_ids(parts=False), hint), field="patch")
+    patch = load_patch(path)
+    if patch.kind != "patch":
+        raise PatchError(f"'{patch_id}' is a sub-circuit, not a runnable patch ({hint})",
+                         field="patch")
+    return patch
 
 
 def patch_id_for(path: Path) -> str:
@@ -207,12 +293,38 @@ def load_patch(ref: str | Path) -> Patch:
 def loads_patch(text: str, *, source: str = "<patch>", patch_id: str | None = None,
                 base: Path | None = None) -> Patch:
     """Load a patch from TOML text (an inline patch, or a file's content)."""
-    if len(text.encode("utf-8")) > MAX_FILE_BYTES:
+    if not isinstance(text, str):
+        raise PatchError(f"patch text must be a string, got {type(text).__name__}",
+                         source=source)
+    if len(text) > MAX_FILE_BYTES or len(text.encode("utf-8", "surrogatepass")) > MAX_FILE_BYTES:
         raise PatchError(f"patch text larger than {MAX_FILE_BYTES} bytes", source=source)
-    patch = _load(text, source, patch_id or Path(source).stem, base, depth=0, stack=())
+    budget = _Budget()
+    patch = _load(text, source, patch_id or Path(source).stem, base, depth=0, stack=(),
+                  budget=budget)
+    _check_size(patch, source)
     _prune_pots(patch)
     _validate(patch)
     return patch
+
+
+@dataclass
+class _Budget:
+    """What one load has used so far of the limits on includes."""
+
+    includes: int = 0
+    included_elements: int = 0
+
+
+def _check_size(patch: Patch, source: str) -> None:
+    """The limits on elements and wires, each a PatchError saying the limit and the count."""
+    n = len(patch.elements)
+    if n > MAX_ELEMENTS:
+        raise _fail(f"the patch has {n} elements, more than the {MAX_ELEMENTS} allowed", source,
+                    field="elements")
+    wires = sum(len(el.fields.get("inputs", ())) for el in patch.elements.values())
+    if wires > MAX_INPUTS:
+        raise _fail(f"the patch has {wires} inputs (wires), more than the {MAX_INPUTS} allowed",
+                    source, field="elements")
 
 
 def _prune_pots(patch: Patch) -> None:
@@ -264,15 +376,65 @@ def _prune_pots(patch: Patch) -> None:
     patch.parameters = {k: v for k, v in patch.parameters.items() if k in keep}
 
 
+# what can hide a bracket from the nesting count: strings and comments
+_TOML_SKIP = re.compile(
+    r'"""(?:[^"\\]|\\.|"(?!""))*"""'    # multi-line basic string
+    r"|'''.*?'''"                       # multi-line literal string
+    r'|"(?:[^"\\\n]|\\.)*"'             # basic string
+    r"|'[^'\n]*'"                       # literal string
+    r"|#[^\n]*"                         # comment
+    r"|[\[\]{}]", re.DOTALL)
+
+
+def _toml_nesting(text: str) -> int:
+    """How deeply the arrays and inline tables of ``text`` nest (strings, comments skipped)."""
+    depth = deepest = 0
+    for m in _TOML_SKIP.finditer(text):
+        tok = m.group()
+        if tok in ("[", "{"):
+            depth += 1
+            deepest = max(deepest, depth)
+        elif tok in ("]", "}"):
+            depth = max(depth - 1, 0)
+    return deepest
+
+
+def _doc_nesting(doc: Any) -> int:
+    """How deeply the parsed tables and arrays nest (dotted keys nest too), without recursing."""
+    deepest = 0
+    todo: list[tuple[Any, int]] = [(doc, 1)]
+    while todo:
+        node, depth = todo.pop()
+        if depth > deepest:
+            deepest = depth
+            if deepest > MAX_NESTING:
+                break
+        kids = node.values() if isinstance(node, dict) else node
+        todo.extend((k, depth + 1) for k in kids if isinstance(k, dict | list))
+    return deepest
+
+
 def _parse_toml(text: str, source: str) -> dict[str, Any]:
+    # tomllib recurses once per level of nesting: 2,000 levels would be a RecursionError
+    if _toml_nesting(text) > MAX_NESTING:
+        raise PatchError(f"arrays and tables nest more than {MAX_NESTING} levels deep",
+                         source=source)
     try:
-        return tomllib.loads(text)
+        doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise PatchError(f"not valid TOML: {exc}", source=source) from None
+        raise PatchError(f"not valid TOML: {shown(str(exc), 200)[1:-1]}",
+                         source=source) from None
+    except (RecursionError, MemoryError):
+        raise PatchError(f"arrays and tables nest more than {MAX_NESTING} levels deep",
+                         source=source) from None
+    if _doc_nesting(doc) > MAX_NESTING:
+        raise PatchError(f"tables and keys nest more than {MAX_NESTING} levels deep",
+                         source=source)
+    return doc
 
 
 def _load(text: str, source: str, patch_id: str, base: Path | None, depth: int,
-          stack: tuple[str, ...]) -> Patch:
+          stack: tuple[str, ...], budget: _Budget) -> Patch:
     doc = _parse_toml(text, source)
     _check_keys(doc, _TOP_KEYS, source, "the patch file")
     meta = doc.get("patch", {})
@@ -307,7 +469,11 @@ def _load(text: str, source: str, patch_id: str, base: Path | None, depth: int,
     if not isinstance(inc, dict):
         raise _fail("[include] must be a table of tables", source, field="include")
     for name, spec in inc.items():
-        _merge_include(patch, name, spec, source, base, depth, stack + (patch_id,))
+        budget.includes += 1
+        if budget.includes > MAX_INCLUDES:
+            raise _fail(f"more than {MAX_INCLUDES} includes in all (nested ones counted)",
+                        source, field=f"include.{name}")
+        _merge_include(patch, name, spec, source, base, depth, stack + (patch_id,), budget)
 
     for section, target in (("parameters", patch.parameters), ("scale", patch.scale),
                             ("derived", patch.derived)):
@@ -316,7 +482,7 @@ def _load(text: str, source: str, patch_id: str, base: Path | None, depth: int,
             raise _fail(f"[{section}] must be a table", source, field=section)
         for name, val in tbl.items():
             if not NAME_RE.match(name):
-                raise _fail(f"'{name}' is not a valid name (letters, digits, _)", source,
+                raise _fail(f"{shown(name)} is not a valid name (letters, digits, _)", source,
                             field=f"{section}.{name}")
             meaning = ""
             if isinstance(val, dict):
@@ -336,7 +502,7 @@ def _load(text: str, source: str, patch_id: str, base: Path | None, depth: int,
         raise _fail("[pots] must be a table", source, field="pots")
     for name, val in pots.items():
         if not POT_RE.match(name):
-            raise _fail(f"'{name}' is not a valid pot name", source, field=f"pots.{name}")
+            raise _fail(f"{shown(name)} is not a valid pot name", source, field=f"pots.{name}")
         meaning = ""
         if isinstance(val, dict):
             _check_keys(val, {"setting", "meaning"}, source, f"[pots.\"{name}\"]")
@@ -351,15 +517,18 @@ def _load(text: str, source: str, patch_id: str, base: Path | None, depth: int,
         raise _fail("[ports] must map port names to descriptions", source, field="ports")
     for name in ports:
         if not NAME_RE.match(name):
-            raise _fail(f"'{name}' is not a valid port name", source, field=f"ports.{name}")
+            raise _fail(f"{shown(name)} is not a valid port name", source, field=f"ports.{name}")
     patch.ports.update(ports)
 
     elements = doc.get("elements", {})
     if not isinstance(elements, dict):
         raise _fail("[elements] must be a table of tables", source, field="elements")
+    if len(elements) + len(patch.elements) > MAX_ELEMENTS:
+        raise _fail(f"the patch has {len(elements) + len(patch.elements)} elements, more than "
+                    f"the {MAX_ELEMENTS} allowed", source, field="elements")
     for eid, spec in elements.items():
         if eid in patch.elements:
-            raise _fail(f"element '{eid}' is defined twice (an include already has it; add it "
+            raise _fail(f"element {shown(eid)} is defined twice (an include already has it; add it "
                         "to that include's 'drop' list to replace it)", source, eid)
         patch.elements[eid] = _element(eid, spec, source)
 
@@ -395,7 +564,9 @@ def _load(text: str, source: str, patch_id: str, base: Path | None, depth: int,
         raise _fail("[run] must be a table", source, field="run")
     _check_keys(run, _RUN_KEYS, source, "[run]")
     for k, v in run.items():
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:
+        x = finite_float(v, error=PatchError, what="a positive number", source=source,
+                         field=f"run.{k}")
+        if x <= 0:
             raise _fail("must be a positive number", source, field=f"run.{k}")
     patch.run.update(run)
     return patch
@@ -403,12 +574,12 @@ def _load(text: str, source: str, patch_id: str, base: Path | None, depth: int,
 
 def _element(eid: str, spec: Any, source: str) -> ElementSpec:
     if not ID_RE.match(eid) or len(eid) > 40:
-        raise _fail(f"'{eid}' is not a valid element id (e.g. A1, R3, M2)", source, eid)
+        raise _fail(f"{shown(eid)} is not a valid element id (e.g. A1, R3, M2)", source, eid)
     if not isinstance(spec, dict):
         raise _fail("an element must be a table", source, eid)
     etype = spec.get("type")
     if etype not in TYPES:
-        raise _fail(f"unknown element type {etype!r} (known: {', '.join(sorted(TYPES))})",
+        raise _fail(f"unknown element type {shown(etype)} (known: {', '.join(sorted(TYPES))})",
                     source, eid, "type")
     t = TYPES[etype]
     allowed = {"type", *t.required, *t.optional}
@@ -424,6 +595,9 @@ def _element(eid: str, spec: Any, source: str) -> ElementSpec:
             if not isinstance(val, list) or not val:
                 raise _fail("'inputs' must be a non-empty list of {from=..., gain=..., pot=...}",
                             source, eid, "inputs")
+            if len(val) > MAX_INPUTS_PER_ELEMENT:
+                raise _fail(f"{len(val)} inputs, more than the {MAX_INPUTS_PER_ELEMENT} an "
+                            "element may have", source, eid, "inputs")
             fields["inputs"] = [_input(v, source, eid, i) for i, v in enumerate(val)]
         elif key in ("from", "x", "y", "divisor", "energized", "released", "relay", "driver",
                      "pot"):
@@ -463,7 +637,7 @@ def _element(eid: str, spec: Any, source: str) -> ElementSpec:
         elif key == "meaning":
             fields["meaning"] = str(val)
         else:  # pragma: no cover - guarded by _check_keys
-            raise _fail(f"unhandled field '{key}'", source, eid, key)
+            raise _fail(f"unhandled field {shown(key)}", source, eid, key)
     return ElementSpec(eid, etype, fields, source)
 
 
@@ -489,13 +663,18 @@ def _points(val: Any, source: str, eid: str) -> list[tuple[float, Any]]:
     if not isinstance(val, list) or len(val) < 2:
         raise _fail("points must be a list of at least two [x, y] pairs (volts)", source, eid,
                     "points")
+    if len(val) > MAX_POINTS:
+        raise _fail(f"{len(val)} breakpoints, more than the {MAX_POINTS} a function generator "
+                    "may have", source, eid, "points")
     pts: list[tuple[float, Any]] = []
     for i, p in enumerate(val):
         if (not isinstance(p, list) or len(p) != 2 or isinstance(p[0], bool)
-                or not isinstance(p[0], int | float) or not math.isfinite(p[0])):
+                or not isinstance(p[0], int | float)):
             raise _fail("each point must be [x, y] with x a finite number of volts", source, eid,
                         f"points[{i}]")
-        pts.append((float(p[0]), _expr_value(p[1], source, eid, f"points[{i}]")))
+        x = finite_float(p[0], error=PatchError, what="a finite number of volts", source=source,
+                         element=eid, field=f"points[{i}]")
+        pts.append((x, _expr_value(p[1], source, eid, f"points[{i}]")))
     xs = [p[0] for p in pts]
     if any(b <= a for a, b in zip(xs, xs[1:], strict=False)):
         raise _fail("breakpoints must have strictly increasing x", source, eid, "points")
@@ -504,7 +683,7 @@ def _points(val: Any, source: str, eid: str) -> list[tuple[float, Any]]:
 
 def _channel(name: str, spec: Any, source: str) -> ChannelSpec:
     if not NAME_RE.match(name):
-        raise _fail(f"'{name}' is not a valid channel name", source, field=f"channels.{name}")
+        raise _fail(f"{shown(name)} is not a valid channel name", source, field=f"channels.{name}")
     if isinstance(spec, str):
         return ChannelSpec(name, spec)
     if not isinstance(spec, dict):
@@ -520,13 +699,15 @@ def _channel(name: str, spec: Any, source: str) -> ChannelSpec:
     unit = spec.get("unit", "V")
     if not isinstance(unit, str):
         raise _fail("unit must be a string", source, field=f"channels.{name}.unit")
+    from .units import parse_unit
+    parse_unit(unit, source=source, field=f"channels.{name}.unit")     # checked now
     return ChannelSpec(name, spec["signal"],
                        _expr_value(spec.get("scale", 1.0), source, None, f"channels.{name}.scale"),
                        unit, float(sign), str(spec.get("label", name)))
 
 
 def _merge_include(patch: Patch, name: str, spec: Any, source: str, base: Path | None,
-                   depth: int, stack: tuple[str, ...]) -> None:
+                   depth: int, stack: tuple[str, ...], budget: _Budget) -> None:
     fld = f"include.{name}"
     if not isinstance(spec, dict):
         raise _fail("an include must be a table {patch=..., prefix=..., ports={...}}", source,
@@ -538,13 +719,18 @@ def _merge_include(patch: Patch, name: str, spec: Any, source: str, base: Path |
     if not isinstance(ref, str):
         raise _fail("needs 'patch' (a patch id such as parts/engine)", source, field=f"{fld}.patch")
     try:
-        path = resolve_path(ref, base)
+        path = library_path(ref)
     except PatchError as exc:
         raise _fail(exc.message, source, field=f"{fld}.patch") from None
-    pid = patch_id_for(path)
+    pid = ref
     if pid in stack:
         raise _fail(f"include cycle: {' -> '.join(stack + (pid,))}", source, field=f"{fld}.patch")
-    sub = _load(path.read_text(encoding="utf-8"), path.name, pid, path.parent, depth + 1, stack)
+    sub = _load(path.read_text(encoding="utf-8"), path.name, pid, path.parent, depth + 1, stack,
+                budget)
+    budget.included_elements += len(sub.elements)
+    if budget.included_elements > MAX_INCLUDED_ELEMENTS:
+        raise _fail(f"includes bring in {budget.included_elements} elements in all, more than "
+                    f"the {MAX_INCLUDED_ELEMENTS} allowed", source, field=f"{fld}.patch")
     prefix = spec.get("prefix", "")
     if not isinstance(prefix, str) or (prefix and not NAME_RE.match(prefix)):
         raise _fail("prefix must be a name (or empty to merge)", source, field=f"{fld}.prefix")
@@ -553,14 +739,15 @@ def _merge_include(patch: Patch, name: str, spec: Any, source: str, base: Path |
         raise _fail("ports must map the part's ports to signals", source, field=f"{fld}.ports")
     for port in binds:
         if port not in sub.ports:
-            raise _fail(f"'{sub.id}' has no port '{port}' (its ports: "
+            raise _fail(f"'{sub.id}' has no port {shown(port)} (its ports: "
                         f"{', '.join(sub.ports) or 'none'})", source, field=f"{fld}.ports.{port}")
     drop = spec.get("drop", [])
     if not isinstance(drop, list) or not all(isinstance(d, str) for d in drop):
         raise _fail("drop must be a list of element ids", source, field=f"{fld}.drop")
     for d in drop:
         if d not in sub.elements:
-            raise _fail(f"'{sub.id}' has no element '{d}' to drop", source, field=f"{fld}.drop")
+            raise _fail(f"'{sub.id}' has no element {shown(d)} to drop", source,
+                        field=f"{fld}.drop")
 
     def ren(eid: str) -> str:
         return f"{prefix}.{eid}" if prefix else eid
@@ -592,8 +779,8 @@ def _merge_include(patch: Patch, name: str, spec: Any, source: str, base: Path |
             continue
         new_id = ren(eid)
         if new_id in patch.elements:
-            raise _fail(f"element '{new_id}' from include '{name}' collides with another; use a "
-                        "prefix", source, new_id, f"{fld}")
+            raise _fail(f"element {shown(new_id)} from include {shown(name)} collides with "
+                        "another; use a prefix", source, new_id, f"{fld}")
         f = dict(el.fields)
         if "inputs" in f:
             f["inputs"] = [InputSpec(sig(i.source), i.gain, ren(i.pot) if i.pot else None)
@@ -635,15 +822,16 @@ def _validate(patch: Patch) -> None:
                 continue
             if ref.startswith("$"):
                 if patch.kind == "patch":
-                    raise _fail(f"port '{ref}' is not bound: a runnable patch must wire it",
+                    raise _fail(f"port {shown(ref)} is not bound: a runnable patch must wire it",
                                 src, el.id, fld)
                 if ref[1:] not in patch.ports:
-                    raise _fail(f"unknown port '{ref}' (declare it under [ports])", src, el.id, fld)
+                    raise _fail(f"unknown port {shown(ref)} (declare it under [ports])", src,
+                                el.id, fld)
                 continue
             if ref not in els:
-                raise _fail(f"unknown signal '{ref}': no element has that id", src, el.id, fld)
+                raise _fail(f"unknown signal {shown(ref)}: no element has that id", src, el.id, fld)
             if els[ref].type == "relay":
-                raise _fail(f"'{ref}' is a relay; wire its contacts through a switch", src,
+                raise _fail(f"{shown(ref)} is a relay; wire its contacts through a switch", src,
                             el.id, fld)
         for i, inp in enumerate(el.fields.get("inputs", [])):
             if inp.pot is not None and inp.pot not in patch.pots:
@@ -658,8 +846,8 @@ def _validate(patch: Patch) -> None:
         if el.type == "relay":
             d = el.fields["driver"]
             if d not in els or els[d].type != "highgain":
-                raise _fail(f"a relay is driven by a high-gain amplifier (Fig. 25); '{d}' is not "
-                            "one", src, el.id, "driver")
+                raise _fail("a relay is driven by a high-gain amplifier (Fig. 25); "
+                            f"{shown(d)} is not one", src, el.id, "driver")
         if "reset" in el.fields:
             r = el.fields["reset"]["relay"]
             if r not in els or els[r].type != "relay":
@@ -673,7 +861,7 @@ def _validate(patch: Patch) -> None:
             raise _fail(f"watch reads unknown signal '{s}'", src, field=f"watch.{name}")
     for eid, errs in patch.errors.items():
         if eid not in els:
-            raise _fail(f"hardware errors given for unknown element '{eid}'", src,
+            raise _fail(f"hardware errors given for unknown element {shown(eid)}", src,
                         field=f"errors.{eid}")
         from .elements import error_fields
         known = error_fields(els[eid].type)
@@ -685,8 +873,8 @@ def _validate(patch: Patch) -> None:
             if k not in known:
                 raise _fail(f"a {els[eid].type} has no hardware error '{k}' (it has: "
                             f"{', '.join(known) or 'none'})", src, eid, f"errors.{eid}.{k}")
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                raise _fail("must be a finite number", src, eid, f"errors.{eid}.{k}")
+            finite_float(v, error=PatchError, what="a finite number", source=src, element=eid,
+                         field=f"errors.{eid}.{k}")
     if patch.kind == "patch" and not patch.elements:
         raise _fail("a patch needs at least one element", src, field="elements")
 

@@ -365,33 +365,58 @@ class Network:
 
 
 def _topo_order(patch: Patch, algebraic: list[str]) -> list[str]:
+    """The algebraic elements in dependency order (depth first, without recursion).
+
+    The order is the one a recursive depth-first visit in element order gives
+    (each element's inputs sorted by id); an explicit stack keeps an 8,000-long
+    chain of summers from exhausting Python's recursion limit, and the path of
+    a loop is only built when a loop is found.
+    """
     els = patch.elements
-    deps: dict[str, set[str]] = {}
+    deps: dict[str, list[str]] = {}
     alg = set(algebraic)
     for eid in algebraic:
-        deps[eid] = {ref for _, ref in els[eid].signal_refs() if ref in alg}
+        deps[eid] = sorted({ref for _, ref in els[eid].signal_refs() if ref in alg})
     order: list[str] = []
     state: dict[str, int] = {}
-
-    def visit(n: str, path: list[str]) -> None:
-        st = state.get(n, 0)
-        if st == 2:
-            return
-        if st == 1:
-            loop = path[path.index(n):] + [n]
-            raise CompileError(
-                f"algebraic loop {' -> '.join(loop)}: every loop must pass through an "
-                "integrator (an amplifier with a multiplier in its feedback is one 'divider' "
-                "element)", source=patch.source, element=n, field="inputs")
-        state[n] = 1
-        for d in sorted(deps[n]):
-            visit(d, path + [n])
-        state[n] = 2
-        order.append(n)
-
-    for eid in algebraic:
-        visit(eid, [])
+    for root in algebraic:
+        if state.get(root, 0):
+            continue
+        state[root] = 1
+        stack: list[tuple[str, int]] = [(root, 0)]
+        while stack:
+            n, k = stack[-1]
+            if k < len(deps[n]):
+                stack[-1] = (n, k + 1)
+                d = deps[n][k]
+                st = state.get(d, 0)
+                if st == 1:
+                    path = [m for m, _ in stack]
+                    loop = path[path.index(d):] + [d]
+                    raise CompileError(
+                        f"algebraic loop {' -> '.join(loop[:12])}"
+                        f"{' -> ...' if len(loop) > 12 else ''}: every loop must pass through "
+                        "an integrator (an amplifier with a multiplier in its feedback is one "
+                        "'divider' element)", source=patch.source, element=d, field="inputs")
+                if st == 0:
+                    state[d] = 1
+                    stack.append((d, 0))
+                continue
+            stack.pop()
+            state[n] = 2
+            order.append(n)
     return order
+
+
+MAX_CONE = 64
+"""The longest cone a guard gets; a guard that reads more evaluates the whole network.
+
+Locating a crossing evaluates the guard's cone many times, and in a patch of the
+library a cone is a handful of ops (at most 15).  In a long chain each guard's
+cone is the whole chain before it, and storing every one would make the sequence
+quadratic in the patch (4,000 chained summers took 792 MB); the whole network
+gives the same values, so a guard past this size points at it instead.
+"""
 
 
 def evaluation_sequence(ops: np.ndarray, reads: list[list[int]],
@@ -403,19 +428,39 @@ def evaluation_sequence(ops: np.ndarray, reads: list[list[int]],
     integrators' derivatives.  Then, for each guard, its cone: the part of that
     sequence the guard's value depends on.  Locating a crossing evaluates one
     guard many times on the dense output, and its cone is usually a few ops of
-    the whole network.  ``reads[i]`` lists the signals op ``i`` reads.  Returns
-    the sequence and the guard table with the cone bounds in columns ``G_C0``
-    and ``G_C1``.
+    the whole network.  Guards that read the same signals share a cone, and a
+    guard whose cone would be longer than :data:`MAX_CONE` evaluates the whole
+    network, so the sequence (and the time to build it) stays linear in the
+    patch.  ``reads[i]`` lists the signals op ``i`` reads.  Returns the sequence
+    and the guard table with the cone bounds in columns ``G_C0`` and ``G_C1``.
     """
-    producer = {int(ops[i, K.C_OUT]): i for i in range(ops.shape[0])}
-    is_int = [ops[i, K.C_KIND] == K.OP_INT for i in range(ops.shape[0])]
+    n_ops = ops.shape[0]
+    producer = {int(ops[i, K.C_OUT]): i for i in range(n_ops)}
+    is_int = [bool(ops[i, K.C_KIND] == K.OP_INT) for i in range(n_ops)]
+
+    # An upper bound of each op's cone (the ops it reads, transitively, itself included),
+    # saturated past MAX_CONE: ops are numbered integrators first, then the algebraic ops
+    # in dependency order, so one pass in that order sees every input's bound first.
+    bound = [1] * n_ops
+    for i in range(n_ops):
+        if not is_int[i]:
+            b = 1
+            for s in reads[i]:
+                if s != 0:
+                    b += bound[producer[s]]
+                    if b > MAX_CONE:
+                        break
+            bound[i] = min(b, MAX_CONE + 1)
 
     def cone(need: set[int], derivs: list[int]) -> list[int]:
         # ops are numbered in evaluation order: integrators first, then the algebraic ops
         return ([-(i + 1) for i in sorted(need) if is_int[i]]
                 + [i for i in sorted(need) if not is_int[i]] + derivs)
 
-    def close(sigs: list[int]) -> set[int]:
+    def close(sigs: list[int]) -> set[int] | None:
+        """The ops ``sigs`` depend on, or None when that is more than MAX_CONE."""
+        if sum(bound[producer[s]] for s in sigs if s != 0) > MAX_CONE:
+            return None
         need: set[int] = set()
         todo = [s for s in sigs if s != 0]
         while todo:
@@ -426,28 +471,39 @@ def evaluation_sequence(ops: np.ndarray, reads: list[list[int]],
                     todo += [s for s in reads[i] if s != 0]
         return need
 
-    ints = [i for i in range(ops.shape[0]) if is_int[i]]
-    seq = cone(set(range(ops.shape[0])), ints)
+    ints = [i for i in range(n_ops) if is_int[i]]
+    seq = cone(set(range(n_ops)), ints)
+    n_full = len(seq)
     gd = np.zeros((guards.shape[0], K.N_GCOLS), dtype=np.int64)
     gd[:, :4] = guards
+    # guards that read the same signals share one cone (an amplifier's four limit and
+    # lamp guards read its output)
+    placed: dict[tuple[tuple[int, ...], tuple[int, ...]], tuple[int, int]] = {}
     for j, (kind, i, f2, _) in enumerate(guards):
         derivs: list[int] = []
         if kind in (K.G_AMP_HI, K.G_AMP_LO, K.G_LAMP_HI, K.G_LAMP_LO, K.G_CMP, K.G_DIV):
-            need = close([int(ops[i, K.C_OUT])])
+            sigs = [int(ops[i, K.C_OUT])]
         elif kind == K.G_INT_REL:
-            need = close(reads[i])
+            sigs = list(reads[i])
             derivs = [int(i)]
         elif kind in (K.G_QX, K.G_FG_LO, K.G_FG_HI):
-            need = close([int(ops[i, K.C_X1])])
+            sigs = [int(ops[i, K.C_X1])]
         elif kind == K.G_QY:
-            need = close([int(ops[i, K.C_X2])])
+            sigs = [int(ops[i, K.C_X2])]
         elif kind == K.G_WATCH:
-            need = close([int(f2)])
+            sigs = [int(f2)]
         else:       # G_INT_HI, G_INT_LO read the state only
-            need = set()
-        gd[j, K.G_C0] = len(seq)
-        seq += cone(need, derivs)
-        gd[j, K.G_C1] = len(seq)
+            sigs = []
+        key = (tuple(sigs), tuple(derivs))
+        if key not in placed:
+            need = close(sigs)
+            if need is None or len(need) + len(derivs) > MAX_CONE:
+                placed[key] = (0, n_full)
+            else:
+                c0 = len(seq)
+                seq += cone(need, derivs)
+                placed[key] = (c0, len(seq))
+        gd[j, K.G_C0], gd[j, K.G_C1] = placed[key]
     return np.array(seq, dtype=np.int64), gd
 
 

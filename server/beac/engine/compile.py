@@ -26,7 +26,7 @@ import numpy as np
 
 from . import kernel as K
 from .elements import GLOW_TUBE_V, TYPES, error_fields
-from .errors import BeacError, CompileError, PatchError, SettingError
+from .errors import BeacError, CompileError, PatchError, SettingError, finite_float, listing, shown
 from .expressions import evaluate, float_function
 from .patch import GROUND, Patch
 from .scaling import Namespace, channel_factor, namespace, number
@@ -138,7 +138,9 @@ class Network:
         times while it builds (parameters, channels, metrics).
         """
         params = (settings or Settings()).params
-        key = tuple(sorted((k, repr(v)) for k, v in params.items()))
+        # repr of a 5,000-digit int raises; such a value is refused below, never cached
+        key = tuple(sorted((k, repr(v) if not isinstance(v, int) or v.bit_length() < 4000
+                            else f"int of {v.bit_length()} bits") for k, v in params.items()))
         cached = self._ns_cache
         if cached is not None and cached[0] == key:
             return cached[1]
@@ -156,17 +158,13 @@ class Network:
         src = self.patch.source
         for name in settings.pots:
             if name not in self.patch.pots:
-                raise SettingError(f"patch '{self.patch.id}' has no pot '{name}' (its pots: "
-                                   f"{', '.join(self.patch.pots) or 'none'})", field=name)
+                raise SettingError(f"patch '{self.patch.id}' has no pot {shown(name)} (its pots: "
+                                   f"{listing(self.patch.pots)})", field=name)
         out: dict[str, float] = {}
         for name, pot in self.patch.pots.items():
             if name in settings.pots:
-                val = settings.pots[name]
-                if isinstance(val, bool) or not isinstance(val, int | float):
-                    raise SettingError("a pot setting must be a number from 0 to 1", field=name)
-                val = float(val)
-                if not math.isfinite(val):
-                    raise SettingError(f"pot setting {val} is not a finite number", field=name)
+                val = finite_float(settings.pots[name], error=SettingError,
+                                   what="a pot setting, a number from 0 to 1", field=name)
                 if not 0.0 <= val <= 1.0:
                     raise SettingError(f"pot setting {val} is outside 0..1 (a coefficient "
                                        "potentiometer reads 0.000 to 1.000)", field=name)
@@ -187,7 +185,8 @@ class Network:
         els = self.patch.elements
         for eid, errs in settings.errors.items():
             if eid not in els:
-                raise SettingError(f"no element '{eid}' in patch '{self.patch.id}'", field=eid)
+                raise SettingError(f"no element {shown(eid)} in patch '{self.patch.id}'",
+                                   field=eid)
             known = error_fields(els[eid].type)
             for k, v in errs.items():
                 if k == "enabled":
@@ -197,11 +196,10 @@ class Network:
                     continue
                 if k not in known:
                     raise SettingError(
-                        f"a {els[eid].type} has no hardware error '{k}' (it has: "
+                        f"a {els[eid].type} has no hardware error {shown(k)} (it has: "
                         f"{', '.join(known) or 'none'})", element=eid, field=f"{eid}.{k}")
-                if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                    raise SettingError("must be a finite number", element=eid,
-                                       field=f"{eid}.{k}")
+                v = finite_float(v, error=SettingError, what="a finite number", element=eid,
+                                 field=f"{eid}.{k}")
                 if k == "delay" and v < 0:
                     raise SettingError("a relay delay cannot be negative", element=eid,
                                        field=f"{eid}.{k}")
@@ -711,10 +709,10 @@ def parse_assignments(items: Mapping[str, Any], net: Network) -> Settings:
         else:
             hint = []
             if net.patch.pots:
-                hint.append("pots " + ", ".join(list(net.patch.pots)[:8]))
+                hint.append("pots " + listing(net.patch.pots, 8))
             if net.patch.parameters:
-                hint.append("parameters " + ", ".join(list(net.patch.parameters)[:8]))
-            raise SettingError(f"'{name}' is not a pot, parameter or hardware error of "
+                hint.append("parameters " + listing(net.patch.parameters, 8))
+            raise SettingError(f"{shown(name)} is not a pot, parameter or hardware error of "
                                f"'{net.patch.id}' ({'; '.join(hint) or 'it has none'})",
                                field=name)
     return s
@@ -723,10 +721,14 @@ def parse_assignments(items: Mapping[str, Any], net: Network) -> Settings:
 def _float(value: Any, name: str) -> float:
     if isinstance(value, bool):
         raise SettingError("expected a number", field=name)
+    if isinstance(value, int | float):
+        return finite_float(value, error=SettingError, field=name)
+    if isinstance(value, str) and len(value) > 60:
+        raise SettingError(f"expected a number, got {shown(value)}", field=name)
     try:
         v = float(value)
-    except (TypeError, ValueError):
-        raise SettingError(f"expected a number, got {value!r}", field=name) from None
+    except (TypeError, ValueError, OverflowError):
+        raise SettingError(f"expected a number, got {shown(value)}", field=name) from None
     if not math.isfinite(v):
         raise SettingError(f"{v} is not a finite number", field=name)
     return v
@@ -735,12 +737,14 @@ def _float(value: Any, name: str) -> float:
 def _onoff(value: Any, name: str) -> bool:
     if isinstance(value, bool):
         return value
-    text = str(value).strip().lower()
+    if isinstance(value, int) and value in (0, 1):
+        return bool(value)
+    text = str(value).strip().lower() if isinstance(value, str | float) else ""
     if text in ("on", "true", "1", "yes"):
         return True
     if text in ("off", "false", "0", "no"):
         return False
-    raise SettingError(f"expected on or off, got {value!r}", field=name)
+    raise SettingError(f"expected on or off, got {shown(value)}", field=name)
 
 
 __all__ = ["Network", "Settings", "Channel", "compile_patch", "parse_assignments", "to_float"]

@@ -98,7 +98,7 @@ def shown(value: object, limit: int = MAX_SHOWN_TEXT) -> str:
             return str(value)
         sign = "-" if value < 0 else ""
         return f"{sign}{digits[:6]}... ({len(digits)} digits)"
-    if isinstance(value, float):
+    if isinstance(value, float | complex):
         return repr(value)
     text = value if isinstance(value, str) else type(value).__name__
     # repr escapes what cannot be printed or encoded (a lone surrogate from JSON "\ud800")

@@ -307,6 +307,10 @@ def loads_patch(text: str, *, source: str = "<patch>", patch_id: str | None = No
     return patch
 
 
+class _LimitError(PatchError):
+    """A limit on the whole patch was passed (reported at the including patch's include)."""
+
+
 @dataclass
 class _Budget:
     """What one load has used so far of the limits on includes."""
@@ -471,9 +475,15 @@ def _load(text: str, source: str, patch_id: str, base: Path | None, depth: int,
     for name, spec in inc.items():
         budget.includes += 1
         if budget.includes > MAX_INCLUDES:
-            raise _fail(f"more than {MAX_INCLUDES} includes in all (nested ones counted)",
-                        source, field=f"include.{name}")
-        _merge_include(patch, name, spec, source, base, depth, stack + (patch_id,), budget)
+            raise _LimitError(f"more than {MAX_INCLUDES} includes in all (nested ones "
+                              "counted)", source=source, field=f"include.{name}")
+        try:
+            _merge_include(patch, name, spec, source, base, depth, stack + (patch_id,), budget)
+        except _LimitError as exc:
+            if depth:
+                raise
+            # a limit is the whole patch's: name the include of the patch that passed it
+            raise _LimitError(exc.message, source=source, field=f"include.{name}") from None
 
     for section, target in (("parameters", patch.parameters), ("scale", patch.scale),
                             ("derived", patch.derived)):
@@ -729,8 +739,9 @@ def _merge_include(patch: Patch, name: str, spec: Any, source: str, base: Path |
                 budget)
     budget.included_elements += len(sub.elements)
     if budget.included_elements > MAX_INCLUDED_ELEMENTS:
-        raise _fail(f"includes bring in {budget.included_elements} elements in all, more than "
-                    f"the {MAX_INCLUDED_ELEMENTS} allowed", source, field=f"{fld}.patch")
+        raise _LimitError(f"includes bring in {budget.included_elements} elements in all "
+                          f"(nested ones counted at each level), more than the "
+                          f"{MAX_INCLUDED_ELEMENTS} allowed", source=source, field=fld)
     prefix = spec.get("prefix", "")
     if not isinstance(prefix, str) or (prefix and not NAME_RE.match(prefix)):
         raise _fail("prefix must be a name (or empty to merge)", source, field=f"{fld}.prefix")

@@ -16,7 +16,7 @@ from typing import Any
 
 import pint
 
-from .errors import ExpressionError, PatchError, SettingError, UnitError
+from .errors import ExpressionError, PatchError, SettingError, UnitError, listing, shown
 from .expressions import evaluate, names_in
 from .patch import Patch
 from .units import Q_, parse_quantity, to_float, ureg
@@ -78,13 +78,13 @@ def namespace(patch: Patch, params: Mapping[str, Any] | None = None) -> Namespac
     pending = {name: str(spec.value) for name, spec in patch.derived.items()}
     unknown = [k for k in params if k not in values and k not in pending]
     if unknown:
-        known = ", ".join(sorted(patch.parameters)) or "none"
-        raise SettingError(f"patch '{patch.id}' has no parameter '{unknown[0]}' (its "
+        known = listing(sorted(patch.parameters))
+        raise SettingError(f"patch '{patch.id}' has no parameter {shown(unknown[0])} (its "
                            f"parameters: {known})", field=unknown[0])
     overridden = set()
     for name, val in params.items():
         if name in patch.derived:
-            raise SettingError(f"'{name}' is derived from other parameters and cannot be set",
+            raise SettingError(f"{shown(name)} is derived from other parameters and cannot be set",
                                field=name)
         if name in values:
             values[name] = _coerce_setting(name, val, values[name])

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from ..engine.units import Q_
+from ..engine.units import Q_, parse_unit
 from . import air
 from .freepiston import last_cycles_window
 
@@ -310,7 +310,7 @@ def run_inputs(run: Any) -> RunInputs:
     xi = ch["x"]
 
     def x_at(e: Any) -> Any:
-        return Q_(float(e.signals[xi.signal] * xi.factor), xi.unit)
+        return Q_(float(e.signals[xi.signal] * xi.factor), parse_unit(xi.unit))
 
     evs = _events_in(run, t0, t1)
     idc = [e for e in evs if e.element == "Av" and e.kind == "comparator" and e.value > 0]
@@ -320,7 +320,7 @@ def run_inputs(run: Any) -> RunInputs:
     burn_end = [e for e in evs if e.element == "R3" and e.kind == "relay" and e.value == 1
                 and e.t > e_idc.t]
     pe = ch["P_E"]
-    p_2 = Q_(float(e_idc.signals[pe.signal] * pe.factor), pe.unit)
+    p_2 = Q_(float(e_idc.signals[pe.signal] * pe.factor), parse_unit(pe.unit))
     x_idc = x_at(e_idc)
     x_end = x_at(burn_end[0]) if burn_end else x_idc
     # intake: A7 held at −P_i (its high limit) from the valve opening until the
@@ -331,12 +331,12 @@ def run_inputs(run: Any) -> RunInputs:
     y_i = (x_odc - x_at(intake[-1])) if intake else Q_(0.0, "in")
     x_min = x_idc
     times = run.times
-    x_ft = run.channel("x") * Q_(1, xi.unit).to("ft").magnitude
+    x_ft = run.channel("x") * Q_(1, parse_unit(xi.unit)).to("ft").magnitude
 
     def loop(name: str) -> float:
         c = ch[name]
-        return _loop_integral(times, run.channel(name) * Q_(1, c.unit).to("lbf/ft**2").magnitude
-                              if c.unit == "psi" else run.channel(name), x_ft, t0, t1)
+        per = Q_(1, parse_unit(c.unit)).to("lbf/ft**2").magnitude if c.unit == "psi" else 1.0
+        return _loop_integral(times, run.channel(name) * per, x_ft, t0, t1)
 
     a_e, a_c, a_b = (ns[n].to("ft**2").magnitude for n in ("A_E", "A_C", "A_b"))
     w_e = loop("P_E") * a_e

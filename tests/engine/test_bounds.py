@@ -359,3 +359,21 @@ def test_every_refusal_here_is_a_beac_error() -> None:
                lambda: load_runnable("nope")):
         with pytest.raises(BeacError):
             fn()
+
+
+@pytest.mark.timeout(60)
+def test_any_jumble_of_quantity_tokens_is_a_value_or_a_beac_error() -> None:
+    """Random texts from the quantity alphabet: never another exception (a 500 in the API)."""
+    import random
+
+    atoms = ["ft", "lbf", "s", "2", "0", "1e308", "9", "-", "+", "*", "/", "**", "^", "(", ")",
+             " ", "degF", "degC", "psi", "1.5", "per", "square", "²", "⁻", "·", "°", "%",
+             "dimensionless", "inf", "kdegC", "e", "pi", ".", ",", "\ud800", "x"]
+    rng = random.Random(12)
+    for _ in range(3000):
+        text = "".join(rng.choice(atoms) for _ in range(rng.randint(1, 12)))
+        for read in (parse_quantity, parse_unit, lambda t: evaluate(t, {"ft": 1.0})):
+            try:
+                read(text)
+            except BeacError:
+                pass

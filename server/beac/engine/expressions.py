@@ -64,6 +64,10 @@ def _parse(text: str, source: str | None, element: str | None, field: str | None
     except SyntaxError as exc:
         raise ExpressionError(f"cannot parse expression {shown(text)}: {exc.msg}",
                               source=source, element=element, field=field) from None
+    except (SyntaxWarning, ValueError, RecursionError, MemoryError):
+        # a lone surrogate cannot be encoded for the parser; warnings may be errors
+        raise ExpressionError(f"cannot parse expression {shown(text)}",
+                              source=source, element=element, field=field) from None
 
 
 def evaluate(text: str | int | float, names: Mapping[str, Any], *, source: str | None = None,

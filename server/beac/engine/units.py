@@ -182,7 +182,12 @@ def _evaluate(text: str, fail: Any, as_unit: bool) -> Any:
         container = ureg.UnitsContainer({cname: 1}) if cname else ureg.UnitsContainer()
         return ureg.Unit(container) if as_unit else Q_(1, container)
 
-    return walk(tree, lookup, fail, constants=False)
+    try:
+        return walk(tree, lookup, fail, constants=False)
+    except UnitError:
+        raise
+    except Exception as exc:  # pint's arithmetic on units: -ft, an offset unit times another
+        raise fail(f"not a quantity ({type(exc).__name__})") from None
 
 
 @lru_cache(maxsize=1024)
@@ -245,6 +250,8 @@ def _unit_cached(text: str) -> Any:
         # as pint reads a unit expression: an offset unit among others is a difference
         fixed = ureg.UnitsContainer()
         for name, power in container.items():
+            if power == 0:
+                continue
             if not ureg._units[name].is_multiplicative:
                 name = "delta_" + name
             fixed = fixed.add(name, power)

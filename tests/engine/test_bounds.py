@@ -370,10 +370,13 @@ def test_any_jumble_of_quantity_tokens_is_a_value_or_a_beac_error() -> None:
              " ", "degF", "degC", "psi", "1.5", "per", "square", "²", "⁻", "·", "°", "%",
              "dimensionless", "inf", "kdegC", "e", "pi", ".", ",", "\ud800", "x"]
     rng = random.Random(12)
+    outcomes = {"value": 0, "refused": 0}
     for _ in range(3000):
         text = "".join(rng.choice(atoms) for _ in range(rng.randint(1, 12)))
         for read in (parse_quantity, parse_unit, lambda t: evaluate(t, {"ft": 1.0})):
             try:
                 read(text)
+                outcomes["value"] += 1
             except BeacError:
-                pass
+                outcomes["refused"] += 1
+    assert outcomes["value"] > 100 and outcomes["refused"] > 100

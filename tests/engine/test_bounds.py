@@ -108,6 +108,17 @@ def test_a_hostile_unit_string_is_refused(text: str, words: str) -> None:
     assert exc.value.field == "grid.m.unit" and words in exc.value.message
 
 
+def test_a_power_of_a_unit_is_whole_or_a_simple_fraction() -> None:
+    # pint would keep a cache entry for every distinct power: ft**1.0000001, ft**1.0000002, ...
+    with pytest.raises(UnitError) as exc:
+        parse_quantity("1 ft**1.0000001", field="m")
+    assert exc.value.field == "m" and "simple fraction" in exc.value.message
+    assert parse_quantity("1 ft**0.33333333331") == parse_quantity("1 ft**(1/3)")
+    assert parse_quantity("2 ft**1.5").units == parse_unit("ft**(3/2)")
+    # a dimensionless base takes any power (a polytropic exponent k = 1.37)
+    assert evaluate("x**1.37", {"x": 2.0}).magnitude == 2.0 ** 1.37
+
+
 @pytest.mark.timeout(10)
 def test_a_channel_unit_of_an_inline_patch_is_read_by_the_engine() -> None:
     text = HEAD + ('[elements.A1]\ntype = "reference"\nvolts = 1\n'

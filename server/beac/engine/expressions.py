@@ -164,6 +164,8 @@ def walk(tree: ast.AST, lookup: Callable[[str], Any], fail: Callable[[str], Exce
             b = step(node.right, depth + 1)
             if isinstance(node.op, ast.Pow):
                 b = _exponent(b, fail)
+                if _has_units(a):
+                    b = _unit_power(b, fail)
             try:
                 out = _BINOPS[type(node.op)](a, b)
             except ZeroDivisionError:
@@ -200,6 +202,32 @@ def walk(tree: ast.AST, lookup: Callable[[str], Any], fail: Callable[[str], Exce
                    "and sqrt, abs, min, max, exp, log, sin, cos, tan)")
 
     return step(tree, 0)
+
+
+MAX_POWER_DENOMINATOR = 12
+"""A power of a quantity with units is a whole number or a fraction k/12 (ft**0.5, ft**(1/3))."""
+
+
+def _has_units(v: Any) -> bool:
+    if isinstance(v, pint.Unit):
+        return not v.dimensionless
+    return hasattr(v, "units") and not v.dimensionless
+
+
+def _unit_power(b: Any, fail: Callable[[str], Exception]) -> Any:
+    """The exponent of a quantity with units, snapped to a fraction k/12.
+
+    pint keeps a cache entry for every distinct combination of units and
+    powers; powers like 1.0000001, 1.0000002, ... would each add one, so a
+    unit's power is a whole number or a twelfth of one.
+    """
+    if isinstance(b, int) or float(b).is_integer():
+        return b
+    k = round(b * MAX_POWER_DENOMINATOR)
+    if abs(b * MAX_POWER_DENOMINATOR - k) > 1e-6:
+        raise fail("a power of a quantity with units must be a whole number or a simple "
+                   "fraction (ft**0.5, ft**(1/3))")
+    return k / MAX_POWER_DENOMINATOR
 
 
 def _exponent(b: Any, fail: Callable[[str], Exception]) -> Any:

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from ..engine.errors import PatchError
+from ..engine.errors import PatchError, shown
 from ..engine.integrate import Event
 
 KINDS = ("frequency", "final", "max", "min", "mean", "events", "free_piston")
@@ -49,7 +49,7 @@ def compute(declared: Mapping[str, Mapping[str, Any]], times: np.ndarray,
     for name, spec in declared.items():
         kind = spec.get("kind")
         if kind not in KINDS:
-            raise PatchError(f"unknown metric kind {kind!r} (known: {', '.join(KINDS)})",
+            raise PatchError(f"unknown metric kind {shown(kind)} (known: {', '.join(KINDS)})",
                              source=source, field=f"metrics.{name}.kind")
         if kind == "free_piston":
             from .freepiston import from_run
@@ -61,7 +61,7 @@ def compute(declared: Mapping[str, Mapping[str, Any]], times: np.ndarray,
             continue
         ch = spec.get("channel")
         if ch not in channels:
-            raise PatchError(f"metric reads unknown channel {ch!r}", source=source,
+            raise PatchError(f"metric reads unknown channel {shown(ch)}", source=source,
                              field=f"metrics.{name}.channel")
         x = channels[ch]
         if x.size == 0:
@@ -77,7 +77,11 @@ def compute(declared: Mapping[str, Mapping[str, Any]], times: np.ndarray,
                 up = upward_crossings(times, x, level)
             if up.size >= 2:
                 periods = np.diff(up)
-                n = min(len(periods), int(spec.get("cycles", 5)))
+                cycles = spec.get("cycles", 5)
+                if isinstance(cycles, bool) or not isinstance(cycles, int) or cycles < 1:
+                    raise PatchError("cycles must be a whole number of at least 1",
+                                     source=source, field=f"metrics.{name}.cycles")
+                n = min(len(periods), cycles)
                 period = float(np.mean(periods[-n:]))
                 out[name] = {"computer_hz": 1.0 / period, "real_hz": alpha_t / period,
                              "real_cpm": 60.0 * alpha_t / period, "period_computer_s": period,

@@ -26,11 +26,11 @@ import numpy as np
 
 from . import kernel as K
 from .elements import GLOW_TUBE_V, TYPES, error_fields
-from .errors import BeacError, CompileError, PatchError, SettingError
+from .errors import BeacError, CompileError, PatchError, SettingError, finite_float, listing, shown
 from .expressions import evaluate, float_function
 from .patch import GROUND, Patch
 from .scaling import Namespace, channel_factor, namespace, number
-from .units import Q_, to_float, ureg
+from .units import Q_, parse_unit, to_float
 
 NumberFn = Callable[[Any, str, "str | None", str, "str | None"], float]
 """(expression, unit, element, field, dimensionless_as) -> float."""
@@ -49,7 +49,7 @@ def _root(v: Any) -> float:
 
 @lru_cache(maxsize=256)
 def _root_factor(unit: str) -> float:
-    return float(Q_(1.0, unit).to_root_units().magnitude) if unit else 1.0
+    return float(Q_(1.0, parse_unit(unit)).to_root_units().magnitude) if unit else 1.0
 
 
 def _roots(ns: Namespace) -> dict[str, float] | None:
@@ -138,7 +138,9 @@ class Network:
         times while it builds (parameters, channels, metrics).
         """
         params = (settings or Settings()).params
-        key = tuple(sorted((k, repr(v)) for k, v in params.items()))
+        # repr of a 5,000-digit int raises; such a value is refused below, never cached
+        key = tuple(sorted((k, repr(v) if not isinstance(v, int) or v.bit_length() < 4000
+                            else f"int of {v.bit_length()} bits") for k, v in params.items()))
         cached = self._ns_cache
         if cached is not None and cached[0] == key:
             return cached[1]
@@ -156,17 +158,13 @@ class Network:
         src = self.patch.source
         for name in settings.pots:
             if name not in self.patch.pots:
-                raise SettingError(f"patch '{self.patch.id}' has no pot '{name}' (its pots: "
-                                   f"{', '.join(self.patch.pots) or 'none'})", field=name)
+                raise SettingError(f"patch '{self.patch.id}' has no pot {shown(name)} (its pots: "
+                                   f"{listing(self.patch.pots)})", field=name)
         out: dict[str, float] = {}
         for name, pot in self.patch.pots.items():
             if name in settings.pots:
-                val = settings.pots[name]
-                if isinstance(val, bool) or not isinstance(val, int | float):
-                    raise SettingError("a pot setting must be a number from 0 to 1", field=name)
-                val = float(val)
-                if not math.isfinite(val):
-                    raise SettingError(f"pot setting {val} is not a finite number", field=name)
+                val = finite_float(settings.pots[name], error=SettingError,
+                                   what="a pot setting, a number from 0 to 1", field=name)
                 if not 0.0 <= val <= 1.0:
                     raise SettingError(f"pot setting {val} is outside 0..1 (a coefficient "
                                        "potentiometer reads 0.000 to 1.000)", field=name)
@@ -187,7 +185,8 @@ class Network:
         els = self.patch.elements
         for eid, errs in settings.errors.items():
             if eid not in els:
-                raise SettingError(f"no element '{eid}' in patch '{self.patch.id}'", field=eid)
+                raise SettingError(f"no element {shown(eid)} in patch '{self.patch.id}'",
+                                   field=eid)
             known = error_fields(els[eid].type)
             for k, v in errs.items():
                 if k == "enabled":
@@ -197,11 +196,10 @@ class Network:
                     continue
                 if k not in known:
                     raise SettingError(
-                        f"a {els[eid].type} has no hardware error '{k}' (it has: "
+                        f"a {els[eid].type} has no hardware error {shown(k)} (it has: "
                         f"{', '.join(known) or 'none'})", element=eid, field=f"{eid}.{k}")
-                if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                    raise SettingError("must be a finite number", element=eid,
-                                       field=f"{eid}.{k}")
+                v = finite_float(v, error=SettingError, what="a finite number", element=eid,
+                                 field=f"{eid}.{k}")
                 if k == "delay" and v < 0:
                     raise SettingError("a relay delay cannot be negative", element=eid,
                                        field=f"{eid}.{k}")
@@ -351,11 +349,7 @@ class Network:
                 raw = float_function(str(ch.scale))(fv)  # type: ignore[arg-type]
                 factor = raw if kind in ("V", "") else raw / _root_factor(kind)
             else:
-                try:
-                    ureg.Unit(ch.unit)
-                except Exception:
-                    raise PatchError(f"unknown unit '{ch.unit}'", source=self.patch.source,
-                                     field=f"channels.{name}.unit") from None
+                parse_unit(ch.unit, source=self.patch.source, field=f"channels.{name}.unit")
                 factor = channel_factor(ch.scale, ch.unit, ns, self.patch.source, name)
                 q = evaluate(ch.scale, ns.values, source=self.patch.source)
                 kinds[name] = "V" if ch.unit == "V" else ("" if q.dimensionless
@@ -369,33 +363,58 @@ class Network:
 
 
 def _topo_order(patch: Patch, algebraic: list[str]) -> list[str]:
+    """The algebraic elements in dependency order (depth first, without recursion).
+
+    The order is the one a recursive depth-first visit in element order gives
+    (each element's inputs sorted by id); an explicit stack keeps an 8,000-long
+    chain of summers from exhausting Python's recursion limit, and the path of
+    a loop is only built when a loop is found.
+    """
     els = patch.elements
-    deps: dict[str, set[str]] = {}
+    deps: dict[str, list[str]] = {}
     alg = set(algebraic)
     for eid in algebraic:
-        deps[eid] = {ref for _, ref in els[eid].signal_refs() if ref in alg}
+        deps[eid] = sorted({ref for _, ref in els[eid].signal_refs() if ref in alg})
     order: list[str] = []
     state: dict[str, int] = {}
-
-    def visit(n: str, path: list[str]) -> None:
-        st = state.get(n, 0)
-        if st == 2:
-            return
-        if st == 1:
-            loop = path[path.index(n):] + [n]
-            raise CompileError(
-                f"algebraic loop {' -> '.join(loop)}: every loop must pass through an "
-                "integrator (an amplifier with a multiplier in its feedback is one 'divider' "
-                "element)", source=patch.source, element=n, field="inputs")
-        state[n] = 1
-        for d in sorted(deps[n]):
-            visit(d, path + [n])
-        state[n] = 2
-        order.append(n)
-
-    for eid in algebraic:
-        visit(eid, [])
+    for root in algebraic:
+        if state.get(root, 0):
+            continue
+        state[root] = 1
+        stack: list[tuple[str, int]] = [(root, 0)]
+        while stack:
+            n, k = stack[-1]
+            if k < len(deps[n]):
+                stack[-1] = (n, k + 1)
+                d = deps[n][k]
+                st = state.get(d, 0)
+                if st == 1:
+                    path = [m for m, _ in stack]
+                    loop = path[path.index(d):] + [d]
+                    raise CompileError(
+                        f"algebraic loop {' -> '.join(loop[:12])}"
+                        f"{' -> ...' if len(loop) > 12 else ''}: every loop must pass through "
+                        "an integrator (an amplifier with a multiplier in its feedback is one "
+                        "'divider' element)", source=patch.source, element=d, field="inputs")
+                if st == 0:
+                    state[d] = 1
+                    stack.append((d, 0))
+                continue
+            stack.pop()
+            state[n] = 2
+            order.append(n)
     return order
+
+
+MAX_CONE = 64
+"""The longest cone a guard gets; a guard that reads more evaluates the whole network.
+
+Locating a crossing evaluates the guard's cone many times, and in a patch of the
+library a cone is a handful of ops (at most 15).  In a long chain each guard's
+cone is the whole chain before it, and storing every one would make the sequence
+quadratic in the patch (4,000 chained summers took 792 MB); the whole network
+gives the same values, so a guard past this size points at it instead.
+"""
 
 
 def evaluation_sequence(ops: np.ndarray, reads: list[list[int]],
@@ -407,19 +426,39 @@ def evaluation_sequence(ops: np.ndarray, reads: list[list[int]],
     integrators' derivatives.  Then, for each guard, its cone: the part of that
     sequence the guard's value depends on.  Locating a crossing evaluates one
     guard many times on the dense output, and its cone is usually a few ops of
-    the whole network.  ``reads[i]`` lists the signals op ``i`` reads.  Returns
-    the sequence and the guard table with the cone bounds in columns ``G_C0``
-    and ``G_C1``.
+    the whole network.  Guards that read the same signals share a cone, and a
+    guard whose cone would be longer than :data:`MAX_CONE` evaluates the whole
+    network, so the sequence (and the time to build it) stays linear in the
+    patch.  ``reads[i]`` lists the signals op ``i`` reads.  Returns the sequence
+    and the guard table with the cone bounds in columns ``G_C0`` and ``G_C1``.
     """
-    producer = {int(ops[i, K.C_OUT]): i for i in range(ops.shape[0])}
-    is_int = [ops[i, K.C_KIND] == K.OP_INT for i in range(ops.shape[0])]
+    n_ops = ops.shape[0]
+    producer = {int(ops[i, K.C_OUT]): i for i in range(n_ops)}
+    is_int = [bool(ops[i, K.C_KIND] == K.OP_INT) for i in range(n_ops)]
+
+    # An upper bound of each op's cone (the ops it reads, transitively, itself included),
+    # saturated past MAX_CONE: ops are numbered integrators first, then the algebraic ops
+    # in dependency order, so one pass in that order sees every input's bound first.
+    bound = [1] * n_ops
+    for i in range(n_ops):
+        if not is_int[i]:
+            b = 1
+            for s in reads[i]:
+                if s != 0:
+                    b += bound[producer[s]]
+                    if b > MAX_CONE:
+                        break
+            bound[i] = min(b, MAX_CONE + 1)
 
     def cone(need: set[int], derivs: list[int]) -> list[int]:
         # ops are numbered in evaluation order: integrators first, then the algebraic ops
         return ([-(i + 1) for i in sorted(need) if is_int[i]]
                 + [i for i in sorted(need) if not is_int[i]] + derivs)
 
-    def close(sigs: list[int]) -> set[int]:
+    def close(sigs: list[int]) -> set[int] | None:
+        """The ops ``sigs`` depend on, or None when that is more than MAX_CONE."""
+        if sum(bound[producer[s]] for s in sigs if s != 0) > MAX_CONE:
+            return None
         need: set[int] = set()
         todo = [s for s in sigs if s != 0]
         while todo:
@@ -430,28 +469,39 @@ def evaluation_sequence(ops: np.ndarray, reads: list[list[int]],
                     todo += [s for s in reads[i] if s != 0]
         return need
 
-    ints = [i for i in range(ops.shape[0]) if is_int[i]]
-    seq = cone(set(range(ops.shape[0])), ints)
+    ints = [i for i in range(n_ops) if is_int[i]]
+    seq = cone(set(range(n_ops)), ints)
+    n_full = len(seq)
     gd = np.zeros((guards.shape[0], K.N_GCOLS), dtype=np.int64)
     gd[:, :4] = guards
+    # guards that read the same signals share one cone (an amplifier's four limit and
+    # lamp guards read its output)
+    placed: dict[tuple[tuple[int, ...], tuple[int, ...]], tuple[int, int]] = {}
     for j, (kind, i, f2, _) in enumerate(guards):
         derivs: list[int] = []
         if kind in (K.G_AMP_HI, K.G_AMP_LO, K.G_LAMP_HI, K.G_LAMP_LO, K.G_CMP, K.G_DIV):
-            need = close([int(ops[i, K.C_OUT])])
+            sigs = [int(ops[i, K.C_OUT])]
         elif kind == K.G_INT_REL:
-            need = close(reads[i])
+            sigs = list(reads[i])
             derivs = [int(i)]
         elif kind in (K.G_QX, K.G_FG_LO, K.G_FG_HI):
-            need = close([int(ops[i, K.C_X1])])
+            sigs = [int(ops[i, K.C_X1])]
         elif kind == K.G_QY:
-            need = close([int(ops[i, K.C_X2])])
+            sigs = [int(ops[i, K.C_X2])]
         elif kind == K.G_WATCH:
-            need = close([int(f2)])
+            sigs = [int(f2)]
         else:       # G_INT_HI, G_INT_LO read the state only
-            need = set()
-        gd[j, K.G_C0] = len(seq)
-        seq += cone(need, derivs)
-        gd[j, K.G_C1] = len(seq)
+            sigs = []
+        key = (tuple(sigs), tuple(derivs))
+        if key not in placed:
+            need = close(sigs)
+            if need is None or len(need) + len(derivs) > MAX_CONE:
+                placed[key] = (0, n_full)
+            else:
+                c0 = len(seq)
+                seq += cone(need, derivs)
+                placed[key] = (c0, len(seq))
+        gd[j, K.G_C0], gd[j, K.G_C1] = placed[key]
     return np.array(seq, dtype=np.int64), gd
 
 
@@ -659,10 +709,10 @@ def parse_assignments(items: Mapping[str, Any], net: Network) -> Settings:
         else:
             hint = []
             if net.patch.pots:
-                hint.append("pots " + ", ".join(list(net.patch.pots)[:8]))
+                hint.append("pots " + listing(net.patch.pots, 8))
             if net.patch.parameters:
-                hint.append("parameters " + ", ".join(list(net.patch.parameters)[:8]))
-            raise SettingError(f"'{name}' is not a pot, parameter or hardware error of "
+                hint.append("parameters " + listing(net.patch.parameters, 8))
+            raise SettingError(f"{shown(name)} is not a pot, parameter or hardware error of "
                                f"'{net.patch.id}' ({'; '.join(hint) or 'it has none'})",
                                field=name)
     return s
@@ -671,10 +721,14 @@ def parse_assignments(items: Mapping[str, Any], net: Network) -> Settings:
 def _float(value: Any, name: str) -> float:
     if isinstance(value, bool):
         raise SettingError("expected a number", field=name)
+    if isinstance(value, int | float):
+        return finite_float(value, error=SettingError, field=name)
+    if isinstance(value, str) and len(value) > 60:
+        raise SettingError(f"expected a number, got {shown(value)}", field=name)
     try:
         v = float(value)
-    except (TypeError, ValueError):
-        raise SettingError(f"expected a number, got {value!r}", field=name) from None
+    except (TypeError, ValueError, OverflowError):
+        raise SettingError(f"expected a number, got {shown(value)}", field=name) from None
     if not math.isfinite(v):
         raise SettingError(f"{v} is not a finite number", field=name)
     return v
@@ -683,12 +737,14 @@ def _float(value: Any, name: str) -> float:
 def _onoff(value: Any, name: str) -> bool:
     if isinstance(value, bool):
         return value
-    text = str(value).strip().lower()
+    if isinstance(value, int) and value in (0, 1):
+        return bool(value)
+    text = str(value).strip().lower() if isinstance(value, str | float) else ""
     if text in ("on", "true", "1", "yes"):
         return True
     if text in ("off", "false", "0", "no"):
         return False
-    raise SettingError(f"expected on or off, got {value!r}", field=name)
+    raise SettingError(f"expected on or off, got {shown(value)}", field=name)
 
 
 __all__ = ["Network", "Settings", "Channel", "compile_patch", "parse_assignments", "to_float"]

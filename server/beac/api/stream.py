@@ -36,6 +36,7 @@ from starlette.websockets import WebSocket, WebSocketDisconnect
 from ..engine.errors import BeacError
 from ..engine.machine import MODES, Machine
 from ..engine.patch import load_runnable
+from ..engine.units import parse_unit
 from .guards import Bucket, Buckets
 from .settings import ServerSettings
 
@@ -264,8 +265,8 @@ def check_curve(m: Machine) -> dict[str, Any] | None:
     ns = m.net.namespace(m.settings)
     try:
         n = float(ns[spec["exponent"]].to("").magnitude)
-        x0 = float(ns[spec["x0"]].to(cx.unit).magnitude)
-        y0 = float(ns[spec["y0"]].to(cy.unit).magnitude)
+        x0 = float(ns[spec["x0"]].to(parse_unit(cx.unit)).magnitude)
+        y0 = float(ns[spec["y0"]].to(parse_unit(cy.unit)).magnitude)
     except Exception:     # a malformed declaration draws nothing rather than failing
         return None
     xs = np.linspace(0.1 * x0, 1.3 * x0, 60)

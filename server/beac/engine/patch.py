@@ -900,24 +900,3 @@ def list_patches(include_parts: bool = False) -> list[Patch]:
         out.append(p)
     return out
 
-
-RUNNABLE_ID = re.compile(r"[A-Za-z0-9_]{1,80}")
-
-
-def load_runnable(patch_id: str) -> Patch:
-    """The runnable patch of the library named ``patch_id`` (never a path, never a part).
-
-    The one door through which the server, the stream and the job spec load a patch
-    a request names; anything else is a PatchError on the field ``patch``.
-    """
-    if not isinstance(patch_id, str) or not RUNNABLE_ID.fullmatch(patch_id):
-        raise PatchError("'patch' must be a patch id of letters, digits and _ (see "
-                         "/api/patches or 'beac patches')", field="patch")
-    path = PATCH_DIR / f"{patch_id}.toml"
-    if not path.is_file():
-        raise PatchError(f"no patch '{patch_id}' (see /api/patches or 'beac patches')",
-                         field="patch")
-    p = load_patch(path)
-    if p.kind != "patch":
-        raise PatchError(f"'{patch_id}' is a sub-circuit, not a runnable patch", field="patch")
-    return p

@@ -13,6 +13,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 from typing import Any
 
 from ..engine.errors import SettingError
@@ -36,6 +37,13 @@ class LocalExecutor:
 
     def submit(self, task: dict[str, Any]) -> Any:
         return self._pool.submit(run_batch, task)
+
+    def cancel_source(self, jid: str, store_path: Path) -> dict[str, Any]:
+        """How a worker learns that job ``jid`` was cancelled: its status in the store."""
+        return {"sqlite": str(store_path), "job": jid}
+
+    def cancel(self, jid: str) -> None:
+        """Nothing to signal: the workers read the cancelled status from the store."""
 
     def close(self) -> None:
         self._pool.shutdown(wait=False, cancel_futures=True)
@@ -69,6 +77,20 @@ class DaskExecutor:
 
     def submit(self, task: dict[str, Any]) -> Any:
         return self._client.submit(run_batch, task, pure=False)
+
+    @staticmethod
+    def _event_name(jid: str) -> str:
+        return f"beac-cancel-{jid}"
+
+    def cancel_source(self, jid: str, store_path: Path) -> dict[str, Any]:
+        """Dask workers may not see the store's file: they watch an Event of the job."""
+        return {"dask_event": self._event_name(jid)}
+
+    def cancel(self, jid: str) -> None:
+        """Set the job's Event: its running points stop at their next check."""
+        from distributed import Event
+
+        Event(self._event_name(jid), client=self._client).set()
 
     def close(self) -> None:
         self._client.close()

@@ -11,13 +11,19 @@ event location), so a sweep's table equals the same points run one by one.
 from __future__ import annotations
 
 import hashlib
+import sqlite3
 import time
 import traceback
+from collections.abc import Callable
 from functools import lru_cache
+from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from ..engine.compile import Network, compile_patch, parse_assignments
 from ..engine.errors import BeacError
+from ..engine.integrate import Chunk
 from ..engine.machine import Machine, options_for
 from ..engine.patch import Patch, load_patch, loads_patch
 
@@ -58,9 +64,125 @@ def metric_elements(patch: Patch) -> frozenset[str] | None:
     return None
 
 
+DEFAULT_POINT_WALL_S = 120.0
+"""Wall-clock seconds one point may take before it is stopped (Limits.max_point_wall_s)."""
+SLICE_WALL_S = 0.1
+"""Wall time one slice of computer time aims at: the checks between slices come this often."""
+CANCEL_POLL_S = 0.25
+"""How often (wall seconds) a running point asks whether its job was cancelled."""
+
+
+class PointTimeout(BeacError):
+    """A point ran longer than its wall-clock limit."""
+
+
+class PointCancelled(Exception):
+    """The point's job was cancelled while it ran (its result is not wanted)."""
+
+
+class CancelCheck:
+    """Asks, at most every ``CANCEL_POLL_S`` of wall time, whether a job was cancelled.
+
+    ``source`` says where the answer lives: ``{"sqlite": PATH, "job": ID}`` for the
+    local pool (the worker reads the job's status from the store, read-only) or
+    ``{"dask_event": NAME}`` for a Dask cluster (an Event the service sets on cancel,
+    since Dask workers may not share the server's filesystem).
+    """
+
+    def __init__(self, source: dict[str, Any] | None) -> None:
+        self.source = source or {}
+        self._next = 0.0
+        self._event: Any = None
+
+    def __call__(self) -> bool:
+        if not self.source:
+            return False
+        now = time.monotonic()
+        if now < self._next:
+            return False
+        self._next = now + CANCEL_POLL_S
+        try:
+            if "sqlite" in self.source:
+                return _job_status(self.source["sqlite"], self.source["job"]) == "cancelled"
+            if "dask_event" in self.source:
+                if self._event is None:
+                    from distributed import Event
+
+                    self._event = Event(self.source["dask_event"])
+                return bool(self._event.is_set())
+        except Exception:  # a store or scheduler that cannot answer: keep running
+            return False
+        return False
+
+
+_readers: dict[str, sqlite3.Connection] = {}
+
+
+def _job_status(path: str, jid: str) -> str | None:
+    """The job's status read from the store (one read-only connection per worker)."""
+    db = _readers.get(path)
+    if db is None:
+        db = sqlite3.connect(f"{Path(path).as_uri()}?mode=ro", uri=True, timeout=1.0,
+                             check_same_thread=False)
+        _readers[path] = db
+    row = db.execute("SELECT status FROM jobs WHERE id = ?", (jid,)).fetchone()
+    return None if row is None else str(row[0])
+
+
+def _join(chunks: list[Chunk], n_signals: int) -> Chunk:
+    """The slices of one run as the single chunk ``run_until`` would have returned."""
+    if len(chunks) == 1:
+        return chunks[0]
+    last = chunks[-1]
+    times = [c.times for c in chunks if c.times.size]
+    values = [c.values for c in chunks if c.values.size]
+    return Chunk(chunks[0].t0, last.t1,
+                 np.concatenate(times) if times else np.empty(0),
+                 np.concatenate(values) if values else np.empty((0, n_signals)),
+                 [e for c in chunks for e in c.events], last.state, last.status, last.message)
+
+
+def advance_bounded(m: Machine, until: float, *, wall_s: float | None = None,
+                    cancelled: Callable[[], bool] | None = None,
+                    slice_wall_s: float = SLICE_WALL_S) -> Chunk:
+    """``m.run_until(until)`` in slices of computer time, checking the clock between them.
+
+    The first slice is short; each next one is sized from the wall time per computer
+    second measured so far, aiming at ``slice_wall_s`` of wall time, so the checks come
+    often whatever the patch costs.  Raises :class:`PointTimeout` past ``wall_s`` and
+    :class:`PointCancelled` when ``cancelled()`` says so.
+    """
+    t_start = time.perf_counter()
+    t0 = m.t
+    span = until - t0
+    step = span / 1024 if span > 0 else 0.0
+    chunks: list[Chunk] = []
+    while True:
+        t_next = until if step <= 0 or m.t + step >= until else m.t + step
+        ts = time.perf_counter()
+        ch = m.run_until(t_next)
+        chunks.append(ch)
+        now = time.perf_counter()
+        if ch.status != "ok" or m.t >= until:
+            break
+        if wall_s is not None and now - t_start > wall_s:
+            raise PointTimeout(f"the point took more than {wall_s:g} s of wall time (it "
+                               f"reached {m.t:g} of {until:g} s of computer time): shorten "
+                               "'until' or loosen rtol", field="until")
+        if cancelled is not None and cancelled():
+            raise PointCancelled
+        cost = now - ts
+        # the next slice aims at slice_wall_s, growing at most 8x at a time
+        step = step * 8 if cost <= slice_wall_s / 8 else step * max(0.1, slice_wall_s / cost)
+    return _join(chunks, m.net.n_signals)
+
+
 def run_point(patch: Patch, net: Network, assignments: dict[str, Any], until: float,
               *, sample_dt: float | None = None, arrays: bool = False,
-              rtol: float | None = None) -> dict[str, Any]:
+              rtol: float | None = None, wall_s: float | None = DEFAULT_POINT_WALL_S,
+              cancelled: Callable[[], bool] | None = None,
+              slice_wall_s: float = SLICE_WALL_S) -> dict[str, Any]:
+    """One point, as ``beac run`` computes it, stopped past ``wall_s`` or on cancel."""
     from ..analysis.runs import RunResult
 
     settings = parse_assignments(assignments, net)
@@ -74,7 +196,8 @@ def run_point(patch: Patch, net: Network, assignments: dict[str, Any], until: fl
     m = Machine(patch, settings, opts, network=net)
     if not arrays:
         m.sim.event_elements = metric_elements(patch)
-    chunk = m.run_until(until)
+    chunk = advance_bounded(m, until, wall_s=wall_s, cancelled=cancelled,
+                            slice_wall_s=slice_wall_s)
     res = RunResult(m, chunk, until)
     out: dict[str, Any] = {"status": chunk.status, "message": chunk.message,
                            "metrics": res.metrics(),
@@ -92,16 +215,26 @@ def run_point(patch: Patch, net: Network, assignments: dict[str, Any], until: fl
 
 
 def run_batch(task: dict[str, Any]) -> list[tuple[int, str, dict[str, Any]]]:
-    """Run the points of ``task``; a failing point is reported, not raised."""
+    """Run the points of ``task``; a failing point is reported, not raised.
+
+    A point past the task's ``wall_s`` is stored as failed with what to change; once
+    the job is cancelled the batch stops and returns what it has (the store drops it).
+    """
     patch, net = compiled(task.get("patch"), task.get("patch_text"))
     fixed = dict(task.get("settings") or {})
-    out = []
+    wall_s = task.get("wall_s", DEFAULT_POINT_WALL_S)
+    cancelled = CancelCheck(task.get("cancel"))
+    out: list[tuple[int, str, dict[str, Any]]] = []
     for idx, params in task["points"]:
+        if cancelled():
+            break
         try:
             res = run_point(patch, net, {**fixed, **params}, float(task["until"]),
                             sample_dt=task.get("sample_dt"), arrays=bool(task.get("arrays")),
-                            rtol=task.get("rtol"))
+                            rtol=task.get("rtol"), wall_s=wall_s, cancelled=cancelled)
             out.append((idx, "done", res))
+        except PointCancelled:
+            break
         except BeacError as exc:
             out.append((idx, "failed", {"error": str(exc), "state": "error"}))
         except Exception as exc:  # a bug, not bad input: keep the trace for the record

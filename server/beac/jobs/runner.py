@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from .points import DEFAULT_POINT_WALL_S
 from .store import FINAL, JobStore
 
 log = logging.getLogger("beac.jobs")
@@ -31,9 +32,12 @@ MAX_BATCH = 32
 
 
 class JobRunner:
-    def __init__(self, store: JobStore, executor_factory: Callable[[], Any]) -> None:
+    def __init__(self, store: JobStore, executor_factory: Callable[[], Any], *,
+                 point_wall_s: float | None = DEFAULT_POINT_WALL_S) -> None:
         self.store = store
+        self.point_wall_s = point_wall_s
         self._factory = executor_factory
+        self._futures: dict[str, set[Any]] = {}
         self._executor: Any = None
         self._cv = threading.Condition()
         self._inflight: dict[str, set[int]] = {}
@@ -121,7 +125,9 @@ class JobRunner:
                 task = {"patch": req.get("patch"), "patch_text": req.get("patch_text"),
                         "settings": req.get("settings", {}), "until": req["until_computer_s"],
                         "sample_dt": req.get("sample_dt") if run else None,
-                        "rtol": req.get("rtol"), "points": batch, "arrays": run}
+                        "rtol": req.get("rtol"), "points": batch, "arrays": run,
+                        "wall_s": self.point_wall_s,
+                        "cancel": ex.cancel_source(jid, self.store.path)}
                 idxs = {i for i, _ in batch}
                 with self._cv:
                     self._inflight.setdefault(jid, set()).update(idxs)
@@ -133,14 +139,24 @@ class JobRunner:
                 except Exception as exc:
                     self._finish(jid, idxs, None, exc)
                     continue
+                with self._cv:
+                    self._futures.setdefault(jid, set()).add(fut)
                 fut.add_done_callback(lambda f, j=jid, s=idxs: self._finish(j, s, f, None))
         return submitted
 
     def _finish(self, jid: str, idxs: set[int], fut: Any, err: BaseException | None) -> None:
         results: list[tuple[int, str, dict[str, Any]]]
+        with self._cv:
+            futs = self._futures.get(jid)
+            if futs is not None:
+                futs.discard(fut)
+                if not futs:
+                    self._futures.pop(jid, None)
         if self._stop or (fut is not None and fut.cancelled()):
-            # shutting down: the points stay pending for the next start
+            # shutting down (the points stay pending for the next start), or a batch of a
+            # cancelled job that had not started
             with self._cv:
+                self._forget(jid, idxs)
                 self._tasks -= 1
                 self._cv.notify_all()
             return
@@ -170,18 +186,41 @@ class JobRunner:
                     np.savez_compressed(self.store.arrays_path(jid), **arrays)
                 results[i] = (idx, status, res)
             self.store.store_results(jid, results)
-            self.store.finish_if_complete(jid)
+            if self.store.finish_if_complete(jid) is not None:
+                with self._cv:
+                    for key in [k for k in self._crashes if k[0] == jid]:
+                        del self._crashes[key]
         except Exception:
             log.exception("storing results of job %s failed", jid)
         finally:
             with self._cv:
-                left = self._inflight.get(jid, set()) - idxs
-                if left:
-                    self._inflight[jid] = left
-                else:
-                    self._inflight.pop(jid, None)
+                self._forget(jid, idxs)
                 self._tasks -= 1
                 self._cv.notify_all()
+
+    def _forget(self, jid: str, idxs: set[int]) -> None:
+        """Drop the points of a finished batch from the books (called holding the lock)."""
+        left = self._inflight.get(jid, set()) - idxs
+        if left:
+            self._inflight[jid] = left
+        else:
+            self._inflight.pop(jid, None)
+
+    def cancel(self, jid: str) -> None:
+        """Stop the job's work: batches not started are dropped, running points stop at
+        their next check (a fraction of a second), and nothing of theirs is stored.
+
+        Call after the store marked the job cancelled.
+        """
+        with self._cv:
+            futs = list(self._futures.get(jid, ()))
+        for fut in futs:
+            fut.cancel()
+        if self._executor is not None:
+            try:
+                self._executor.cancel(jid)
+            except Exception:  # the points still stop at the end; only later
+                log.exception("signalling the cancel of job %s failed", jid)
 
     def _reset_executor(self) -> None:
         ex, self._executor = self._executor, None

@@ -24,7 +24,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from ..analysis.runs import duration_from
 from ..engine.compile import parse_assignments
 from ..engine.errors import BeacError, SettingError
-from .points import compiled
+from .points import DEFAULT_POINT_WALL_S, compiled
 
 Scalar = float | int | str | bool
 
@@ -70,6 +70,8 @@ class Limits:
     max_points: int
     max_computer_s: float
     max_samples: int
+    max_point_wall_s: float | None = DEFAULT_POINT_WALL_S
+    """Wall-clock seconds a point may run before it is stopped and stored as failed."""
 
 
 @dataclass

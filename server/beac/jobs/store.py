@@ -35,9 +35,10 @@ CREATE TABLE IF NOT EXISTS jobs (
     updated REAL NOT NULL,
     request TEXT NOT NULL,            -- the validated request, JSON
     request_hash TEXT NOT NULL,
-    idempotency_key TEXT UNIQUE,
+    idempotency_key TEXT UNIQUE,      -- OWNER, newline, KEY: per owner
     n_points INTEGER NOT NULL,
-    error TEXT
+    error TEXT,
+    owner TEXT                        -- who submitted it (opaque; NULL: no key)
 );
 CREATE TABLE IF NOT EXISTS points (
     job_id TEXT NOT NULL REFERENCES jobs(id) ON DELETE CASCADE,
@@ -51,8 +52,21 @@ CREATE TABLE IF NOT EXISTS points (
 CREATE INDEX IF NOT EXISTS points_pending ON points(job_id, status);
 """
 
+OWNER_INDEX = "CREATE INDEX IF NOT EXISTS jobs_owner ON jobs(owner, created)"
+
 ACTIVE = ("queued", "running")
 FINAL = ("done", "failed", "cancelled")
+
+
+_OWNED = " AND (? IS NULL OR owner = ?)"
+"""The owner filter: a None owner (the administrator) sees every job."""
+
+
+def _scoped(key: str, owner: str | None) -> str:
+    """An idempotency key as stored: per owner (an owner never holds a newline)."""
+    if owner is not None and (not owner or "\n" in owner):
+        raise ValueError("an owner is a non-empty string without a newline")
+    return f"{owner or ''}\n{key}"
 
 
 class JobStore:
@@ -71,6 +85,21 @@ class JobStore:
         self._db.execute("PRAGMA synchronous=NORMAL")
         self._db.execute("PRAGMA foreign_keys=ON")
         self._db.executescript(SCHEMA)
+        self._migrate()
+        self._db.execute(OWNER_INDEX)
+
+    def _migrate(self) -> None:
+        """Bring a database made by an older version up to this schema.
+
+        Jobs got an ``owner``, and idempotency keys became per owner (stored as
+        the owner, a newline, the key): the jobs already there had no owner.
+        """
+        with self._tx() as db:
+            cols = {r["name"] for r in db.execute("PRAGMA table_info(jobs)")}
+            if "owner" not in cols:
+                db.execute("ALTER TABLE jobs ADD COLUMN owner TEXT")
+                db.execute("UPDATE jobs SET idempotency_key = char(10) || idempotency_key "
+                           "WHERE idempotency_key IS NOT NULL")
 
     def close(self) -> None:
         with self._lock:
@@ -89,27 +118,29 @@ class JobStore:
 
     # -- jobs -------------------------------------------------------------------------
     def create(self, kind: str, request: dict[str, Any], request_hash: str,
-               points: Sequence[dict[str, Any]], idempotency_key: str | None = None
-               ) -> tuple[dict[str, Any], bool]:
-        """Store a job and its points; with a known key, return that job instead.
+               points: Sequence[dict[str, Any]], idempotency_key: str | None = None,
+               owner: str | None = None) -> tuple[dict[str, Any], bool]:
+        """Store a job and its points; with a key the owner already used, that job.
 
-        Returns ``(job, created)``.  A key reused with a different request
-        raises :class:`KeyError`.
+        Returns ``(job, created)``.  A key reused (by the same owner) with a
+        different request raises :class:`KeyError`; other owners' keys are theirs.
         """
         now = time.time()
+        scoped = None if idempotency_key is None else _scoped(idempotency_key, owner)
         with self._tx() as db:
-            if idempotency_key is not None:
+            if scoped is not None:
                 row = db.execute("SELECT * FROM jobs WHERE idempotency_key = ?",
-                                 (idempotency_key,)).fetchone()
+                                 (scoped,)).fetchone()
                 if row is not None:
                     if row["request_hash"] != request_hash:
                         raise KeyError(idempotency_key)
                     return self._job(row), False
             jid = uuid.uuid4().hex[:16]
             db.execute("INSERT INTO jobs (id, kind, status, created, updated, request, "
-                       "request_hash, idempotency_key, n_points) VALUES (?,?,?,?,?,?,?,?,?)",
+                       "request_hash, idempotency_key, n_points, owner) "
+                       "VALUES (?,?,?,?,?,?,?,?,?,?)",
                        (jid, kind, "queued", now, now, json.dumps(request), request_hash,
-                        idempotency_key, len(points)))
+                        scoped, len(points), owner))
             db.executemany("INSERT INTO points (job_id, idx, params, status) VALUES (?,?,?,?)",
                            [(jid, i, json.dumps(p), "pending") for i, p in enumerate(points)])
             row = db.execute("SELECT * FROM jobs WHERE id = ?", (jid,)).fetchone()
@@ -118,6 +149,8 @@ class JobStore:
     def _job(self, row: sqlite3.Row) -> dict[str, Any]:
         job = dict(row)
         job["request"] = json.loads(job["request"])
+        if job["idempotency_key"] is not None:
+            job["idempotency_key"] = job["idempotency_key"].split("\n", 1)[-1]
         counts = {r["status"]: r["n"] for r in self._db.execute(
             "SELECT status, COUNT(*) AS n FROM points WHERE job_id = ? GROUP BY status",
             (job["id"],))}
@@ -126,21 +159,30 @@ class JobStore:
         job["n_pending"] = counts.get("pending", 0)
         return job
 
-    def has_key(self, key: str) -> bool:
+    def has_key(self, key: str, owner: str | None = None) -> bool:
+        """Whether ``owner`` already used the idempotency key ``key``."""
         with self._lock:
             return self._db.execute("SELECT 1 FROM jobs WHERE idempotency_key = ?",
-                                    (key,)).fetchone() is not None
+                                    (_scoped(key, owner),)).fetchone() is not None
 
-    def get(self, jid: str) -> dict[str, Any] | None:
+    def get(self, jid: str, owner: str | None = None) -> dict[str, Any] | None:
+        """The job, or None if there is none or (with ``owner``) it is someone else's.
+
+        ``owner=None`` is the administrator's view: every job.
+        """
         with self._lock:
-            row = self._db.execute("SELECT * FROM jobs WHERE id = ?", (jid,)).fetchone()
+            row = self._db.execute("SELECT * FROM jobs WHERE id = ?" + _OWNED, (jid, owner,
+                                                                                owner)
+                                   ).fetchone()
             return None if row is None else self._job(row)
 
-    def list(self, kind: str | None = None, limit: int = 100) -> list[dict[str, Any]]:
+    def list(self, kind: str | None = None, limit: int = 100, owner: str | None = None
+             ) -> list[dict[str, Any]]:
+        """The latest jobs (of ``owner`` only, unless it is None)."""
         with self._lock:
-            q = "SELECT * FROM jobs" + (" WHERE kind = ?" if kind else "") + \
-                " ORDER BY created DESC LIMIT ?"
-            rows = self._db.execute(q, ((kind, limit) if kind else (limit,))).fetchall()
+            q = ("SELECT * FROM jobs WHERE (? IS NULL OR kind = ?)" + _OWNED
+                 + " ORDER BY created DESC LIMIT ?")
+            rows = self._db.execute(q, (kind, kind, owner, owner, limit)).fetchall()
             return [self._job(r) for r in rows]
 
     def active(self) -> list[dict[str, Any]]:
@@ -161,10 +203,13 @@ class JobStore:
                        "WHERE id = ? AND status NOT IN ('done', 'failed', 'cancelled')",
                        (status, error, time.time(), jid))
 
-    def cancel(self, jid: str) -> bool:
+    def cancel(self, jid: str, owner: str | None = None) -> bool:
+        """Mark an unfinished job cancelled (one of ``owner``'s, unless it is None);
+        returns whether it was."""
         with self._tx() as db:
             cur = db.execute("UPDATE jobs SET status = 'cancelled', updated = ? "
-                             "WHERE id = ? AND status IN (?, ?)", (time.time(), jid, *ACTIVE))
+                             "WHERE id = ? AND status IN (?, ?)" + _OWNED,
+                             (time.time(), jid, *ACTIVE, owner, owner))
             return cur.rowcount > 0
 
     # -- points -----------------------------------------------------------------------
@@ -196,10 +241,13 @@ class JobStore:
             db.execute("UPDATE jobs SET updated = ? WHERE id = ?", (now, jid))
             return n
 
-    def points(self, jid: str) -> list[dict[str, Any]]:
+    def points(self, jid: str, owner: str | None = None) -> list[dict[str, Any]]:
+        """The job's points in order (none if it is not ``owner``'s, unless that is None)."""
         with self._lock:
             rows = self._db.execute("SELECT idx, params, status, result, finished FROM points "
-                                    "WHERE job_id = ? ORDER BY idx", (jid,)).fetchall()
+                                    "WHERE job_id = ? AND job_id IN (SELECT id FROM jobs "
+                                    "WHERE id = ?" + _OWNED + ") ORDER BY idx",
+                                    (jid, jid, owner, owner)).fetchall()
         return [{"idx": r["idx"], "params": json.loads(r["params"]), "status": r["status"],
                  "result": json.loads(r["result"]) if r["result"] else None,
                  "finished": r["finished"]} for r in rows]

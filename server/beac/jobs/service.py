@@ -1,15 +1,39 @@
-"""Jobs as the server and the CLI use them: validate, store, run, read back."""
+"""Jobs as the server and the CLI use them: validate, store, run, read back, render.
+
+Every method that reads a job takes an ``owner``: the opaque string the job was
+submitted with (say, a hash of the API key).  ``owner=None`` is the
+administrator, who sees every job; any other owner sees only its own, and
+another owner's job is reported exactly as a job that does not exist.
+
+Reports and figures are made by :class:`~beac.jobs.renders.RenderPool`, in
+its own worker processes: the ``async`` methods here await them without
+holding a thread of the server.
+"""
 
 from __future__ import annotations
 
+import asyncio
+import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from ..engine.errors import BeacError
 from .executor import make_executor
+from .renders import (
+    DEFAULT_MAX_QUEUED_RENDERS,
+    DEFAULT_RENDER_TIMEOUT_S,
+    DEFAULT_RENDER_WORKERS,
+    Rendered,
+    RenderPool,
+    check_figure_body,
+    work_render_figure,
+    work_run_plot,
+    work_run_report,
+    work_sweep_map,
+)
 from .runner import JobRunner
 from .spec import Limits, RunJobRequest, SweepRequest, validate_run, validate_sweep
-from .store import JobStore
+from .store import FINAL, JobStore
 
 
 class JobsBusy(BeacError):
@@ -20,13 +44,42 @@ class IdempotencyConflict(BeacError):
     """An Idempotency-Key reused with a different request."""
 
 
+class JobNotFound(LookupError):
+    """No such job (of this kind) that this owner may see: a 404."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(message)
+        self.message = message
+
+    def __str__(self) -> str:
+        return self.message
+
+
+class JobNotDone(Exception):
+    """A run's report or figure was asked for before the run is done: a 409."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(message)
+        self.message = message
+
+
+DEFAULT_MAX_RENDER_POINTS = 100_000
+
+
 class JobService:
     def __init__(self, store_dir: str | Path, limits: Limits, *, max_active: int = 8,
-                 workers: int | None = None, dask: str | None = None) -> None:
+                 workers: int | None = None, dask: str | None = None,
+                 render_workers: int = DEFAULT_RENDER_WORKERS,
+                 render_timeout_s: float = DEFAULT_RENDER_TIMEOUT_S,
+                 max_queued_renders: int = DEFAULT_MAX_QUEUED_RENDERS,
+                 max_render_points: int = DEFAULT_MAX_RENDER_POINTS) -> None:
         self.store = JobStore(store_dir)
         self.limits = limits
         self.max_active = max_active
-        self.runner = JobRunner(self.store, lambda: make_executor(dask, workers))
+        self.max_render_points = max_render_points
+        self.runner = JobRunner(self.store, lambda: make_executor(dask, workers),
+                                point_wall_s=limits.max_point_wall_s)
+        self.renders = RenderPool(render_workers, render_timeout_s, max_queued_renders)
 
     def resume(self) -> int:
         """Carry on with the jobs a previous process left unfinished."""
@@ -35,17 +88,24 @@ class JobService:
             self.runner.wake()
         return n
 
-    def submit(self, req: RunJobRequest | SweepRequest, key: str | None = None
-               ) -> tuple[dict[str, Any], bool]:
+    # -- jobs -------------------------------------------------------------------------
+    def submit(self, req: RunJobRequest | SweepRequest, key: str | None = None,
+               owner: str | None = None) -> tuple[dict[str, Any], bool]:
+        """Validate and queue a job; returns ``(job, created)``.
+
+        Raises BeacError (422) for a bad request, :class:`JobsBusy` (429) at the cap
+        of unfinished jobs, :class:`IdempotencyConflict` (409) for ``key`` reused by
+        ``owner`` with another request (keys are per owner).
+        """
         v = validate_run(req, self.limits) if isinstance(req, RunJobRequest) \
             else validate_sweep(req, self.limits)
-        known = key is not None and self.store.has_key(key)
+        known = key is not None and self.store.has_key(key, owner)
         if not known and self.store.count_active() >= self.max_active:
             raise JobsBusy(f"{self.max_active} jobs are already queued or running (the cap): "
                            "wait for one to finish or cancel one", field="jobs")
         body = {**v.request, "until_computer_s": v.until}
         try:
-            job, created = self.store.create(v.kind, body, v.hash, v.points, key)
+            job, created = self.store.create(v.kind, body, v.hash, v.points, key, owner)
         except KeyError:
             raise IdempotencyConflict(f"Idempotency-Key {key!r} was used for a different "
                                       "request; use a new key", field="Idempotency-Key") from None
@@ -53,6 +113,113 @@ class JobService:
             self.runner.wake()
         return job, created
 
+    def get(self, jid: str, owner: str | None = None, kind: str | None = None
+            ) -> dict[str, Any] | None:
+        """The job, or None if there is none (of ``kind``) that ``owner`` may see."""
+        job = self.store.get(jid, owner)
+        return None if job is None or (kind is not None and job["kind"] != kind) else job
+
+    def list(self, kind: str | None = None, limit: int = 100, owner: str | None = None
+             ) -> list[dict[str, Any]]:
+        """The latest jobs ``owner`` may see, newest first."""
+        return self.store.list(kind, limit, owner)
+
+    def points(self, jid: str, owner: str | None = None) -> list[dict[str, Any]] | None:
+        """The job's points, or None if ``owner`` may not see the job."""
+        if self.store.get(jid, owner) is None:
+            return None
+        return self.store.points(jid, owner)
+
+    def cancel(self, jid: str, owner: str | None = None, kind: str | None = None
+               ) -> dict[str, Any] | None:
+        """Cancel a job and stop its running points; returns the job as it is now, or None
+        if there is none ``owner`` may see.
+
+        A finished job is left as it is.  A point running when the job is cancelled stops
+        within about half a second and its result is not stored: the table stays as it
+        was at the cancel.
+        """
+        if self.get(jid, owner, kind) is None:
+            return None
+        if self.store.cancel(jid, owner):
+            self.runner.cancel(jid)
+        return self.store.get(jid, owner)
+
+    async def wait(self, jid: str, timeout: float, owner: str | None = None,
+                   kind: str | None = None) -> dict[str, Any] | None:
+        """The job once finished, or as it is after ``timeout`` seconds (a long poll that
+        holds no thread: it sleeps on the event loop between looks at the store)."""
+        end = time.monotonic() + timeout
+        pause = 0.05
+        while True:
+            job = self.get(jid, owner, kind)
+            if job is None or job["status"] in FINAL or time.monotonic() >= end:
+                return job
+            await asyncio.sleep(min(pause, max(0.0, end - time.monotonic())))
+            pause = min(pause * 1.5, 0.5)
+
+    # -- reports and figures, made in the render workers -------------------------------
+    def _done_run(self, jid: str, owner: str | None) -> dict[str, Any]:
+        job = self.get(jid, owner, "run")
+        if job is None:
+            raise JobNotFound(f"no run '{jid}'")
+        if job["status"] != "done":
+            raise JobNotDone(f"run '{jid}' is {job['status']}"
+                             + (f": {job['error']}" if job["error"] else ""))
+        return job
+
+    async def run_report(self, jid: str, fmt: Literal["html", "pdf"],
+                         owner: str | None = None) -> Rendered:
+        """The run's report as HTML or PDF, made in a render worker.
+
+        Raises :class:`JobNotFound` (404), :class:`JobNotDone` (409),
+        RendererUnavailable (503; PDF needs Chromium), and from the pool RenderTimeout
+        (504), RendersBusy (503) or RenderFailed (500).
+        """
+        job = self._done_run(jid, owner)
+        return await self.renders.call(work_run_report, jid, job["request"], fmt,
+                                       filename=f"report-{jid}.{fmt}",
+                                       what=f"the report of run '{jid}'")
+
+    async def run_plot(self, jid: str, name: str, fmt: Literal["png", "svg", "pdf"],
+                       owner: str | None = None) -> Rendered:
+        """A named figure of a run (``recorder`` or ``Y-X``), made in a render worker.
+
+        Raises as :meth:`run_report`, and FigureNotFound (404) naming the figures there are.
+        """
+        job = self._done_run(jid, owner)
+        return await self.renders.call(work_run_plot, jid, job["request"], name, fmt,
+                                       filename=f"{jid}-{name}.{fmt}",
+                                       what=f"figure '{name}' of run '{jid}'")
+
+    async def sweep_map(self, jid: str, metric: str, fmt: Literal["png", "svg", "pdf"],
+                        owner: str | None = None) -> Rendered:
+        """The sweep's map of ``metric`` (``state`` by default), made in a render worker.
+
+        Raises :class:`JobNotFound` (404), FigureNotFound (404: no such metric),
+        RendererUnavailable (503), RenderTimeout (504), RendersBusy (503), RenderFailed.
+        """
+        job = self.get(jid, owner, "sweep")
+        if job is None:
+            raise JobNotFound(f"no sweep '{jid}'")
+        pts = self.store.points(jid, owner)
+        return await self.renders.call(work_sweep_map, job, pts, metric, fmt,
+                                       filename=f"sweep-{jid}-map.{fmt}",
+                                       what=f"the map of sweep '{jid}'")
+
+    async def render_figure(self, body: dict[str, Any], fmt: Literal["png", "svg", "pdf"]
+                            ) -> Rendered:
+        """Posted traces (a ``FigureBody`` as a dict) as a plotter or recorder sheet.
+
+        Raises BeacError (422: too many numbers, lengths that disagree, a bad per_volt),
+        RendererUnavailable (503), RenderTimeout (504), RendersBusy (503), RenderFailed.
+        """
+        check_figure_body(body, self.max_render_points)
+        kind = body.get("kind", "figure")
+        return await self.renders.call(work_render_figure, body, fmt, filename=f"{kind}.{fmt}",
+                                       what=f"the {kind} figure")
+
     def close(self) -> None:
         self.runner.stop()
+        self.renders.close()
         self.store.close()

@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 
 from ..engine.compile import Network, compile_patch, parse_assignments
-from ..engine.errors import BeacError
-from ..engine.integrate import Chunk
+from ..engine.errors import BeacError, SettingError
+from ..engine.integrate import MAX_SAMPLES, Chunk
 from ..engine.machine import Machine, options_for
 from ..engine.patch import Patch, load_patch, loads_patch
 
@@ -142,20 +142,37 @@ def _join(chunks: list[Chunk], n_signals: int) -> Chunk:
                  [e for c in chunks for e in c.events], last.state, last.status, last.message)
 
 
+ONE_PIECE_S = 0.5
+"""A point the first slice predicts to cost less than this (wall seconds) runs in one piece."""
+PROBE = 1 / 64
+"""The first slice, as a fraction of the point's computer time."""
+
+
 def advance_bounded(m: Machine, until: float, *, wall_s: float | None = None,
                     cancelled: Callable[[], bool] | None = None,
-                    slice_wall_s: float = SLICE_WALL_S) -> Chunk:
+                    slice_wall_s: float = SLICE_WALL_S,
+                    fresh: Callable[[], Machine] | None = None) -> tuple[Machine, Chunk]:
     """``m.run_until(until)`` in slices of computer time, checking the clock between them.
 
-    The first slice is short; each next one is sized from the wall time per computer
-    second measured so far, aiming at ``slice_wall_s`` of wall time, so the checks come
-    often whatever the patch costs.  Raises :class:`PointTimeout` past ``wall_s`` and
-    :class:`PointCancelled` when ``cancelled()`` says so.
+    The first slice (``PROBE`` of the run) measures the wall time per computer second.
+    If the whole run would take less than ``ONE_PIECE_S``, it is run again from the
+    start in one call on ``fresh()`` (a new machine with the same settings): the engine
+    takes the same steps whatever the slices, but samples just after a slice boundary
+    can differ in the last digits, and a cheap point should equal ``beac run`` exactly.
+    Otherwise each next slice is sized to cost about ``slice_wall_s``.  Raises
+    :class:`PointTimeout` past ``wall_s`` and :class:`PointCancelled` when
+    ``cancelled()`` says so.  Returns the machine that ran and its whole chunk.
     """
     t_start = time.perf_counter()
     t0 = m.t
     span = until - t0
-    step = span / 1024 if span > 0 else 0.0
+    dt = m.options.sample_dt
+    if (until - t0) / dt + 2 > MAX_SAMPLES:
+        # the cap one run_until call has: slices must not lift it
+        raise SettingError(f"{int((until - t0) / dt) + 2} samples at sample_dt={dt:g} s is "
+                           f"more than {MAX_SAMPLES}: raise sample_dt or shorten the run",
+                           field="sample_dt")
+    step = span * PROBE if span > 0 else 0.0
     chunks: list[Chunk] = []
     while True:
         t_next = until if step <= 0 or m.t + step >= until else m.t + step
@@ -172,17 +189,24 @@ def advance_bounded(m: Machine, until: float, *, wall_s: float | None = None,
         if cancelled is not None and cancelled():
             raise PointCancelled
         cost = now - ts
+        if len(chunks) == 1 and fresh is not None and cost * (span / max(m.t - t0, 1e-300)) \
+                < ONE_PIECE_S:
+            m = fresh()
+            return m, m.run_until(until)
         # the next slice aims at slice_wall_s, growing at most 8x at a time
         step = step * 8 if cost <= slice_wall_s / 8 else step * max(0.1, slice_wall_s / cost)
-    return _join(chunks, m.net.n_signals)
+    return m, _join(chunks, m.net.n_signals)
 
 
 def run_point(patch: Patch, net: Network, assignments: dict[str, Any], until: float,
               *, sample_dt: float | None = None, arrays: bool = False,
               rtol: float | None = None, wall_s: float | None = DEFAULT_POINT_WALL_S,
               cancelled: Callable[[], bool] | None = None,
-              slice_wall_s: float = SLICE_WALL_S) -> dict[str, Any]:
-    """One point, as ``beac run`` computes it, stopped past ``wall_s`` or on cancel."""
+              slice_wall_s: float = SLICE_WALL_S, one_piece: bool = True) -> dict[str, Any]:
+    """One point, as ``beac run`` computes it, stopped past ``wall_s`` or on cancel.
+
+    ``one_piece=False`` keeps a cheap point sliced too (to test the slicing).
+    """
     from ..analysis.runs import RunResult
 
     settings = parse_assignments(assignments, net)
@@ -193,11 +217,15 @@ def run_point(patch: Patch, net: Network, assignments: dict[str, Any], until: fl
         opts.sample_dt = until          # the metrics read events: one sample is enough
     opts.validate()
     t0 = time.perf_counter()
-    m = Machine(patch, settings, opts, network=net)
-    if not arrays:
-        m.sim.event_elements = metric_elements(patch)
-    chunk = advance_bounded(m, until, wall_s=wall_s, cancelled=cancelled,
-                            slice_wall_s=slice_wall_s)
+
+    def machine() -> Machine:
+        m = Machine(patch, settings, opts, network=net)
+        if not arrays:
+            m.sim.event_elements = metric_elements(patch)
+        return m
+
+    m, chunk = advance_bounded(machine(), until, wall_s=wall_s, cancelled=cancelled,
+                               slice_wall_s=slice_wall_s, fresh=machine if one_piece else None)
     res = RunResult(m, chunk, until)
     out: dict[str, Any] = {"status": chunk.status, "message": chunk.message,
                            "metrics": res.metrics(),

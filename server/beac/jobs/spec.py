@@ -177,6 +177,51 @@ def validate_run(req: RunJobRequest, lim: Limits) -> Validated:
     return Validated("run", body, [{}], until, request_hash("run", body))
 
 
+MAX_FULL_CHECKS = 64
+"""Explicit points checked in full (values, units, ranges) before a sweep is queued.
+
+A full check builds the point's parameters (about 1 ms each: 20,000 points would take
+20 s of the server); the points chosen cover every name's extremes and every spelling
+of its unit, and any other point that is bad fails on its own, as a failed point with
+the message, when it runs.
+"""
+
+_NUMBER = re.compile(r"^\s*([-+]?(?:\d[\d_]*\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(.*)$", re.S)
+
+
+def points_to_check(points: list[dict[str, Any]], cap: int = MAX_FULL_CHECKS) -> list[int]:
+    """The indices of the points a sweep checks in full: the first and the last, and for
+    each name and each way its value is written (a number, a unit, an expression) the
+    points with the smallest and the largest magnitude, at most ``cap`` in all."""
+    lo: dict[tuple[str, str], tuple[float, int]] = {}
+    hi: dict[tuple[str, str], tuple[float, int]] = {}
+    for i, pt in enumerate(points):
+        for name, v in pt.items():
+            if isinstance(v, bool):
+                key, mag = (name, "bool"), 0.0
+            elif isinstance(v, int | float):
+                key, mag = (name, ""), float(v)
+            else:
+                m = _NUMBER.match(str(v))
+                try:
+                    key, mag = ((name, m.group(2).strip()), float(m.group(1).replace("_", ""))) \
+                        if m else ((name, str(v)), 0.0)
+                except (ValueError, OverflowError):
+                    key, mag = (name, str(v)), 0.0
+            if not math.isfinite(mag):
+                mag = math.copysign(math.inf, mag) if not math.isnan(mag) else 0.0
+            if key not in lo or mag < lo[key][0]:
+                lo[key] = (mag, i)
+            if key not in hi or mag > hi[key][0]:
+                hi[key] = (mag, i)
+    chosen = dict.fromkeys([0, len(points) - 1])
+    for key in lo:
+        chosen.update(dict.fromkeys([lo[key][1], hi[key][1]]))
+        if len(chosen) >= cap:
+            break
+    return list(chosen)[:cap]
+
+
 def validate_sweep(req: SweepRequest, lim: Limits) -> Validated:
     _, net, _, until = _patch_settings_duration(req, lim, " per point")
     fixed = dict(req.settings)
@@ -220,10 +265,15 @@ def validate_sweep(req: SweepRequest, lim: Limits) -> Validated:
             if not pt:
                 raise _fail("a point must set at least one name", f"points[{i}]")
             try:
-                net.build_params(parse_assignments({**fixed, **pt}, net))
+                parse_assignments({**fixed, **pt}, net)      # names: cheap, every point
             except BeacError as exc:
                 raise _fail(exc.message, f"points[{i}].{exc.field or ''}".rstrip(".")) from None
             points.append(dict(pt))
+        for i in points_to_check(points):
+            try:
+                net.build_params(parse_assignments({**fixed, **points[i]}, net))
+            except BeacError as exc:
+                raise _fail(exc.message, f"points[{i}].{exc.field or ''}".rstrip(".")) from None
     body = req.model_dump(exclude_none=True)
     return Validated("sweep", body, points, until, request_hash("sweep", body))
 

@@ -1,0 +1,307 @@
+"""Bounded job work: the wall-clock limit per point, cancel stopping a running point,
+ownership of jobs, and validation that does not grow with a sweep's size.
+
+The references are outside the code under test: ``beac run --json`` (the CLI, one
+piece of computer time), the engine's ``Machine.run_until`` in one call, and what
+the store's SQLite file holds.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import sqlite3
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from beac.analysis.runs import RunResult
+from beac.cli import main
+from beac.engine.machine import Machine, options_for
+from beac.jobs import points as P
+from beac.jobs.service import IdempotencyConflict, JobService
+from beac.jobs.spec import Limits, RunJobRequest, SweepRequest, points_to_check
+from beac.jobs.store import FINAL, JobStore
+
+KEYS = ("frequency_cpm", "stroke_in", "engine_clearance_in", "bounce_clearance_in",
+        "compressor_clearance_in")
+
+
+def wait_final(svc: JobService, jid: str, timeout: float) -> dict:
+    end = time.monotonic() + timeout
+    while True:
+        job = svc.get(jid)
+        assert job is not None
+        if job["status"] in FINAL or time.monotonic() > end:
+            return job
+        time.sleep(0.05)
+
+
+@pytest.fixture()
+def one_worker(tmp_path: Path) -> Iterator[JobService]:
+    svc = JobService(tmp_path / "store", Limits(100, 1e6, 10**9, max_point_wall_s=2.0),
+                     workers=1)
+    _ = svc.runner.executor          # the worker is started (and warm) before the clock runs
+    yield svc
+    svc.close()
+
+
+def test_a_sliced_point_gives_the_metrics_of_beac_run_bit_for_bit(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    patch, net = P.compiled("pescara", None)
+    until = 3.0 * Machine(patch, network=net).alpha_t
+    boundaries = []
+    res = P.run_point(patch, net, {"fuel_energy": "44000 ft*lbf"}, until, wall_s=None,
+                      cancelled=lambda: boundaries.append(1) is not None, slice_wall_s=1e-4,
+                      one_piece=False)
+    assert len(boundaries) > 20                     # it was cut into many slices
+    assert main(["run", "pescara", "--set", "fuel_energy=44000 ft*lbf", "--until",
+                 repr(until), "--json"]) in (0, 1)
+    cli = json.loads(capsys.readouterr().out)["metrics"]
+    fp = res["metrics"]
+    assert fp["state"] == cli["state"]
+    for k in KEYS:
+        assert fp[k] == cli[k], k                   # equal, not merely close
+
+
+def _sliced_and_whole(patch_id: str, until: float) -> tuple[Any, Any, Any, Any]:
+    patch, net = P.compiled(patch_id, None)
+    one = Machine(patch, None, options_for(patch), network=net)
+    whole = one.run_until(until)
+    m, sliced = P.advance_bounded(Machine(patch, None, options_for(patch), network=net),
+                                  until, slice_wall_s=1e-5)
+    return one, whole, m, sliced
+
+
+@pytest.mark.parametrize("patch_id, until", [("fig25_relay_driver", 5.0),
+                                             ("fig16_diesel", 5.0), ("pescara", 60.0)])
+def test_a_sliced_run_takes_the_steps_and_events_of_one_call(patch_id: str, until: float
+                                                             ) -> None:
+    _, whole, _, sliced = _sliced_and_whole(patch_id, until)
+    assert len(sliced.events) > 3
+    assert [(e.t, e.kind, e.element) for e in sliced.events] == \
+        [(e.t, e.kind, e.element) for e in whole.events]
+    assert sliced.state.tolist() == whole.state.tolist()
+
+
+@pytest.mark.xfail(strict=True, reason="engine: the samples between a call's t_end and the "
+                   "end of its last step come from the next step's polynomial (or are lost "
+                   "when the next call ends inside that step)")
+def test_a_sliced_run_keeps_every_sample_of_one_call() -> None:
+    _, whole, _, sliced = _sliced_and_whole("fig25_relay_driver", 5.0)
+    assert sliced.times.tolist() == whole.times.tolist()
+    assert sliced.values.tolist() == whole.values.tolist()
+
+
+@pytest.mark.parametrize("patch_id", ["fig16_diesel", "fig18_compressor", "fig12_polytropic"])
+def test_a_cheap_point_runs_in_one_piece_and_equals_one_call(patch_id: str) -> None:
+    patch, net = P.compiled(patch_id, None)
+    m = Machine(patch, None, options_for(patch), network=net)
+    until = 5.0
+    ref = RunResult(m, m.run_until(until), until)
+    res = P.run_point(patch, net, {}, until, arrays=True)
+    assert res["arrays"]["t_computer"].tolist() == ref.times.tolist()
+    for name in m.channels:
+        assert res["arrays"][name].tolist() == ref.channel(name).tolist(), name
+    assert res["metrics"] == ref.metrics()
+
+
+def test_slices_do_not_lift_the_engines_sample_cap() -> None:
+    from beac.engine.errors import SettingError
+
+    patch, net = P.compiled("fig06_mass_spring", None)
+    with pytest.raises(SettingError, match="raise sample_dt"):
+        P.run_point(patch, net, {}, 1e5, sample_dt=0.005, arrays=True)
+
+
+# ~9 s (100,000 s of an undamped spring at rtol 1e-14) and ~95 s (1,000,000 s) of wall time
+SLOW = {"patch": "fig06_mass_spring", "settings": {"v": "0 lbf*s/ft"}, "sample_dt": 100.0,
+        "rtol": 1e-14}
+
+
+def test_a_point_past_its_wall_limit_is_stored_as_failed_with_what_to_change(
+        one_worker: JobService) -> None:
+    job, _ = one_worker.submit(RunJobRequest(**SLOW, until=1e5))     # ~9 s; the limit 2 s
+    done = wait_final(one_worker, job["id"], 120)
+    assert done["status"] == "failed"
+    assert "more than 2 s of wall time" in done["error"]
+    assert "shorten 'until' or loosen rtol" in done["error"]
+    assert one_worker.store.points(job["id"])[0]["status"] == "failed"
+
+
+def _cancel_frees_the_worker(svc: JobService) -> None:
+    # ~95 s of wall time on one worker, without a wall limit
+    svc.runner.point_wall_s = None
+    long, _ = svc.submit(RunJobRequest(**SLOW, until=1e6))
+    end = time.monotonic() + 60
+    while (svc.get(long["id"]) or {}).get("status") != "running":
+        assert time.monotonic() < end
+        time.sleep(0.05)
+    time.sleep(2.0)                                  # the point is in the worker now
+    assert svc.cancel(long["id"])["status"] == "cancelled"
+    short, _ = svc.submit(RunJobRequest(patch="fig06_mass_spring", until=2))
+    t0 = time.monotonic()
+    done = wait_final(svc, short["id"], 30)
+    assert done["status"] == "done", f"the follow-up was {done['status']} after " \
+                                     f"{time.monotonic() - t0:.0f} s"
+    time.sleep(1.0)
+    after = svc.get(long["id"])
+    assert after["status"] == "cancelled" and after["n_done"] == after["n_failed"] == 0
+    assert svc.store.points(long["id"])[0]["status"] == "pending"     # nothing stored
+
+
+def test_cancel_stops_a_running_point_and_frees_its_worker(one_worker: JobService) -> None:
+    _cancel_frees_the_worker(one_worker)
+
+
+def test_cancel_stops_a_running_point_on_dask(tmp_path: Path) -> None:
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as cluster:
+        svc = JobService(tmp_path / "store", Limits(100, 1e6, 10**9),
+                         dask=cluster.scheduler_address)
+        try:
+            _ = svc.runner.executor
+            _cancel_frees_the_worker(svc)
+        finally:
+            svc.close()
+
+
+def test_each_owner_sees_and_cancels_only_its_own_jobs(tmp_path: Path) -> None:
+    svc = JobService(tmp_path / "store", Limits(100, 1e6, 10**9), workers=1)
+    try:
+        body = RunJobRequest(patch="fig06_mass_spring", until=2)
+        a, created_a = svc.submit(body, key="k-1", owner="alice")
+        b, created_b = svc.submit(body, key="k-1", owner="bob")        # the same key
+        assert created_a and created_b and a["id"] != b["id"]
+        again, created = svc.submit(body, key="k-1", owner="alice")
+        assert not created and again["id"] == a["id"]
+        with pytest.raises(IdempotencyConflict):
+            svc.submit(RunJobRequest(patch="fig06_mass_spring", until=3), key="k-1",
+                       owner="alice")
+        assert svc.get(a["id"], "bob") is None and svc.get(a["id"], "alice") is not None
+        assert svc.points(a["id"], "bob") is None
+        assert len(svc.points(a["id"], "alice") or []) == 1
+        assert [j["id"] for j in svc.list(owner="alice")] == [a["id"]]
+        assert {j["id"] for j in svc.list()} == {a["id"], b["id"]}    # the administrator
+        assert svc.cancel(a["id"], "bob") is None
+        assert svc.get(a["id"])["status"] != "cancelled"
+        assert svc.cancel(b["id"], None) is not None                  # admin cancels any
+        assert svc.get(b["id"])["status"] == "cancelled"
+        assert svc.get(a["id"], "alice", kind="sweep") is None
+    finally:
+        svc.close()
+
+
+OLD_SCHEMA = """
+CREATE TABLE jobs (id TEXT PRIMARY KEY, kind TEXT NOT NULL, status TEXT NOT NULL,
+    created REAL NOT NULL, updated REAL NOT NULL, request TEXT NOT NULL,
+    request_hash TEXT NOT NULL, idempotency_key TEXT UNIQUE, n_points INTEGER NOT NULL,
+    error TEXT);
+CREATE TABLE points (job_id TEXT NOT NULL REFERENCES jobs(id) ON DELETE CASCADE,
+    idx INTEGER NOT NULL, params TEXT NOT NULL, status TEXT NOT NULL, result TEXT,
+    finished REAL, PRIMARY KEY (job_id, idx));
+"""
+
+
+def test_an_older_store_gets_the_owner_column_and_keeps_its_keys(tmp_path: Path) -> None:
+    with sqlite3.connect(tmp_path / "jobs.sqlite3") as db:
+        db.executescript(OLD_SCHEMA)
+        db.execute("INSERT INTO jobs VALUES ('j1', 'run', 'done', 1, 1, '{}', 'h', 'old-k', "
+                   "1, NULL)")
+        db.execute("INSERT INTO points VALUES ('j1', 0, '{}', 'done', '{}', 1)")
+    store = JobStore(tmp_path)
+    try:
+        assert store.get("j1")["owner"] is None
+        assert store.get("j1", "alice") is None             # no one's: the admin's only
+        assert store.has_key("old-k") and not store.has_key("old-k", "alice")
+        job, created = store.create("run", {}, "h", [{}], "old-k")
+        assert not created and job["id"] == "j1" and job["idempotency_key"] == "old-k"
+        _, created = store.create("run", {}, "h", [{}], "old-k", owner="alice")
+        assert created
+    finally:
+        store.close()
+    with sqlite3.connect(tmp_path / "jobs.sqlite3") as db:
+        cols = [r[1] for r in db.execute("PRAGMA table_info(jobs)")]
+    assert "owner" in cols
+
+
+def test_a_sweep_of_many_explicit_points_is_validated_without_building_each(
+        tmp_path: Path) -> None:
+    pts = [{"fuel_energy": f"{40000 + i * 0.25!r} ft*lbf", "P_b0": 280 + i * 1e-3}
+           for i in range(20_000)]
+    chosen = points_to_check(pts)
+    # the extremes of every name and spelling, the first and the last: a handful
+    assert set(chosen) == {0, 19_999} and len(chosen) <= 64
+    pts[12_345]["P_b0"] = "3 furlong"                       # a new spelling is checked
+    assert 12_345 in points_to_check(pts)
+    svc = JobService(tmp_path / "store", Limits(20_000, 1e6, 10**9), workers=1)
+    try:
+        with pytest.raises(Exception) as err:
+            svc.submit(SweepRequest(patch="pescara", points=pts, until_real=1.0))
+        assert getattr(err.value, "field", "").startswith("points[12345]")
+        assert svc.list() == []
+    finally:
+        svc.close()
+
+
+def test_reports_and_figures_are_made_outside_the_server_process(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from beac.analysis import runs
+    from beac.engine.errors import BeacError
+    from beac.jobs.renders import FigureNotFound
+
+    def not_here(*a: object, **k: object) -> None:
+        raise AssertionError("a run was computed in the server process")
+    monkeypatch.setattr(runs, "run_patch", not_here)
+    svc = JobService(tmp_path / "store", Limits(100, 1e6, 10**9), workers=1,
+                     max_render_points=1000)
+    try:
+        job, _ = svc.submit(RunJobRequest(patch="fig06_mass_spring", until=4))
+        assert wait_final(svc, job["id"], 120)["status"] == "done"
+
+        async def go() -> None:
+            rep = await svc.run_report(job["id"], "html")
+            assert rep.media_type.startswith("text/html") and b"Spring" in rep.data
+            png = await svc.run_plot(job["id"], "recorder", "png")
+            assert png.data[:4] == b"\x89PNG" and png.filename.endswith("-recorder.png")
+            with pytest.raises(FigureNotFound, match="use one of .*recorder"):
+                await svc.run_plot(job["id"], "nothing", "png")
+            body = {"kind": "recorder", "t": [0.0] * 600,
+                    "channels": [{"name": "x", "volts": [0.0] * 600}]}
+            with pytest.raises(BeacError, match="1200 numbers"):      # t counts too
+                await svc.render_figure(body, "png")
+            bad = {"kind": "xy", "x": {"name": "x", "volts": [0.0, 1.0]},
+                   "y": {"name": "y", "volts": [1.0, 2.0], "per_volt": 0.0}}
+            with pytest.raises(BeacError, match="per_volt"):
+                await svc.render_figure(bad, "svg")
+        asyncio.run(go())
+    finally:
+        svc.close()
+
+
+def test_a_render_past_its_timeout_is_stopped_and_the_next_one_works(tmp_path: Path) -> None:
+    from beac.jobs.renders import RenderTimeout
+
+    svc = JobService(tmp_path / "store", Limits(100, 1e6, 10**9), workers=1,
+                     render_timeout_s=3.0)
+    try:
+        # the report computes the run again (~9 s): more than the 3 s allowed
+        long, _ = svc.submit(RunJobRequest(**SLOW, until=1e5))
+        short, _ = svc.submit(RunJobRequest(patch="fig06_mass_spring", until=2))
+        assert wait_final(svc, long["id"], 120)["status"] == "done"
+        assert wait_final(svc, short["id"], 60)["status"] == "done"
+
+        async def go() -> None:
+            with pytest.raises(RenderTimeout, match="more than 3 s"):
+                await svc.run_report(long["id"], "html")
+            svc.renders.timeout_s = 60.0
+            rep = await svc.run_report(short["id"], "html")
+            assert b"Spring" in rep.data
+        asyncio.run(go())
+    finally:
+        svc.close()

@@ -122,11 +122,12 @@ def _job_status(path: str, jid: str) -> str | None:
     """The job's status read from the store (one read-only connection per worker)."""
     db = _readers.get(path)
     if db is None:
-        db = sqlite3.connect(f"{Path(path).as_uri()}?mode=ro", uri=True, timeout=1.0,
-                             check_same_thread=False)
+        db = sqlite3.connect(f"{Path(path).resolve().as_uri()}?mode=ro", uri=True,
+                             timeout=1.0, check_same_thread=False)
         _readers[path] = db
-    row = db.execute("SELECT status FROM jobs WHERE id = ?", (jid,)).fetchone()
-    return None if row is None else str(row[0])
+    # fetchall ends the read at once: an open read would hold back the WAL's checkpoints
+    rows = db.execute("SELECT status FROM jobs WHERE id = ?", (jid,)).fetchall()
+    return str(rows[0][0]) if rows else None
 
 
 def _join(chunks: list[Chunk], n_signals: int) -> Chunk:

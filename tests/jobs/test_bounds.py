@@ -267,6 +267,7 @@ def test_reports_and_figures_are_made_outside_the_server_process(
         async def go() -> None:
             rep = await svc.run_report(job["id"], "html")
             assert rep.media_type.startswith("text/html") and b"Spring" in rep.data
+            assert (await svc.run_report(job["id"], "html")).data == rep.data
             png = await svc.run_plot(job["id"], "recorder", "png")
             assert png.data[:4] == b"\x89PNG" and png.filename.endswith("-recorder.png")
             with pytest.raises(FigureNotFound, match="use one of .*recorder"):

@@ -73,9 +73,29 @@ class RenderFailed(Exception):
     """The render worker failed for a reason that is not the request's (a bug)."""
 
 
+MADE_CACHE_BYTES = 64 << 20
+"""Bytes of finished reports and figures a render worker keeps: a done run never changes,
+and building its report (figures, Appendix V, the digital reference) is the slow part."""
+
 # -- in the worker ---------------------------------------------------------------------
 
 _runs: OrderedDict[str, Any] = OrderedDict()
+_made: OrderedDict[tuple[str, ...], tuple[bytes, str]] = OrderedDict()
+
+
+def _cached(key: tuple[str, ...], make: Callable[[], tuple[bytes, str]]
+            ) -> Callable[[], tuple[bytes, str]]:
+    """``make``, answered from the worker's bounded cache of what it made before."""
+    def get() -> tuple[bytes, str]:
+        if key in _made:
+            _made.move_to_end(key)
+            return _made[key]
+        out = make()
+        _made[key] = out
+        while _made and sum(len(d) for d, _ in _made.values()) > MADE_CACHE_BYTES:
+            _made.popitem(last=False)
+        return out
+    return get
 
 
 def _run_bytes(res: Any) -> int:
@@ -132,7 +152,7 @@ def work_run_report(jid: str, request: dict[str, Any], fmt: str) -> tuple[Any, .
         if fmt == "html":
             return document.to_html(rep).encode("utf-8"), MEDIA_TYPES["html"]
         return document.to_pdf(rep), MEDIA_TYPES["pdf"]
-    return _answer(make)
+    return _answer(_cached(("report", jid, fmt), make))
 
 
 def work_run_plot(jid: str, request: dict[str, Any], name: str, fmt: str) -> tuple[Any, ...]:
@@ -147,7 +167,7 @@ def work_run_plot(jid: str, request: dict[str, Any], name: str, fmt: str) -> tup
                                  f"{', '.join(run_figure_names(res))}, or Y-X of two "
                                  f"channels ({', '.join(res.machine.channels)})") from None
         return _figure_bytes(fig, fmt), MEDIA_TYPES[fmt]
-    return _answer(make)
+    return _answer(_cached(("plot", jid, name, fmt), make))
 
 
 def work_sweep_map(job: dict[str, Any], points: list[dict[str, Any]], metric: str,

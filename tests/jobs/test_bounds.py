@@ -161,7 +161,7 @@ def test_cancel_stops_a_running_point_on_dask(tmp_path: Path) -> None:
     from distributed import LocalCluster
 
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None) as cluster:
+                      dashboard_address=":0") as cluster:
         svc = JobService(tmp_path / "store", Limits(100, 1e6, 10**9),
                          dask=cluster.scheduler_address)
         try:

@@ -228,7 +228,7 @@ def test_dask_local_cluster_gives_the_local_pools_table(tmp_path: Path,
     assert main([*args, "--workers", "2"]) == 0
     local = json.loads(capsys.readouterr().out)["table"]
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None) as cluster:
+                      dashboard_address=":0") as cluster:
         assert main([*args, "--dask", cluster.scheduler_address]) == 0
         dask = json.loads(capsys.readouterr().out)["table"]
     assert [r["state"] for r in dask] == [r["state"] for r in local]
@@ -259,7 +259,7 @@ def test_dask_workers_that_cannot_run_the_engine_are_a_clear_error(
 
     monkeypatch.setattr(executor, "warm", _engine_missing)
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
-                      dashboard_address=None) as cluster:
+                      dashboard_address=":0") as cluster:
         rc = main(["sweep", "pescara", "--grid", "fuel_energy=40000:46000:3", "--until",
                    "10", "--dask", cluster.scheduler_address])
     err = capsys.readouterr().err

@@ -108,9 +108,12 @@ async def _expire(store: SessionStore) -> None:
 def create_app(settings: ServerSettings | None = None) -> FastAPI:
     cfg = settings or ServerSettings()
     jobs = JobService(cfg.store_dir, Limits(cfg.max_sweep_points, cfg.max_run_computer_s,
-                                            cfg.max_run_samples),
+                                            cfg.max_run_samples, cfg.max_point_wall_s),
                       max_active=cfg.max_active_jobs, workers=cfg.workers,
-                      dask=cfg.dask_address)
+                      dask=cfg.dask_address, render_workers=cfg.render_workers,
+                      render_timeout_s=cfg.render_timeout_s,
+                      max_queued_renders=cfg.max_queued_renders,
+                      max_render_points=cfg.max_render_points)
     store = SessionStore(cfg.max_sessions, cfg.session_idle_s, cfg.max_sessions_per_address)
 
     @asynccontextmanager

@@ -47,7 +47,8 @@ _MEANING = {
     421: "the Host header names another server",
     422: "a value that cannot be used: the field is named",
     429: "too many requests or jobs: try later (see Retry-After)",
-    503: "figure export needs Chromium, or a render took too long",
+    503: "figure export needs Chromium, or too many renders are waiting (see Retry-After)",
+    504: "the render took longer than BEAC_RENDER_TIMEOUT_S",
 }
 
 

@@ -81,8 +81,16 @@ class ServerSettings(BaseSettings):
                                 "endpoints (X-API-Key): sees and cancels every job")
     api_keys: Names = Field(default_factory=list, description="user keys of the job "
                                 "endpoints: each sees and cancels only its own jobs")
-    max_render_points: int = Field(100_000, ge=100, description="points a posted figure "
-                                                                 "may carry")
+    max_render_points: int = Field(100_000, ge=100, description="numbers a posted figure "
+                                   "may carry (volts, t and marks together)")
+    max_point_wall_s: float = Field(120.0, gt=0, description="wall-clock seconds one job "
+                                    "point may run before it is stopped and stored as failed")
+    render_workers: int = Field(1, ge=1, le=8, description="processes that make reports and "
+                                "figures (each keeps a headless Chromium)")
+    render_timeout_s: float = Field(120.0, gt=0, description="longest a report or figure "
+                                    "may take")
+    max_queued_renders: int = Field(8, ge=1, description="reports and figures waiting at "
+                                    "once; more are refused with 503")
 
     @field_validator("allowed_hosts", "allowed_origins", "api_keys", mode="before")
     @classmethod

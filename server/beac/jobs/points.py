@@ -11,15 +11,21 @@ event location), so a sweep's table equals the same points run one by one.
 from __future__ import annotations
 
 import hashlib
+import sqlite3
 import time
 import traceback
+from collections.abc import Callable
 from functools import lru_cache
+from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ..engine.compile import Network, compile_patch, parse_assignments
-from ..engine.errors import BeacError
+from ..engine.errors import BeacError, SettingError
+from ..engine.integrate import MAX_SAMPLES, Chunk
 from ..engine.machine import Machine, options_for
-from ..engine.patch import Patch, load_patch, loads_patch
+from ..engine.patch import Patch, load_runnable, loads_patch
 
 
 def patch_key(patch_id: str | None, patch_text: str | None) -> str:
@@ -32,7 +38,7 @@ def patch_key(patch_id: str | None, patch_text: str | None) -> str:
 def _compiled(key: str, patch_id: str | None, patch_text: str | None) -> tuple[Patch, Network]:
     del key  # the cache key; the text itself may be long
     patch = (loads_patch(patch_text, source="<inline patch>", patch_id="inline")
-             if patch_text is not None else load_patch(str(patch_id)))
+             if patch_text is not None else load_runnable(str(patch_id)))
     return patch, compile_patch(patch)
 
 
@@ -58,9 +64,150 @@ def metric_elements(patch: Patch) -> frozenset[str] | None:
     return None
 
 
+DEFAULT_POINT_WALL_S = 120.0
+"""Wall-clock seconds one point may take before it is stopped (Limits.max_point_wall_s)."""
+SLICE_WALL_S = 0.1
+"""Wall time one slice of computer time aims at: the checks between slices come this often."""
+CANCEL_POLL_S = 0.25
+"""How often (wall seconds) a running point asks whether its job was cancelled."""
+
+
+class PointTimeout(BeacError):
+    """A point ran longer than its wall-clock limit."""
+
+
+class PointCancelled(Exception):
+    """The point's job was cancelled while it ran (its result is not wanted)."""
+
+
+class CancelCheck:
+    """Asks, at most every ``CANCEL_POLL_S`` of wall time, whether a job was cancelled.
+
+    ``source`` says where the answer lives: ``{"sqlite": PATH, "job": ID}`` for the
+    local pool (the worker reads the job's status from the store, read-only) or
+    ``{"dask_event": NAME}`` for a Dask cluster (an Event the service sets on cancel,
+    since Dask workers may not share the server's filesystem).
+    """
+
+    def __init__(self, source: dict[str, Any] | None) -> None:
+        self.source = source or {}
+        self._next = 0.0
+        self._event: Any = None
+
+    def __call__(self) -> bool:
+        if not self.source:
+            return False
+        now = time.monotonic()
+        if now < self._next:
+            return False
+        self._next = now + CANCEL_POLL_S
+        try:
+            if "sqlite" in self.source:
+                return _job_status(self.source["sqlite"], self.source["job"]) == "cancelled"
+            if "dask_event" in self.source:
+                if self._event is None:
+                    from distributed import Event
+
+                    self._event = Event(self.source["dask_event"])
+                return bool(self._event.is_set())
+        except Exception:  # a store or scheduler that cannot answer: keep running
+            return False
+        return False
+
+
+_readers: dict[str, sqlite3.Connection] = {}
+
+
+def _job_status(path: str, jid: str) -> str | None:
+    """The job's status read from the store (one read-only connection per worker)."""
+    db = _readers.get(path)
+    if db is None:
+        db = sqlite3.connect(f"{Path(path).resolve().as_uri()}?mode=ro", uri=True,
+                             timeout=1.0, check_same_thread=False)
+        _readers[path] = db
+    # fetchall ends the read at once: an open read would hold back the WAL's checkpoints
+    rows = db.execute("SELECT status FROM jobs WHERE id = ?", (jid,)).fetchall()
+    return str(rows[0][0]) if rows else None
+
+
+def _join(chunks: list[Chunk], n_signals: int) -> Chunk:
+    """The slices of one run as the single chunk ``run_until`` would have returned."""
+    if len(chunks) == 1:
+        return chunks[0]
+    last = chunks[-1]
+    times = [c.times for c in chunks if c.times.size]
+    values = [c.values for c in chunks if c.values.size]
+    return Chunk(chunks[0].t0, last.t1,
+                 np.concatenate(times) if times else np.empty(0),
+                 np.concatenate(values) if values else np.empty((0, n_signals)),
+                 [e for c in chunks for e in c.events], last.state, last.status, last.message)
+
+
+ONE_PIECE_S = 0.5
+"""A point the first slice predicts to cost less than this (wall seconds) runs in one piece."""
+PROBE = 1 / 64
+"""The first slice, as a fraction of the point's computer time."""
+
+
+def advance_bounded(m: Machine, until: float, *, wall_s: float | None = None,
+                    cancelled: Callable[[], bool] | None = None,
+                    slice_wall_s: float = SLICE_WALL_S,
+                    fresh: Callable[[], Machine] | None = None) -> tuple[Machine, Chunk]:
+    """``m.run_until(until)`` in slices of computer time, checking the clock between them.
+
+    The first slice (``PROBE`` of the run) measures the wall time per computer second.
+    If the whole run would take less than ``ONE_PIECE_S``, it is run again from the
+    start in one call on ``fresh()`` (a new machine with the same settings): the engine
+    takes the same steps whatever the slices, but samples just after a slice boundary
+    can differ in the last digits, and a cheap point should equal ``beac run`` exactly.
+    Otherwise each next slice is sized to cost about ``slice_wall_s``.  Raises
+    :class:`PointTimeout` past ``wall_s`` and :class:`PointCancelled` when
+    ``cancelled()`` says so.  Returns the machine that ran and its whole chunk.
+    """
+    t_start = time.perf_counter()
+    t0 = m.t
+    span = until - t0
+    dt = m.options.sample_dt
+    if (until - t0) / dt + 2 > MAX_SAMPLES:
+        # the cap one run_until call has: slices must not lift it
+        raise SettingError(f"{int((until - t0) / dt) + 2} samples at sample_dt={dt:g} s is "
+                           f"more than {MAX_SAMPLES}: raise sample_dt or shorten the run",
+                           field="sample_dt")
+    step = span * PROBE if span > 0 else 0.0
+    chunks: list[Chunk] = []
+    while True:
+        t_next = until if step <= 0 or m.t + step >= until else m.t + step
+        ts = time.perf_counter()
+        ch = m.run_until(t_next)
+        chunks.append(ch)
+        now = time.perf_counter()
+        if ch.status != "ok" or m.t >= until:
+            break
+        if wall_s is not None and now - t_start > wall_s:
+            raise PointTimeout(f"the point took more than {wall_s:g} s of wall time (it "
+                               f"reached {m.t:g} of {until:g} s of computer time): shorten "
+                               "'until' or loosen rtol", field="until")
+        if cancelled is not None and cancelled():
+            raise PointCancelled
+        cost = now - ts
+        if len(chunks) == 1 and fresh is not None and cost * (span / max(m.t - t0, 1e-300)) \
+                < ONE_PIECE_S:
+            m = fresh()
+            return m, m.run_until(until)
+        # the next slice aims at slice_wall_s, growing at most 8x at a time
+        step = step * 8 if cost <= slice_wall_s / 8 else step * max(0.1, slice_wall_s / cost)
+    return m, _join(chunks, m.net.n_signals)
+
+
 def run_point(patch: Patch, net: Network, assignments: dict[str, Any], until: float,
               *, sample_dt: float | None = None, arrays: bool = False,
-              rtol: float | None = None) -> dict[str, Any]:
+              rtol: float | None = None, wall_s: float | None = DEFAULT_POINT_WALL_S,
+              cancelled: Callable[[], bool] | None = None,
+              slice_wall_s: float = SLICE_WALL_S, one_piece: bool = True) -> dict[str, Any]:
+    """One point, as ``beac run`` computes it, stopped past ``wall_s`` or on cancel.
+
+    ``one_piece=False`` keeps a cheap point sliced too (to test the slicing).
+    """
     from ..analysis.runs import RunResult
 
     settings = parse_assignments(assignments, net)
@@ -71,10 +218,15 @@ def run_point(patch: Patch, net: Network, assignments: dict[str, Any], until: fl
         opts.sample_dt = until          # the metrics read events: one sample is enough
     opts.validate()
     t0 = time.perf_counter()
-    m = Machine(patch, settings, opts, network=net)
-    if not arrays:
-        m.sim.event_elements = metric_elements(patch)
-    chunk = m.run_until(until)
+
+    def machine() -> Machine:
+        m = Machine(patch, settings, opts, network=net)
+        if not arrays:
+            m.sim.event_elements = metric_elements(patch)
+        return m
+
+    m, chunk = advance_bounded(machine(), until, wall_s=wall_s, cancelled=cancelled,
+                               slice_wall_s=slice_wall_s, fresh=machine if one_piece else None)
     res = RunResult(m, chunk, until)
     out: dict[str, Any] = {"status": chunk.status, "message": chunk.message,
                            "metrics": res.metrics(),
@@ -92,16 +244,26 @@ def run_point(patch: Patch, net: Network, assignments: dict[str, Any], until: fl
 
 
 def run_batch(task: dict[str, Any]) -> list[tuple[int, str, dict[str, Any]]]:
-    """Run the points of ``task``; a failing point is reported, not raised."""
+    """Run the points of ``task``; a failing point is reported, not raised.
+
+    A point past the task's ``wall_s`` is stored as failed with what to change; once
+    the job is cancelled the batch stops and returns what it has (the store drops it).
+    """
     patch, net = compiled(task.get("patch"), task.get("patch_text"))
     fixed = dict(task.get("settings") or {})
-    out = []
+    wall_s = task.get("wall_s", DEFAULT_POINT_WALL_S)
+    cancelled = CancelCheck(task.get("cancel"))
+    out: list[tuple[int, str, dict[str, Any]]] = []
     for idx, params in task["points"]:
+        if cancelled():
+            break
         try:
             res = run_point(patch, net, {**fixed, **params}, float(task["until"]),
                             sample_dt=task.get("sample_dt"), arrays=bool(task.get("arrays")),
-                            rtol=task.get("rtol"))
+                            rtol=task.get("rtol"), wall_s=wall_s, cancelled=cancelled)
             out.append((idx, "done", res))
+        except PointCancelled:
+            break
         except BeacError as exc:
             out.append((idx, "failed", {"error": str(exc), "state": "error"}))
         except Exception as exc:  # a bug, not bad input: keep the trace for the record

@@ -24,7 +24,8 @@ from pydantic import BaseModel, ConfigDict, Field
 from ..analysis.runs import duration_from
 from ..engine.compile import parse_assignments
 from ..engine.errors import BeacError, SettingError
-from .points import compiled
+from ..engine.units import parse_unit
+from .points import DEFAULT_POINT_WALL_S, compiled
 
 Scalar = float | int | str | bool
 
@@ -70,6 +71,8 @@ class Limits:
     max_points: int
     max_computer_s: float
     max_samples: int
+    max_point_wall_s: float | None = DEFAULT_POINT_WALL_S
+    """Wall-clock seconds a point may run before it is stopped and stored as failed."""
 
 
 @dataclass
@@ -85,22 +88,18 @@ def _fail(msg: str, field: str) -> BeacError:
     return SettingError(msg, field=field)
 
 
-PATCH_ID = re.compile(r"^[A-Za-z0-9_]{1,80}$")
 
 
 def _patch(req: JobBase) -> tuple[Any, Any]:
     if (req.patch is None) == (req.patch_text is None):
         raise _fail("give either 'patch' (an id) or 'patch_text' (an inline patch)", "patch")
     if req.patch is not None:
-        # an id names a file of patches/, never a path
-        unknown = f"no patch '{req.patch}' (see 'beac patches' or /api/patches)"
-        if not PATCH_ID.match(req.patch):
-            raise _fail(unknown, "patch")
+        # an id names a runnable patch of the library, never a path (load_runnable)
         try:
             patch, net = compiled(req.patch, None)
         except BeacError as exc:
             if exc.field == "patch":
-                raise _fail(unknown, "patch") from None
+                raise _fail(exc.message, "patch") from None
             raise
     else:
         patch, net = compiled(None, req.patch_text)
@@ -126,6 +125,7 @@ def _axis_values(name: str, ax: GridAxis) -> np.ndarray:
 
 def _unit_of(net: Any, name: str, given: str | None) -> str:
     if given:
+        parse_unit(given, field=f"grid.{name}.unit")      # a unit, and nothing else
         return given
     if name in net.patch.pots:
         return ""
@@ -160,7 +160,7 @@ def _patch_settings_duration(req: JobBase, lim: Limits, what: str
 
 def validate_run(req: RunJobRequest, lim: Limits) -> Validated:
     patch, net, settings, until = _patch_settings_duration(req, lim, "")
-    dt = req.sample_dt or float(patch.run.get("sample_dt", 0.01))
+    dt = req.sample_dt if req.sample_dt is not None else float(patch.run.get("sample_dt", 0.01))
     if not (math.isfinite(dt) and dt > 0):
         raise _fail("sample_dt must be a positive number", "sample_dt")
     if until / dt > lim.max_samples:
@@ -173,6 +173,51 @@ def validate_run(req: RunJobRequest, lim: Limits) -> Validated:
     body = req.model_dump(exclude_none=True)
     body["sample_dt"] = dt
     return Validated("run", body, [{}], until, request_hash("run", body))
+
+
+MAX_FULL_CHECKS = 64
+"""Explicit points checked in full (values, units, ranges) before a sweep is queued.
+
+A full check builds the point's parameters (about 1 ms each: 20,000 points would take
+20 s of the server); the points chosen cover every name's extremes and every spelling
+of its unit, and any other point that is bad fails on its own, as a failed point with
+the message, when it runs.
+"""
+
+_NUMBER = re.compile(r"^\s*([-+]?(?:\d[\d_]*\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(.*)$", re.S)
+
+
+def points_to_check(points: list[dict[str, Any]], cap: int = MAX_FULL_CHECKS) -> list[int]:
+    """The indices of the points a sweep checks in full: the first and the last, and for
+    each name and each way its value is written (a number, a unit, an expression) the
+    points with the smallest and the largest magnitude, at most ``cap`` in all."""
+    lo: dict[tuple[str, str], tuple[float, int]] = {}
+    hi: dict[tuple[str, str], tuple[float, int]] = {}
+    for i, pt in enumerate(points):
+        for name, v in pt.items():
+            if isinstance(v, bool):
+                key, mag = (name, "bool"), 0.0
+            elif isinstance(v, int | float):
+                key, mag = (name, ""), float(v)
+            else:
+                m = _NUMBER.match(str(v))
+                try:
+                    key, mag = ((name, m.group(2).strip()), float(m.group(1).replace("_", ""))) \
+                        if m else ((name, str(v)), 0.0)
+                except (ValueError, OverflowError):
+                    key, mag = (name, str(v)), 0.0
+            if not math.isfinite(mag):
+                mag = math.copysign(math.inf, mag) if not math.isnan(mag) else 0.0
+            if key not in lo or mag < lo[key][0]:
+                lo[key] = (mag, i)
+            if key not in hi or mag > hi[key][0]:
+                hi[key] = (mag, i)
+    chosen = dict.fromkeys([0, len(points) - 1])
+    for key in lo:
+        chosen.update(dict.fromkeys([lo[key][1], hi[key][1]]))
+        if len(chosen) >= cap:
+            break
+    return list(chosen)[:cap]
 
 
 def validate_sweep(req: SweepRequest, lim: Limits) -> Validated:
@@ -218,10 +263,15 @@ def validate_sweep(req: SweepRequest, lim: Limits) -> Validated:
             if not pt:
                 raise _fail("a point must set at least one name", f"points[{i}]")
             try:
-                net.build_params(parse_assignments({**fixed, **pt}, net))
+                parse_assignments({**fixed, **pt}, net)      # names: cheap, every point
             except BeacError as exc:
                 raise _fail(exc.message, f"points[{i}].{exc.field or ''}".rstrip(".")) from None
             points.append(dict(pt))
+        for i in points_to_check(points):
+            try:
+                net.build_params(parse_assignments({**fixed, **points[i]}, net))
+            except BeacError as exc:
+                raise _fail(exc.message, f"points[{i}].{exc.field or ''}".rstrip(".")) from None
     body = req.model_dump(exclude_none=True)
     return Validated("sweep", body, points, until, request_hash("sweep", body))
 

@@ -1,24 +1,21 @@
 """What the run and sweep routes share: submitting, finding a job, its view, long polls.
 
-A long poll (``?wait=``) waits on the event loop, not in a worker thread, so
-any number of them leave the thread pool (and ``/healthz``) alone.
+A long poll (``?wait=``) waits on the event loop (:meth:`JobService.wait`), not in a
+worker thread, so any number of them leave the thread pool (and ``/healthz``) alone.
+A job another key made is answered exactly as a job that does not exist.
 """
 
 from __future__ import annotations
 
 import asyncio
-import time
 from typing import Any
 
 from fastapi import HTTPException
 from fastapi.responses import JSONResponse
 
-from ...engine.errors import BeacError
+from ...engine.errors import BeacError, shown
 from ...jobs.service import IdempotencyConflict, JobsBusy, JobService
 from ...jobs.spec import RunJobRequest, SweepRequest
-from ...jobs.store import ACTIVE
-
-POLL_S = 0.1
 
 
 def job_view(job: dict[str, Any], base: str) -> dict[str, Any]:
@@ -41,20 +38,18 @@ def job_view(job: dict[str, Any], base: str) -> dict[str, Any]:
 
 def find_job(service: JobService, jid: str, kind: str, owner: str | None) -> dict[str, Any]:
     """The job ``jid`` of this kind that ``owner`` may see, or 404."""
-    job = service.store.get(jid, owner=owner)
-    if job is None or job["kind"] != kind:
-        raise HTTPException(404, f"no {kind} '{jid[:40]}'")
+    job = service.get(jid, owner, kind)
+    if job is None:
+        raise HTTPException(404, f"no {kind} '{shown(jid, 40)}'")
     return job
 
 
 async def wait_job(service: JobService, jid: str, kind: str, owner: str | None,
                    wait: float) -> dict[str, Any]:
     """The job, after waiting up to ``wait`` seconds for it to finish."""
-    job = find_job(service, jid, kind, owner)
-    end = time.monotonic() + wait
-    while job["status"] in ACTIVE and time.monotonic() < end:
-        await asyncio.sleep(POLL_S)
-        job = find_job(service, jid, kind, owner)
+    job = await service.wait(jid, wait, owner, kind) if wait else service.get(jid, owner, kind)
+    if job is None:
+        raise HTTPException(404, f"no {kind} '{shown(jid, 40)}'")
     return job
 
 
@@ -64,7 +59,7 @@ async def submit(service: JobService, req: RunJobRequest | SweepRequest, key: st
     if key is not None and not (0 < len(key) <= 200):
         raise BeacError("Idempotency-Key must be 1 to 200 characters", field="Idempotency-Key")
     try:
-        job, created = await asyncio.to_thread(service.submit, req, key, owner=owner)
+        job, created = await asyncio.to_thread(service.submit, req, key, owner)
     except JobsBusy as exc:
         raise HTTPException(429, exc.message, headers={"Retry-After": "5"}) from None
     except IdempotencyConflict as exc:
@@ -75,6 +70,14 @@ async def submit(service: JobService, req: RunJobRequest | SweepRequest, key: st
 
 
 def cancel(service: JobService, jid: str, kind: str, owner: str | None) -> dict[str, Any]:
-    find_job(service, jid, kind, owner)
-    service.store.cancel(jid)
-    return job_view(find_job(service, jid, kind, owner), f"/api/{kind}s")
+    job = service.cancel(jid, owner, kind)
+    if job is None:
+        raise HTTPException(404, f"no {kind} '{shown(jid, 40)}'")
+    return job_view(job, f"/api/{kind}s")
+
+
+def points(service: JobService, jid: str, owner: str | None) -> list[dict[str, Any]]:
+    pts = service.points(jid, owner)
+    if pts is None:
+        raise HTTPException(404, f"no job '{shown(jid, 40)}'")
+    return pts

@@ -9,10 +9,11 @@ import numpy as np
 from fastapi import APIRouter, Header, HTTPException, Query, Response
 from fastapi.responses import FileResponse, PlainTextResponse
 
+from ...engine.errors import shown
 from ...jobs.spec import RunJobRequest
 from ..deps import JobsDep, OwnerDep
 from ..schemas import errors
-from .jobs import cancel, find_job, job_view, submit, wait_job
+from .jobs import cancel, find_job, job_view, points, submit, wait_job
 from .render import Fmt, rendered
 
 router = APIRouter(tags=["runs"], responses=errors(401, 403))
@@ -22,16 +23,16 @@ IdempotencyKey = Annotated[str | None, Header(alias="Idempotency-Key")]
 def _done_run(jobs: JobsDep, jid: str, owner: str | None) -> dict[str, Any]:
     job = find_job(jobs, jid, "run", owner)
     if job["status"] != "done":
-        raise HTTPException(409, f"run '{jid}' is {job['status']}"
+        raise HTTPException(409, f"run '{shown(jid, 40)}' is {job['status']}"
                                  + (f": {job['error']}" if job["error"] else ""))
-    result: dict[str, Any] = jobs.store.points(jid)[0]["result"]
+    result: dict[str, Any] = points(jobs, jid, owner)[0]["result"]
     return result
 
 
 @router.get("/api/runs", summary="The latest runs")
 def list_runs(jobs: JobsDep, owner: OwnerDep,
               limit: int = Query(50, ge=1, le=500)) -> list[dict[str, Any]]:
-    return [job_view(j, "/api/runs") for j in jobs.store.list("run", limit, owner=owner)]
+    return [job_view(j, "/api/runs") for j in jobs.list("run", limit, owner)]
 
 
 @router.post("/api/runs", status_code=202, summary="Queue a batch run of a patch",
@@ -50,7 +51,7 @@ async def get_run(jid: str, jobs: JobsDep, owner: OwnerDep,
     job = await wait_job(jobs, jid, "run", owner, wait)
     view = job_view(job, "/api/runs")
     if job["status"] in ("done", "failed"):
-        res = jobs.store.points(jid)[0]["result"] or {}
+        res = points(jobs, jid, owner)[0]["result"] or {}
         view["result"] = res.get("run", res)
     return view
 
@@ -103,17 +104,13 @@ def run_npz(jid: str, jobs: JobsDep, owner: OwnerDep) -> FileResponse:
 
 
 @router.get("/api/runs/{jid}/plots/{name}.{fmt}", summary="A figure of the run",
-            responses=errors(404, 409, 503))
+            responses=errors(404, 409, 503, 504))
 async def run_plot(jid: str, name: str, fmt: Fmt, jobs: JobsDep, owner: OwnerDep) -> Response:
-    job = find_job(jobs, jid, "run", owner)
-    _done_run(jobs, jid, owner)
-    return await rendered(jobs.run_plot(job, name, fmt), fmt, f"{jid}-{name}.{fmt}")
+    return await rendered(jobs.run_plot(jid, name, fmt, owner))
 
 
 @router.get("/api/runs/{jid}/report.{fmt}", summary="The run's report (HTML or PDF)",
-            responses=errors(404, 409, 503))
+            responses=errors(404, 409, 503, 504))
 async def run_report(jid: str, fmt: Literal["html", "pdf"], jobs: JobsDep,
                      owner: OwnerDep) -> Response:
-    job = find_job(jobs, jid, "run", owner)
-    _done_run(jobs, jid, owner)
-    return await rendered(jobs.run_report(job, fmt), fmt, f"report-{jid}.{fmt}")
+    return await rendered(jobs.run_report(jid, fmt, owner))

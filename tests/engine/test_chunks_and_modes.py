@@ -31,6 +31,22 @@ def test_n_chunks_give_the_states_and_events_of_one_run(patch: str) -> None:
     assert len(ev1) > 10
 
 
+@pytest.mark.parametrize("patch", ["fig06_mass_spring", "fig25_relay_driver", "fig12_polytropic",
+                                   "pescara"])
+def test_n_chunks_give_the_samples_of_one_run_bit_for_bit(patch: str) -> None:
+    """Chunk ends that fall inside a step (many short chunks, several inside one step)
+    still take every sample from that step's own interpolant, as one call does."""
+    T = 3.0
+    one = Machine(patch).run_until(T)
+    for ends in (list(np.linspace(T / 300, T, 300)), [0.0123, 0.0124, 0.0125, 0.7, 0.70001, T]):
+        m = Machine(patch)
+        parts = [m.run_until(t) for t in ends]
+        t = np.concatenate([c.times for c in parts])
+        vals = np.concatenate([c.values for c in parts])
+        assert np.array_equal(t, one.times)
+        assert np.array_equal(vals, one.values)
+
+
 @pytest.mark.parametrize("lead", [0.0195, 0.019, 0.01, 0.0005])
 def test_chunk_ends_just_before_a_switching_keep_every_sample(lead: float) -> None:
     """A chunk that ends between a step's start and the switching it located leaves the

@@ -55,8 +55,7 @@ def test_a_sliced_point_gives_the_metrics_of_beac_run_bit_for_bit(
     until = 3.0 * Machine(patch, network=net).alpha_t
     boundaries = []
     res = P.run_point(patch, net, {"fuel_energy": "44000 ft*lbf"}, until, wall_s=None,
-                      cancelled=lambda: boundaries.append(1) is not None, slice_wall_s=1e-4,
-                      one_piece=False)
+                      cancelled=lambda: boundaries.append(1) is not None, slice_wall_s=1e-4)
     assert len(boundaries) > 20                     # it was cut into many slices
     assert main(["run", "pescara", "--set", "fuel_energy=44000 ft*lbf", "--until",
                  repr(until), "--json"]) in (0, 1)
@@ -87,9 +86,6 @@ def test_a_sliced_run_takes_the_steps_and_events_of_one_call(patch_id: str, unti
     assert sliced.state.tolist() == whole.state.tolist()
 
 
-@pytest.mark.xfail(strict=True, reason="engine: the samples between a call's t_end and the "
-                   "end of its last step come from the next step's polynomial (or are lost "
-                   "when the next call ends inside that step)")
 def test_a_sliced_run_keeps_every_sample_of_one_call() -> None:
     _, whole, _, sliced = _sliced_and_whole("fig25_relay_driver", 5.0)
     assert sliced.times.tolist() == whole.times.tolist()
@@ -97,7 +93,7 @@ def test_a_sliced_run_keeps_every_sample_of_one_call() -> None:
 
 
 @pytest.mark.parametrize("patch_id", ["fig16_diesel", "fig18_compressor", "fig12_polytropic"])
-def test_a_cheap_point_runs_in_one_piece_and_equals_one_call(patch_id: str) -> None:
+def test_a_sliced_point_equals_one_call(patch_id: str) -> None:
     patch, net = P.compiled(patch_id, None)
     m = Machine(patch, None, options_for(patch), network=net)
     until = 5.0

@@ -721,6 +721,16 @@ def advance(ops, args, seq, gd, relays, p, A, B, C, E3, E5, D,
     cap_out = out_t.shape[0]
     cap_ev = ev_t.shape[0]
 
+    # 0. the previous call's last segment may reach past its t_end: the samples it owes
+    #    come from that segment, with its modes, exactly as one long call takes them
+    if sample_dt > 0.0 and is_[I_SEG_OK] == 1:
+        n_out, is_[I_NEXT_K] = _samples(min(fs[F_SEG_END], t_end), is_[I_NEXT_K], sample_dt,
+                                        fs[F_SEG_T0], fs[F_SEG_H], seg_y0, seg_F, ops, args,
+                                        seq, p, seg_modes, seg_relays, v, raw, aux, yq, ytmp,
+                                        dr, out_t, out_v, n_out)
+        if n_out >= cap_out:
+            return n_out, n_ev, ST_EVENTS_FULL
+
     while True:
         # 1. resolve an event located by the previous step (or call); one past
         #    t_end waits for the next call, since a setting may change first

@@ -143,24 +143,19 @@ def _join(chunks: list[Chunk], n_signals: int) -> Chunk:
                  [e for c in chunks for e in c.events], last.state, last.status, last.message)
 
 
-ONE_PIECE_S = 0.5
-"""A point the first slice predicts to cost less than this (wall seconds) runs in one piece."""
 PROBE = 1 / 64
 """The first slice, as a fraction of the point's computer time."""
 
 
 def advance_bounded(m: Machine, until: float, *, wall_s: float | None = None,
                     cancelled: Callable[[], bool] | None = None,
-                    slice_wall_s: float = SLICE_WALL_S,
-                    fresh: Callable[[], Machine] | None = None) -> tuple[Machine, Chunk]:
+                    slice_wall_s: float = SLICE_WALL_S) -> tuple[Machine, Chunk]:
     """``m.run_until(until)`` in slices of computer time, checking the clock between them.
 
-    The first slice (``PROBE`` of the run) measures the wall time per computer second.
-    If the whole run would take less than ``ONE_PIECE_S``, it is run again from the
-    start in one call on ``fresh()`` (a new machine with the same settings): the engine
-    takes the same steps whatever the slices, but samples just after a slice boundary
-    can differ in the last digits, and a cheap point should equal ``beac run`` exactly.
-    Otherwise each next slice is sized to cost about ``slice_wall_s``.  Raises
+    The engine gives the same steps, events and samples whatever the slices (tested
+    bit for bit in tests/engine/test_chunks_and_modes.py), so a sliced point equals
+    ``beac run``.  The first slice (``PROBE`` of the run) measures the wall time per
+    computer second; each next slice is sized to cost about ``slice_wall_s``.  Raises
     :class:`PointTimeout` past ``wall_s`` and :class:`PointCancelled` when
     ``cancelled()`` says so.  Returns the machine that ran and its whole chunk.
     """
@@ -190,10 +185,6 @@ def advance_bounded(m: Machine, until: float, *, wall_s: float | None = None,
         if cancelled is not None and cancelled():
             raise PointCancelled
         cost = now - ts
-        if len(chunks) == 1 and fresh is not None and cost * (span / max(m.t - t0, 1e-300)) \
-                < ONE_PIECE_S:
-            m = fresh()
-            return m, m.run_until(until)
         # the next slice aims at slice_wall_s, growing at most 8x at a time
         step = step * 8 if cost <= slice_wall_s / 8 else step * max(0.1, slice_wall_s / cost)
     return m, _join(chunks, m.net.n_signals)
@@ -203,11 +194,8 @@ def run_point(patch: Patch, net: Network, assignments: dict[str, Any], until: fl
               *, sample_dt: float | None = None, arrays: bool = False,
               rtol: float | None = None, wall_s: float | None = DEFAULT_POINT_WALL_S,
               cancelled: Callable[[], bool] | None = None,
-              slice_wall_s: float = SLICE_WALL_S, one_piece: bool = True) -> dict[str, Any]:
-    """One point, as ``beac run`` computes it, stopped past ``wall_s`` or on cancel.
-
-    ``one_piece=False`` keeps a cheap point sliced too (to test the slicing).
-    """
+              slice_wall_s: float = SLICE_WALL_S) -> dict[str, Any]:
+    """One point, as ``beac run`` computes it, stopped past ``wall_s`` or on cancel."""
     from ..analysis.runs import RunResult
 
     settings = parse_assignments(assignments, net)
@@ -219,14 +207,11 @@ def run_point(patch: Patch, net: Network, assignments: dict[str, Any], until: fl
     opts.validate()
     t0 = time.perf_counter()
 
-    def machine() -> Machine:
-        m = Machine(patch, settings, opts, network=net)
-        if not arrays:
-            m.sim.event_elements = metric_elements(patch)
-        return m
-
-    m, chunk = advance_bounded(machine(), until, wall_s=wall_s, cancelled=cancelled,
-                               slice_wall_s=slice_wall_s, fresh=machine if one_piece else None)
+    m = Machine(patch, settings, opts, network=net)
+    if not arrays:
+        m.sim.event_elements = metric_elements(patch)
+    m, chunk = advance_bounded(m, until, wall_s=wall_s, cancelled=cancelled,
+                               slice_wall_s=slice_wall_s)
     res = RunResult(m, chunk, until)
     out: dict[str, Any] = {"status": chunk.status, "message": chunk.message,
                            "metrics": res.metrics(),

@@ -77,6 +77,7 @@ class HealthWatch:
     polls: list[float] = field(default_factory=list)
     failures: list[str] = field(default_factory=list)
     _stop: threading.Event = field(default_factory=threading.Event)
+    _polled: threading.Condition = field(default_factory=threading.Condition)
 
     def run(self) -> None:
         with httpx.Client(timeout=2.0) as client:
@@ -90,8 +91,16 @@ class HealthWatch:
                 except httpx.HTTPError as exc:
                     took = time.monotonic() - t0
                     self.failures.append(f"/healthz: {type(exc).__name__} after {took:.2f} s")
-                self.polls.append(took)
+                with self._polled:
+                    self.polls.append(took)
+                    self._polled.notify_all()
                 self._stop.wait(max(0.0, POLL_EVERY_S - (time.monotonic() - t0)))
+
+    def wait_polls(self, n: int, timeout: float = 3.0) -> None:
+        """Wait until ``n`` more polls have been answered (or have failed)."""
+        with self._polled:
+            target = len(self.polls) + n
+            self._polled.wait_for(lambda: len(self.polls) >= target, timeout)
 
     def stop(self) -> None:
         self._stop.set()
@@ -105,12 +114,15 @@ class HealthWatch:
 
 @contextlib.contextmanager
 def healthz_watch(server: Server) -> Iterator[HealthWatch]:
-    """Run the body as an attack: /healthz must answer every 0.1 s poll within 0.5 s."""
+    """Run the body as an attack: /healthz must answer every 0.1 s poll within 0.5 s,
+    from a poll before the attack to two polls after it."""
     w = HealthWatch(f"{server.http}/healthz")
     t = threading.Thread(target=w.run, daemon=True)
     t.start()
+    w.wait_polls(1)
     try:
         yield w
+        w.wait_polls(2)
     finally:
         w.stop()
         t.join(timeout=5)
@@ -185,9 +197,10 @@ class WsOutcome:
 
 
 async def ws_open(server: Server, path: str, host: str | None = None,
-                  origin: str | None = None, timeout: float = 5.0) -> WsOutcome:
-    """Open a websocket to the server (optionally claiming another Host) and read its
-    first message.  The caller closes ``ws`` when the outcome is a hello."""
+                  origin: str | None = None, timeout: float = 5.0,
+                  keep: bool = False) -> WsOutcome:
+    """Open a websocket to the server (optionally claiming another Host) and read up to
+    its hello.  With ``keep`` the caller closes ``ws`` (in the same event loop)."""
     import asyncio
     import json
     import socket
@@ -208,7 +221,9 @@ async def ws_open(server: Server, path: str, host: str | None = None,
         while True:
             msg = await asyncio.wait_for(ws.recv(), timeout)
             if isinstance(msg, str) and json.loads(msg).get("type") == "hello":
-                return WsOutcome("hello", hello=json.loads(msg), ws=ws)
+                if not keep:
+                    await ws.close()
+                return WsOutcome("hello", hello=json.loads(msg), ws=ws if keep else None)
     except ConnectionClosed as exc:
         return WsOutcome("close", exc.rcvd.code if exc.rcvd else None)
 

@@ -61,8 +61,8 @@ def test_quantity_bomb_is_refused_quickly(pool: ServerPool, door: str) -> None:
             r = httpx.post(f"{srv.http}{path}", json=body, timeout=QUICK_S)
         except httpx.TimeoutException:
             pytest.fail(f"{door}: no answer within {QUICK_S} s (the server is evaluating it)")
-    assert 400 <= r.status_code < 500, f"{door}: {r.status_code} {r.text[:300]}"
-    assert "detail" in r.json()
+        assert 400 <= r.status_code < 500, f"{door}: {r.status_code} {r.text[:300]}"
+        assert "detail" in r.json()
 
 
 def test_quantity_bomb_in_a_websocket_set_gets_an_error(pool: ServerPool) -> None:
@@ -85,6 +85,6 @@ def test_quantity_bomb_in_a_websocket_set_gets_an_error(pool: ServerPool) -> Non
             reply = asyncio.run(attack())
         except TimeoutError:
             pytest.fail(f"no reply to the set within {QUICK_S} s")
-    assert reply["type"] == "error", reply
-    assert reply.get("field") == "m", reply
+        assert reply["type"] == "error", reply
+        assert reply.get("field") == "m", reply
     delete_session(srv, s)

@@ -32,8 +32,9 @@ class Shared:
 @pytest.fixture(scope="session")
 def shared(store_env: Callable[..., dict[str, str]]) -> Iterator[Shared]:
     """The server the non-wedging attacks share; its RSS is taken once it has warmed up
-    (a patch compiled, a session made and streamed)."""
-    with own_server(store_env()) as srv:
+    (a patch compiled, a session made and streamed).  Its session cap is raised so
+    that the schemathesis run's sessions do not fill it."""
+    with own_server(store_env(BEAC_MAX_SESSIONS="256")) as srv:
         _warm_up(srv)
         yield Shared(srv, srv.rss_mb())
 

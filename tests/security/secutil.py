@@ -163,6 +163,12 @@ class ServerPool:
         self._stack.close()
         self.server = None
 
+    def recycle(self) -> None:
+        """Kill the server (work a test left running must not slow the next test)."""
+        if self.server is not None:
+            stop_group(self.server.proc, signal.SIGKILL)
+        self.close()
+
 
 
 def create_session(srv: Server, patch: str = "fig06_mass_spring",
@@ -230,3 +236,27 @@ async def ws_open(server: Server, path: str, host: str | None = None,
 
 def fig06_text() -> str:
     return (REPO / "patches" / "fig06_mass_spring.toml").read_text(encoding="utf-8")
+
+
+@contextlib.contextmanager
+def rss_growth(server: Server, every_s: float = 0.02) -> Iterator[list[float]]:
+    """Sample the server's RSS while the body runs; yields a list that holds, after the
+    block, [RSS before, peak RSS] in MB."""
+    before = server.rss_mb()
+    peak = [before]
+    stop = threading.Event()
+
+    def sample() -> None:
+        while not stop.is_set():
+            peak[0] = max(peak[0], server.rss_mb())
+            stop.wait(every_s)
+
+    t = threading.Thread(target=sample, daemon=True)
+    t.start()
+    out: list[float] = []
+    try:
+        yield out
+    finally:
+        stop.set()
+        t.join(timeout=5)
+        out.extend([before, max(peak[0], server.rss_mb())])

@@ -14,7 +14,7 @@ import websockets
 from secutil import ServerPool, create_session, delete_session, fig06_text, healthz_watch
 
 BOMB = "9**9**9 slug"
-QUICK_S = 5.0
+QUICK_S = 3.0
 """A refusal must come within this (a request that evaluates the power never returns)."""
 
 pytestmark = pytest.mark.timeout(60)

@@ -14,7 +14,7 @@ import websockets
 from secutil import ServerPool, create_session, delete_session, healthz_watch
 from websockets.exceptions import ConnectionClosed
 
-FLOOD_S = 6.0
+FLOOD_S = 4.0
 """The flood stops by itself after this, or after MAX_MESSAGES."""
 MAX_MESSAGES = 60_000
 PAYLOADS: dict[str, str | bytes] = {

@@ -73,8 +73,8 @@ def _post_huge_body(srv: Server, chunked: bool) -> tuple[bytes, int]:
 
 
 @pytest.mark.parametrize("chunked", [False, True], ids=["content-length", "chunked"])
-def test_a_300_mb_body_is_refused_with_413(pool: ServerPool, chunked: bool) -> None:
-    srv = pool.get()
+def test_a_300_mb_body_is_refused_with_413(server: Server, chunked: bool) -> None:
+    srv = server          # the shared one: what it keeps counts against the suite's bound
     with healthz_watch(srv):
         with rss_growth(srv) as rss:
             answer, sent = _post_huge_body(srv, chunked)
@@ -100,8 +100,8 @@ def test_400_includes_are_refused_quickly(pool: ServerPool) -> None:
         assert 400 <= r.status_code < 500, f"{r.status_code} {r.text[:300]}"
 
 
-def test_render_counts_t_against_its_cap(pool: ServerPool) -> None:
-    srv = pool.get()
+def test_render_counts_t_against_its_cap(server: Server) -> None:
+    srv = server
     body = b'{"kind": "recorder", "t": [' + b"0," * 2_999_999 + b'0], "channels": ' \
         b'[{"name": "a", "volts": [0]}]}'
     with healthz_watch(srv):

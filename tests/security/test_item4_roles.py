@@ -12,6 +12,7 @@ from typing import Any
 
 import httpx
 import pytest
+import websockets
 from secutil import (
     Server,
     create_session,
@@ -103,22 +104,28 @@ def test_sessions_watched_only_by_viewers_expire(store_env: Callable[..., dict[s
         s = create_session(srv)
         viewer = s.get("viewer") or s["id"]
 
-        async def watch() -> None:
+        async def watch() -> int:
+            """The session's status code after 5 s (2.5 idle limits) watched by a viewer,
+            asked while the viewer is still connected; meanwhile another session is
+            made, so that the server's store is busy as it would be in a classroom."""
             out = await ws_open(srv, f"/ws/sessions/{viewer}", timeout=5, keep=True)
             assert out.kind == "hello", out
-            end = time.monotonic() + 5.0        # 2.5 times the idle limit
+            end = time.monotonic() + 5.0
             try:
                 while time.monotonic() < end:
                     with contextlib.suppress(TimeoutError):
                         await asyncio.wait_for(out.ws.recv(), 0.5)
-            except Exception:       # the server closed the expired session's viewers
+                    await asyncio.to_thread(create_session, srv)
+            except websockets.ConnectionClosed:   # the server closed the expired session
                 pass
+            try:
+                return (await asyncio.to_thread(
+                    httpx.get, f"{srv.http}/api/sessions/{s['id']}", timeout=10)).status_code
             finally:
                 await out.ws.close()
 
-        asyncio.run(watch())
-        r = httpx.get(f"{srv.http}/api/sessions/{s['id']}", timeout=10)
-        assert r.status_code == 404, f"after 5 s watched only by a viewer: {r.status_code}"
+        code = asyncio.run(watch())
+        assert code == 404, f"after 5 s watched only by a viewer: {code}"
 
 
 def test_session_creation_is_rate_limited_per_address(

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import asyncio
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import httpx
 import pytest
@@ -128,38 +128,41 @@ def test_openapi_documents_the_error_statuses(server: Server) -> None:
     assert not missing, "; ".join(missing)
 
 
-def test_each_user_key_sees_and_cancels_only_its_own_jobs(
-        store_env: Callable[..., dict[str, str]]) -> None:
-    # the server binds to loopback here (nothing else is possible in the test sandbox):
-    # the keys must be checked whenever they are configured
-    env = store_env(BEAC_API_KEY=ADMIN, BEAC_API_KEYS=f"{KEY_A},{KEY_B}")
-    with own_server(env) as srv:
-        def call(method: str, path: str, key: str, **kw: object) -> httpx.Response:
-            return httpx.request(method, f"{srv.http}{path}", headers={"X-API-Key": key},
-                                 timeout=15, **kw)  # type: ignore[arg-type]
-
-        run = {"patch": "fig06_mass_spring", "until": 1}
-        a = call("POST", "/api/runs", KEY_A, json=run)
-        b = call("POST", "/api/runs", KEY_B, json=run)
-        assert a.status_code == 202 and b.status_code == 202, (a.text, b.text)
-        ja, jb = a.json()["id"], b.json()["id"]
-        assert call("GET", f"/api/runs/{ja}", KEY_B).status_code == 404
-        assert call("DELETE", f"/api/runs/{ja}", KEY_B).status_code == 404
-        assert call("GET", f"/api/runs/{jb}", KEY_A).status_code == 404
-        listed_b = {j["id"] for j in call("GET", "/api/runs", KEY_B).json()}
-        assert ja not in listed_b and jb in listed_b
-        assert call("GET", f"/api/runs/{ja}", KEY_A).status_code == 200
-        listed_admin = {j["id"] for j in call("GET", "/api/runs", ADMIN).json()}
-        assert {ja, jb} <= listed_admin
-        assert call("GET", f"/api/runs/{jb}", ADMIN).status_code == 200
+@pytest.fixture(scope="module")
+def keyed(store_env: Callable[..., dict[str, str]]) -> Iterator[Server]:
+    """A server with an admin key and two user keys.  It binds to loopback (nothing else
+    is possible in the test sandbox): the keys must be checked whenever configured."""
+    with own_server(store_env(BEAC_API_KEY=ADMIN, BEAC_API_KEYS=f"{KEY_A},{KEY_B}")) as srv:
+        yield srv
 
 
-def test_job_routes_need_a_key_when_keys_are_configured(
-        store_env: Callable[..., dict[str, str]]) -> None:
-    with own_server(store_env(BEAC_API_KEY=ADMIN, BEAC_API_KEYS=KEY_A)) as srv:
-        r = httpx.post(f"{srv.http}/api/runs", json={"patch": "fig06_mass_spring", "until": 1},
-                       timeout=15)
-        assert r.status_code == 401, f"no X-API-Key: {r.status_code}"
-        r = httpx.get(f"{srv.http}/api/runs", headers={"X-API-Key": "not-a-key-0123456789"},
-                      timeout=15)
-        assert r.status_code == 401, f"an unknown X-API-Key: {r.status_code}"
+def test_each_user_key_sees_and_cancels_only_its_own_jobs(keyed: Server) -> None:
+    srv = keyed
+    def call(method: str, path: str, key: str, **kw: object) -> httpx.Response:
+        return httpx.request(method, f"{srv.http}{path}", headers={"X-API-Key": key},
+                             timeout=15, **kw)  # type: ignore[arg-type]
+
+    run = {"patch": "fig06_mass_spring", "until": 1}
+    a = call("POST", "/api/runs", KEY_A, json=run)
+    b = call("POST", "/api/runs", KEY_B, json=run)
+    assert a.status_code == 202 and b.status_code == 202, (a.text, b.text)
+    ja, jb = a.json()["id"], b.json()["id"]
+    assert call("GET", f"/api/runs/{ja}", KEY_B).status_code == 404
+    assert call("DELETE", f"/api/runs/{ja}", KEY_B).status_code == 404
+    assert call("GET", f"/api/runs/{jb}", KEY_A).status_code == 404
+    listed_b = {j["id"] for j in call("GET", "/api/runs", KEY_B).json()}
+    assert ja not in listed_b and jb in listed_b
+    assert call("GET", f"/api/runs/{ja}", KEY_A).status_code == 200
+    listed_admin = {j["id"] for j in call("GET", "/api/runs", ADMIN).json()}
+    assert {ja, jb} <= listed_admin
+    assert call("GET", f"/api/runs/{jb}", ADMIN).status_code == 200
+
+
+def test_job_routes_need_a_key_when_keys_are_configured(keyed: Server) -> None:
+    srv = keyed
+    r = httpx.post(f"{srv.http}/api/runs", json={"patch": "fig06_mass_spring", "until": 1},
+                   timeout=15)
+    assert r.status_code == 401, f"no X-API-Key: {r.status_code}"
+    r = httpx.get(f"{srv.http}/api/runs", headers={"X-API-Key": "not-a-key-0123456789"},
+                  timeout=15)
+    assert r.status_code == 401, f"an unknown X-API-Key: {r.status_code}"

@@ -130,6 +130,19 @@ def _wait_running(srv: Server, jid: str, timeout: float = 30.0) -> None:
     raise AssertionError(f"the long run did not start within {timeout} s")
 
 
+def test_a_long_runs_report_leaves_healthz_alone(pool: ServerPool) -> None:
+    srv = pool.get()
+    jid = _submit(srv, {"patch": "pescara", "until": 5_000, "sample_dt": 0.1})
+    st = httpx.get(f"{srv.http}/api/runs/{jid}?wait=60", timeout=70).json()["status"]
+    assert st == "done", st
+    with healthz_watch(srv):
+        with rss_growth(srv) as rss:
+            r = httpx.get(f"{srv.http}/api/runs/{jid}/report.html", timeout=90)
+        assert r.status_code < 500, f"{r.status_code} {r.text[:300]}"
+        before, peak = rss
+        assert peak - before <= 50, f"RSS {before:.0f} -> {peak:.0f} MB"
+
+
 def test_60_long_polls_leave_healthz_alone(pool: ServerPool) -> None:
     srv = pool.get()
     jid = _submit(srv, LONG_RUN)
@@ -189,3 +202,19 @@ def test_a_4000_element_patch_is_compiled_or_refused_quickly(pool: ServerPool) -
         assert r.status_code < 500, f"{r.status_code} {r.text[:300]}"
         before, peak = rss
         assert peak - before <= 100, f"RSS {before:.0f} -> {peak:.0f} MB"
+
+
+def test_distinct_big_quantities_do_not_fill_a_cache(server: Server) -> None:
+    """Each distinct quantity string once kept its huge integer in pint's parse cache."""
+    srv = server          # the shared one: what it keeps counts against the suite's bound
+    with healthz_watch(srv):
+        with rss_growth(srv) as rss:
+            codes = set()
+            for i in range(160):
+                body = {"patch": "fig06_mass_spring", "until": 1,
+                        "settings": {"m": f"{3 + i % 5}**{400_000 + i} slug"}}
+                r = httpx.post(f"{srv.http}/api/runs", json=body, timeout=10)
+                codes.add(r.status_code)
+        before, peak = rss
+        assert peak - before <= RSS_SLACK_MB, f"RSS {before:.0f} -> {peak:.0f} MB"
+        assert codes <= set(range(400, 500)), f"answers {sorted(codes)}"

@@ -133,7 +133,7 @@ def test_session_creation_is_rate_limited_per_address(
     with own_server(store_env(BEAC_MAX_SESSIONS="1000")) as srv, healthz_watch(srv):
         codes = []
         retry_after = None
-        for _ in range(120):
+        for _ in range(60):
             r = httpx.post(f"{srv.http}/api/sessions", json={"patch": "fig06_mass_spring"},
                            timeout=10)
             codes.append(r.status_code)

@@ -80,7 +80,7 @@ class HealthWatch:
     _polled: threading.Condition = field(default_factory=threading.Condition)
 
     def run(self) -> None:
-        with httpx.Client(timeout=2.0) as client:
+        with httpx.Client(timeout=1.0) as client:
             while not self._stop.is_set():
                 t0 = time.monotonic()
                 try:

@@ -60,6 +60,7 @@ def test_quantity_bomb_is_refused_quickly(pool: ServerPool, door: str) -> None:
         try:
             r = httpx.post(f"{srv.http}{path}", json=body, timeout=QUICK_S)
         except httpx.TimeoutException:
+            pool.recycle()
             pytest.fail(f"{door}: no answer within {QUICK_S} s (the server is evaluating it)")
         assert 400 <= r.status_code < 500, f"{door}: {r.status_code} {r.text[:300]}"
         assert "detail" in r.json()
@@ -84,6 +85,7 @@ def test_quantity_bomb_in_a_websocket_set_gets_an_error(pool: ServerPool) -> Non
         try:
             reply = asyncio.run(attack())
         except TimeoutError:
+            pool.recycle()
             pytest.fail(f"no reply to the set within {QUICK_S} s")
         assert reply["type"] == "error", reply
         assert reply.get("field") == "m", reply

@@ -11,6 +11,7 @@ import select
 import socket
 import time
 from collections.abc import Callable, Iterator
+from typing import Any
 
 import httpx
 import pytest
@@ -113,7 +114,7 @@ def test_render_counts_t_against_its_cap(server: Server) -> None:
         assert peak - before <= RSS_SLACK_MB, f"RSS {before:.0f} -> {peak:.0f} MB"
 
 
-def _submit(srv: Server, body: dict) -> str:
+def _submit(srv: Server, body: dict[str, Any]) -> str:
     r = httpx.post(f"{srv.http}/api/runs", json=body, timeout=15)
     assert r.status_code == 202, r.text[:300]
     return str(r.json()["id"])

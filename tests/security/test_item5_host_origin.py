@@ -4,6 +4,7 @@ Origin on a state-changing request gets 403, and loopback is decided by address.
 from __future__ import annotations
 
 import asyncio
+from typing import Any
 
 import httpx
 import pytest
@@ -50,7 +51,7 @@ def test_foreign_host_is_refused_on_the_websocket(server: Server) -> None:
 
 @pytest.mark.parametrize("path,body", [("/api/runs", RUN),
                                        ("/api/sessions", {"patch": "fig06_mass_spring"})])
-def test_foreign_origin_on_a_post_gets_403(server: Server, path: str, body: dict) -> None:
+def test_foreign_origin_on_a_post_gets_403(server: Server, path: str, body: dict[str, Any]) -> None:
     with healthz_watch(server):
         r = httpx.post(f"{server.http}{path}", json=body, timeout=10,
                        headers={"Origin": "http://evil.example"})

@@ -15,7 +15,7 @@ from secutil import Server, create_session, delete_session, healthz_watch
 pytestmark = pytest.mark.timeout(60)
 
 
-async def _overflow_then_count(srv: Server, s: dict[str, Any]) -> tuple[dict | None, int]:
+async def _overflow_then_count(srv: Server, s: dict[str, Any]) -> tuple[dict[str, Any] | None, int]:
     url = f"{srv.ws}/ws/sessions/{s['id']}?token={s['token']}"
     async with websockets.connect(url, open_timeout=5, close_timeout=1, max_size=None) as ws:
         await ws.send(json.dumps({"type": "mode", "id": 1, "mode": "OPERATE"}))

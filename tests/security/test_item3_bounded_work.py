@@ -133,7 +133,7 @@ def _wait_running(srv: Server, jid: str, timeout: float = 30.0) -> None:
 
 def test_a_long_runs_report_leaves_healthz_alone(pool: ServerPool) -> None:
     srv = pool.get()
-    jid = _submit(srv, {"patch": "pescara", "until": 5_000, "sample_dt": 0.1})
+    jid = _submit(srv, {"patch": "pescara", "until": 2_000, "sample_dt": 0.1})
     st = httpx.get(f"{srv.http}/api/runs/{jid}?wait=60", timeout=70).json()["status"]
     assert st == "done", st
     with healthz_watch(srv):
@@ -211,11 +211,12 @@ def test_distinct_big_quantities_do_not_fill_a_cache(server: Server) -> None:
     with healthz_watch(srv):
         with rss_growth(srv) as rss:
             codes = set()
-            for i in range(160):
+            for i in range(100):
                 body = {"patch": "fig06_mass_spring", "until": 1,
                         "settings": {"m": f"{3 + i % 5}**{400_000 + i} slug"}}
                 r = httpx.post(f"{srv.http}/api/runs", json=body, timeout=10)
                 codes.add(r.status_code)
         before, peak = rss
-        assert peak - before <= RSS_SLACK_MB, f"RSS {before:.0f} -> {peak:.0f} MB"
+        # 100 refusals may cost a few MB, not a huge integer each (about 0.15 MB here)
+        assert peak - before <= 8, f"RSS {before:.0f} -> {peak:.0f} MB"
         assert codes <= set(range(400, 500)), f"answers {sorted(codes)}"

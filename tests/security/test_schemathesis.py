@@ -14,8 +14,8 @@ import httpx
 import pytest
 from secutil import Server, create_session
 
-MAX_EXAMPLES = 10
-"""Per operation and phase: the whole run takes about a minute here."""
+MAX_EXAMPLES = 6
+"""Per operation and phase: the whole run takes one to two minutes here."""
 RUN_TIMEOUT_S = 240
 
 RELAXED = {

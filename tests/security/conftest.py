@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -25,8 +26,12 @@ def store_env(tmp_path_factory: pytest.TempPathFactory) -> Callable[..., dict[st
 
 @dataclass
 class Shared:
+    """The shared server, its RSS after the warm-up, and the highest RSS seen since
+    (sampled every 0.1 s for the whole suite)."""
+
     server: Server
     rss_before_mb: float
+    rss_peak_mb: list[float]
 
 
 @pytest.fixture(scope="session")
@@ -36,7 +41,21 @@ def shared(store_env: Callable[..., dict[str, str]]) -> Iterator[Shared]:
     that the schemathesis run's sessions do not fill it."""
     with own_server(store_env(BEAC_MAX_SESSIONS="256")) as srv:
         _warm_up(srv)
-        yield Shared(srv, srv.rss_mb())
+        before = srv.rss_mb()
+        peak = [before]
+        stop = threading.Event()
+
+        def sample() -> None:
+            while not stop.wait(0.1):
+                peak[0] = max(peak[0], srv.rss_mb())
+
+        t = threading.Thread(target=sample, daemon=True)
+        t.start()
+        try:
+            yield Shared(srv, before, peak)
+        finally:
+            stop.set()
+            t.join(timeout=5)
 
 
 def _warm_up(srv: Server) -> None:

@@ -29,6 +29,8 @@ HEALTHZ_LIMIT_S = 0.5
 POLL_EVERY_S = 0.1
 RSS_BOUND_MB = 150.0
 """The shared server's RSS after the whole suite may exceed its RSS before by this much."""
+RSS_PEAK_BOUND_MB = 250.0
+"""... and its highest RSS during the suite (one refused 300 MB body must not show)."""
 REPO = Path(__file__).resolve().parents[2]
 
 

@@ -28,7 +28,7 @@ ROUTES: list[tuple[str, str, dict[str, Any] | None]] = [
     ("DELETE", "", None),
     ("POST", "/report", None),
     ("POST", "/disconnect", None),
-    ("PUT", "/settings", {"settings": {"m": "2 slug"}}),
+    ("PUT", "/settings", {"values": {"m": "2 slug"}}),
 ]
 
 
@@ -100,7 +100,8 @@ def test_controller_gets_in_after_the_viewers_filled_the_session(server: Server)
 
 def test_sessions_watched_only_by_viewers_expire(store_env: Callable[..., dict[str, str]]
                                                   ) -> None:
-    with own_server(store_env(BEAC_SESSION_IDLE_S="2")) as srv:
+    with own_server(store_env(BEAC_SESSION_IDLE_S="2",
+                              BEAC_MAX_SESSIONS_PER_ADDRESS="50")) as srv:
         s = create_session(srv)
         viewer = s.get("viewer") or s["id"]
 

@@ -97,7 +97,7 @@ def _install_error_handlers(app: FastAPI) -> None:
 async def _expire(store: SessionStore) -> None:
     """Every few seconds, close the sessions whose controller has gone."""
     while True:
-        await asyncio.sleep(EXPIRY_TICK_S)
+        await asyncio.sleep(min(EXPIRY_TICK_S, store.idle_s / 4))
         for s in store.expired():
             if s.live is not None:
                 with contextlib.suppress(Exception):

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 Scalar = float | int | str | bool
 
@@ -38,6 +38,7 @@ class Problem(BaseModel):
 
 
 _MEANING = {
+    400: "the body is not JSON",
     401: "no X-API-Key, or a wrong one",
     403: "refused: a missing or wrong token, a page from another origin, or the job "
          "endpoints off",
@@ -52,9 +53,19 @@ _MEANING = {
 }
 
 
-def errors(*codes: int) -> dict[int | str, dict[str, Any]]:
-    """OpenAPI ``responses`` for the error codes a route can answer."""
-    return {c: {"model": Problem, "description": _MEANING[c]} for c in codes}
+def errors(*codes: int, ok: tuple[str, ...] = ()) -> dict[int | str, dict[str, Any]]:
+    """OpenAPI ``responses`` for the error codes a route can answer, and the media
+    types of its 200 when it is not JSON (``ok``)."""
+    out: dict[int | str, dict[str, Any]] = {c: {"model": Problem, "description": _MEANING[c]}
+                                            for c in codes}
+    if ok:
+        out[200] = {"content": {m: {} for m in ok}, "description": "the file"}
+    return out
+
+
+Volts = Annotated[float, Field(ge=-1e4, le=1e4)]
+"""A trace value: the BEAC's outputs stay within about ±51 V; far beyond is not a trace."""
+Seconds = Annotated[float, Field(ge=-1e9, le=1e9)]
 
 
 class SeriesBody(BaseModel):
@@ -63,8 +74,16 @@ class SeriesBody(BaseModel):
     name: str = Field(..., max_length=40)
     label: str = Field("", max_length=80)
     unit: str = Field("", max_length=40)
-    per_volt: float = Field(1.0, description="physical units per volt")
-    volts: list[float | None]
+    per_volt: float = Field(1.0, description="physical units per volt (1e-9 to 1e9 in "
+                            "magnitude)")
+    volts: list[Volts | None]
+
+    @field_validator("per_volt")
+    @classmethod
+    def _scale(cls, v: float) -> float:
+        if not 1e-9 <= abs(v) <= 1e9:
+            raise ValueError("per_volt must be between 1e-9 and 1e9 in magnitude")
+        return v
 
 
 class FigureBody(BaseModel):
@@ -76,6 +95,6 @@ class FigureBody(BaseModel):
     title: str = Field("", max_length=200)
     x: SeriesBody | None = None
     y: SeriesBody | None = None
-    t: list[float] | None = None
+    t: list[Seconds] | None = None
     channels: list[SeriesBody] = Field(default_factory=list, max_length=8)
-    marks: list[float] = Field(default_factory=list, max_length=5000)
+    marks: list[Seconds] = Field(default_factory=list, max_length=5000)

@@ -557,6 +557,10 @@ class Doorman:
         self.open[address] = self.open.get(address, 0) + 1
         return True
 
+    def share(self, address: str) -> float:
+        """An address's message rate divided among its open connections."""
+        return self.cfg.max_messages_per_s_per_address / max(1, self.open.get(address, 1))
+
     def leave(self, address: str) -> None:
         n = self.open.get(address, 0) - 1
         if n > 0:
@@ -572,6 +576,7 @@ async def serve_client(live: Live, ws: WebSocket, controller: bool, cfg: ServerS
     send_task = asyncio.get_running_loop().create_task(sender(client))
     live.attach(client)
     bucket = doorman.connection_bucket()
+    window = [time.monotonic(), 0.0]       # start and count of this second's messages
 
     def refuse(mid: Any, message: str) -> None:
         client.push("error", {"type": "error", "id": mid, "message": message})
@@ -581,10 +586,22 @@ async def serve_client(live: Live, ws: WebSocket, controller: bool, cfg: ServerS
             msg = await ws.receive()
             if msg["type"] == "websocket.disconnect":
                 break
-            if not (bucket.take() and doorman.per_address.take(address)):
+            now = time.monotonic()
+            if now - window[0] >= 1.0:
+                window[:] = [now, 0.0]
+            window[1] += 1
+            if not bucket.take():
                 await ws.close(WS_TOO_MANY, f"more than {cfg.max_messages_per_s:g} messages "
                                "a second")
                 break
+            if not doorman.per_address.take(address):
+                # the address as a whole talks too fast: the connection over its share goes,
+                # a quiet one (a teacher behind the same NAT) only loses this message
+                if window[1] > doorman.share(address):
+                    await ws.close(WS_TOO_MANY, "this address sends more than "
+                                   f"{cfg.max_messages_per_s_per_address:g} messages a second")
+                    break
+                continue
             if controller:
                 live.session.touch()
             text = msg.get("text")

@@ -19,6 +19,7 @@ from ..deps import JobsDep, OwnerDep
 from ..schemas import FigureBody, errors
 
 Fmt = Literal["png", "svg", "pdf"]
+FIGURE_TYPES = ("image/png", "image/svg+xml", "application/pdf")
 router = APIRouter(tags=["figures"], responses=errors(401, 403))
 
 
@@ -41,7 +42,7 @@ async def rendered(job: Awaitable[Rendered]) -> Response:
                     headers={"Content-Disposition": f'inline; filename="{r.filename}"'})
 
 
-@router.post("/api/render/{fmt}", responses=errors(413, 422, 503, 504),
+@router.post("/api/render/{fmt}", responses=errors(400, 413, 422, 503, 504, ok=FIGURE_TYPES),
              summary="Render posted traces as a plotter or recorder sheet")
 async def render(fmt: Fmt, body: FigureBody, jobs: JobsDep, owner: OwnerDep) -> Response:
     del owner   # a key is needed where keys are, but a render is nobody's job

@@ -14,7 +14,7 @@ from ...jobs.spec import RunJobRequest
 from ..deps import JobsDep, OwnerDep
 from ..schemas import errors
 from .jobs import cancel, find_job, job_view, points, submit, wait_job
-from .render import Fmt, rendered
+from .render import FIGURE_TYPES, Fmt, rendered
 
 router = APIRouter(tags=["runs"], responses=errors(401, 403))
 IdempotencyKey = Annotated[str | None, Header(alias="Idempotency-Key")]
@@ -36,7 +36,7 @@ def list_runs(jobs: JobsDep, owner: OwnerDep,
 
 
 @router.post("/api/runs", status_code=202, summary="Queue a batch run of a patch",
-             responses=errors(409, 413, 422, 429))
+             responses=errors(400, 409, 413, 422, 429))
 async def post_run(req: RunJobRequest, jobs: JobsDep, owner: OwnerDep,
                    idempotency_key: IdempotencyKey = None) -> Any:
     return await submit(jobs, req, idempotency_key, owner, "/api/runs")
@@ -78,7 +78,7 @@ def run_json(jid: str, jobs: JobsDep, owner: OwnerDep,
 
 
 @router.get("/api/runs/{jid}/result.csv", summary="The run's traces as CSV",
-            responses=errors(404, 409))
+            responses=errors(404, 409, ok=("text/csv",)))
 def run_csv(jid: str, jobs: JobsDep, owner: OwnerDep) -> PlainTextResponse:
     res = _done_run(jobs, jid, owner)
     buf = io.StringIO()
@@ -96,7 +96,7 @@ def run_csv(jid: str, jobs: JobsDep, owner: OwnerDep) -> PlainTextResponse:
 
 
 @router.get("/api/runs/{jid}/result.npz", summary="The run's traces as NumPy arrays",
-            responses=errors(404, 409))
+            responses=errors(404, 409, ok=("application/zip",)))
 def run_npz(jid: str, jobs: JobsDep, owner: OwnerDep) -> FileResponse:
     _done_run(jobs, jid, owner)
     return FileResponse(jobs.store.arrays_path(jid), media_type="application/zip",
@@ -104,13 +104,13 @@ def run_npz(jid: str, jobs: JobsDep, owner: OwnerDep) -> FileResponse:
 
 
 @router.get("/api/runs/{jid}/plots/{name}.{fmt}", summary="A figure of the run",
-            responses=errors(404, 409, 503, 504))
+            responses=errors(404, 409, 503, 504, ok=FIGURE_TYPES))
 async def run_plot(jid: str, name: str, fmt: Fmt, jobs: JobsDep, owner: OwnerDep) -> Response:
     return await rendered(jobs.run_plot(jid, name, fmt, owner))
 
 
 @router.get("/api/runs/{jid}/report.{fmt}", summary="The run's report (HTML or PDF)",
-            responses=errors(404, 409, 503, 504))
+            responses=errors(404, 409, 503, 504, ok=("text/html", "application/pdf")))
 async def run_report(jid: str, fmt: Literal["html", "pdf"], jobs: JobsDep,
                      owner: OwnerDep) -> Response:
     return await rendered(jobs.run_report(jid, fmt, owner))

@@ -54,7 +54,7 @@ def session_assignments(settings: Any) -> dict[str, Any]:
     return out
 
 
-@router.post("/api/sessions", status_code=201, responses=errors(404, 422, 429, 503))
+@router.post("/api/sessions", status_code=201, responses=errors(400, 404, 413, 422, 429, 503))
 async def create_session(req: SessionRequest, sessions: SessionsDep, rate: SessionRateDep,
                          address: AddressDep) -> Any:
     bucket = rate.get(address)
@@ -93,7 +93,7 @@ async def disconnect_session(session: ControlledSession) -> None:
         await session.live.stop(code=1012, reason="closed by the server; reconnect")
 
 
-@router.put("/api/sessions/{sid}/settings", responses=errors(403, 404, 422),
+@router.put("/api/sessions/{sid}/settings", responses=errors(400, 403, 404, 413, 422),
             summary="Set pots, parameters or hardware errors (as the websocket's 'set')")
 async def put_settings(change: SettingsChange, session: ControlledSession) -> dict[str, Any]:
     async with session.lock:

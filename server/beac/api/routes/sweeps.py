@@ -14,7 +14,7 @@ from ...jobs.spec import SweepRequest
 from ..deps import JobsDep, OwnerDep
 from ..schemas import errors
 from .jobs import cancel, find_job, job_view, points, submit, wait_job
-from .render import Fmt, rendered
+from .render import FIGURE_TYPES, Fmt, rendered
 from .runs import IdempotencyKey
 
 router = APIRouter(tags=["sweeps"], responses=errors(401, 403))
@@ -27,7 +27,7 @@ def list_sweeps(jobs: JobsDep, owner: OwnerDep,
 
 
 @router.post("/api/sweeps", status_code=202, summary="Queue a parameter sweep",
-             responses=errors(409, 413, 422, 429))
+             responses=errors(400, 409, 413, 422, 429))
 async def post_sweep(req: SweepRequest, jobs: JobsDep, owner: OwnerDep,
                      idempotency_key: IdempotencyKey = None) -> Any:
     return await submit(jobs, req, idempotency_key, owner, "/api/sweeps")
@@ -56,7 +56,7 @@ async def get_sweep(jid: str, jobs: JobsDep, owner: OwnerDep,
 
 
 @router.get("/api/sweeps/{jid}/table.csv", summary="The table of points as CSV",
-            responses=errors(404))
+            responses=errors(404, ok=("text/csv",)))
 def sweep_csv(jid: str, jobs: JobsDep, owner: OwnerDep) -> PlainTextResponse:
     job = find_job(jobs, jid, "sweep", owner)
     cols, rows = tables.rows(job, points(jobs, jid, owner))
@@ -66,7 +66,7 @@ def sweep_csv(jid: str, jobs: JobsDep, owner: OwnerDep) -> PlainTextResponse:
 
 
 @router.get("/api/sweeps/{jid}/plots/map.{fmt}", summary="The sweep's map (state heat map)",
-            responses=errors(404, 503, 504))
+            responses=errors(404, 503, 504, ok=FIGURE_TYPES))
 async def sweep_map(jid: str, fmt: Fmt, jobs: JobsDep, owner: OwnerDep,
                     metric: str = Query("state", max_length=80)) -> Response:
     return await rendered(jobs.sweep_map(jid, metric, fmt, owner))

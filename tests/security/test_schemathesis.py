@@ -16,6 +16,10 @@ from secutil import Server, create_session
 
 MAX_EXAMPLES = 6
 """Per operation and phase: the whole run takes one to two minutes here."""
+MAX_RESPONSE_S = 60
+"""ST112's limit: a report is built in a render worker (the digital reference, every
+figure) and may take tens of seconds the first time on a loaded machine; the server's
+own limit for it is BEAC_RENDER_TIMEOUT_S."""
 RUN_TIMEOUT_S = 240
 
 RELAXED = {
@@ -94,7 +98,8 @@ def report(shared: Any, tmp_path_factory: pytest.TempPathFactory) -> dict[str, A
     cmd = [sys.executable, "-c", "from schemathesis.cli import schemathesis; schemathesis()",
            "--config-file", str(cfg), "run", f"{srv.http}/openapi.json",
            "--checks", "all", "--max-examples", str(MAX_EXAMPLES), "--workers", "1",
-           "--request-timeout", "20", "--seed", "12", "--no-color",
+           "--request-timeout", str(MAX_RESPONSE_S + 10), "--seed", "12", "--no-color",
+           "--max-response-time", str(MAX_RESPONSE_S),
            "--generation-database", "none",
            "--report", "json", "--report-json-path", str(out)]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=RUN_TIMEOUT_S,

@@ -50,8 +50,8 @@ class Rendered:
     filename: str
 
 
-class FigureNotFound(LookupError):
-    """No such figure of this run, or no such metric in this sweep (a 404)."""
+class Refused(Exception):
+    """A request the job service turns down, with the sentence a client is shown."""
 
     def __init__(self, message: str) -> None:
         super().__init__(message)
@@ -59,6 +59,10 @@ class FigureNotFound(LookupError):
 
     def __str__(self) -> str:
         return self.message
+
+
+class FigureNotFound(Refused, LookupError):
+    """No such figure of this run, or no such metric in this sweep (a 404)."""
 
 
 class RenderTimeout(Exception):

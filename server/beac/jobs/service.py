@@ -23,6 +23,7 @@ from .renders import (
     DEFAULT_MAX_QUEUED_RENDERS,
     DEFAULT_RENDER_TIMEOUT_S,
     DEFAULT_RENDER_WORKERS,
+    Refused,
     Rendered,
     RenderPool,
     check_figure_body,
@@ -44,23 +45,12 @@ class IdempotencyConflict(BeacError):
     """An Idempotency-Key reused with a different request."""
 
 
-class JobNotFound(LookupError):
+class JobNotFound(Refused, LookupError):
     """No such job (of this kind) that this owner may see: a 404."""
 
-    def __init__(self, message: str) -> None:
-        super().__init__(message)
-        self.message = message
 
-    def __str__(self) -> str:
-        return self.message
-
-
-class JobNotDone(Exception):
+class JobNotDone(Refused):
     """A run's report or figure was asked for before the run is done: a 409."""
-
-    def __init__(self, message: str) -> None:
-        super().__init__(message)
-        self.message = message
 
 
 DEFAULT_MAX_RENDER_POINTS = 100_000

@@ -3,6 +3,9 @@ against a real ``beac serve``.  Screenshots go to artifacts/console/."""
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 from urllib.parse import urlparse
@@ -12,7 +15,7 @@ import numpy as np
 import pytest
 from playwright.sync_api import Browser, Page, sync_playwright
 
-from beac.analysis.runs import run_patch
+from beac.api.local import running_server
 
 ART = Path(__file__).resolve().parents[2] / "artifacts" / "console"
 CHROMIUM = "/usr/bin/chromium"
@@ -32,15 +35,18 @@ def browser() -> Iterator[Browser]:
 class Console:
     """A page on the console that records console errors and every request."""
 
-    def __init__(self, browser: Browser, base: str, path: str) -> None:
-        self.page: Page = browser.new_page(viewport={"width": 1920, "height": 1080})
+    def __init__(self, browser: Browser, base: str, path: str, size: tuple[int, int] = (1920, 1080),
+                 wait: bool = True) -> None:
+        self.page: Page = browser.new_page(viewport={"width": size[0], "height": size[1]})
         self.errors: list[str] = []
         self.hosts: set[str] = set()
         self.page.on("console", lambda m: self.errors.append(m.text) if m.type == "error" else None)
         self.page.on("pageerror", lambda e: self.errors.append(str(e)))
         self.page.on("request", lambda r: self.hosts.add(urlparse(r.url).hostname or ""))
         self.page.goto(f"http://{base}{path}")
-        self.page.wait_for_function("window.beacConsole && window.beacConsole.hello")
+        if wait:
+            self.page.wait_for_function("window.beacConsole && window.beacConsole.hello && "
+                                        "window.beacConsole.ws.readyState === 1")
 
     def js(self, expr: str):  # noqa: ANN201
         return self.page.evaluate(expr)
@@ -91,18 +97,32 @@ def test_relay_driver_square_wave_switches_at_the_sine_zeros(browser: Browser,
 
 def test_pescara_indicator_diagram_matches_beac_run(browser: Browser, live_server: str) -> None:
     c = Console(browser, live_server, "/?patch=pescara")
+    """Physical axes: the plotter reads psia and inches, and the same paper in volts."""
     c.page.select_option("#speed", "real")      # 100 computer s a second: 600 s in 6 s
     c.page.click("#mode-OPERATE")
     c.run_until(600.0, timeout=60_000)
     c.page.click("#mode-HOLD")
-    x, p = trace(c, "xy", 0)            # volts: x at 0.5 in/V, P_E at 60 psi/V
+    out = subprocess.run([sys.executable, "-m", "beac.cli", "run", "pescara", "--json"],
+                         capture_output=True, text=True, check=True, timeout=300)
+    ref = json.loads(out.stdout)["metrics"]["free_piston"]
     last = slice(-500, None)            # the last ~8 cycles (samples 0.17 s apart)
-    ref = run_patch("pescara", until=600.0).metrics()
-    assert np.max(p[last]) * 60 == pytest.approx(ref["peak_engine_pressure_psia"], rel=0.01)
-    assert np.min(x[last]) * 0.5 == pytest.approx(ref["engine_clearance_in"], rel=0.01)
-    assert np.max(x[last]) * 0.5 == pytest.approx(ref["engine_clearance_in"] + ref["stroke_in"],
-                                                  rel=0.01)
+    layout = c.js("({x: document.getElementById('xy').layout.xaxis.title.text,"
+                  " y: document.getElementById('xy').layout.yaxis.title.text})")
+    assert layout == {"x": "x, in (1 V = 0.5 in)", "y": "P_E, psia (1 V = 60 psia)"}
+    x, p = trace(c, "xy", 0)            # physical: in and psia
+    assert np.max(p[last]) == pytest.approx(ref["peak_engine_pressure_psia"], rel=0.01)
+    assert np.min(x[last]) == pytest.approx(ref["engine_clearance_in"], rel=0.01)
+    assert np.max(x[last]) == pytest.approx(ref["engine_clearance_in"] + ref["stroke_in"],
+                                            rel=0.01)
     c.shot("pescara_indicator_diagram")
+    c.page.select_option("#xy-units", "volts")
+    c.page.wait_for_function("document.getElementById('xy').dataset.units === 'volts'")
+    xv, pv = trace(c, "xy", 0)          # volts: x at 0.5 in/V, P_E at 60 psi/V
+    assert np.max(pv[last]) * 60 == pytest.approx(ref["peak_engine_pressure_psia"], rel=0.01)
+    assert np.allclose(xv * 0.5, x, rtol=1e-6)
+    assert c.js("document.getElementById('xy').layout.yaxis.title.text") == \
+        "P_E, V (1 V = 60 psia)"
+    c.shot("pescara_indicator_diagram_volts")
     c.check_clean()
 
 
@@ -161,7 +181,7 @@ def test_the_viewer_link_shows_the_same_traces_read_only(browser: Browser,
                                                          live_server: str) -> None:
     ctl = Console(browser, live_server, "/?patch=fig23_friction")
     share = ctl.page.locator("#share").get_attribute("href")
-    assert share and "token" not in share
+    assert share and "token" not in share and "patch=" not in share
     assert ctl.js("window.beacConsole.session") not in share     # the viewer id, not the id
     view = Console(browser, live_server, urlparse(share).path + "#" + urlparse(share).fragment)
     assert view.js("window.beacConsole.hello.role") == "viewer"
@@ -226,6 +246,7 @@ def test_exports_and_the_report_use_the_servers_renderer(browser: Browser, live_
     # the plotter's export is the page's own ink, titled with its channels
     svg = (tmp_path / "fig06_mass_spring-xy.svg").read_text()
     assert "against" in svg and len(ink_x) == len(ink_y) > 100
+    c.page.click("#tab-share")
     c.page.click("#report")
     c.page.wait_for_selector("#report-link:not([hidden])", timeout=120_000)
     href = c.page.get_attribute("#report-link", "href")
@@ -236,3 +257,175 @@ def test_exports_and_the_report_use_the_servers_renderer(browser: Browser, live_
     assert job["request"]["until_computer_s"] >= until * 0.9      # as long as the session ran
     c.shot("exports-and-report")
     c.check_clean()
+
+
+BOX_JS = """(sels) => sels.map((s) => { const r = document.querySelector(s).getBoundingClientRect();
+  return [s, r.left, r.top, r.right, r.bottom]; })"""
+
+
+def overlap(a: list[float], b: list[float]) -> bool:
+    return a[1] < b[3] - 0.5 and b[1] < a[3] - 0.5 and a[2] < b[4] - 0.5 and b[2] < a[4] - 0.5
+
+
+@pytest.mark.parametrize("size", [(1366, 768), (1920, 1080)], ids=["laptop", "projector"])
+@pytest.mark.parametrize("present", [False, True], ids=["normal", "presentation"])
+def test_one_screen_holds_the_plotter_the_recorder_and_the_selected_pot(
+        browser: Browser, live_server: str, size: tuple[int, int], present: bool) -> None:
+    c = Console(browser, live_server, "/?patch=pescara", size=size)
+    if present:
+        c.page.click("#present")
+        c.page.wait_for_function("document.body.classList.contains('present')")
+    c.page.select_option("#speed", "real")
+    c.page.click("#mode-OPERATE")
+    c.run_until(120.0)
+    c.page.wait_for_timeout(500)             # the plots settle into their boxes
+    parts = ["#xy", "#recorder", "#knob-dial", "#knob-num", "#mode-RESET", "#speed-dial",
+             "header#top", "#bar", "#plotter-panel", "#stage"]
+    if not present or size[0] >= 1700:
+        parts.append("#drawer")
+    boxes = c.page.evaluate(BOX_JS, parts)
+    w, h = size
+    for b in boxes:
+        assert b[1] >= 0 and b[2] >= 0 and b[3] <= w + 0.5 and b[4] <= h + 0.5, b
+    big = [b for b in boxes if b[0] in ("header#top", "#bar", "#plotter-panel", "#stage",
+                                        "#drawer")]
+    for i, a in enumerate(big):
+        for b in big[i + 1:]:
+            assert not overlap(a, b), (a, b)
+    xy, rec = boxes[0], boxes[1]
+    assert xy[4] - xy[2] > 0.4 * h and rec[4] - rec[2] > 0.4 * h     # the plots dominate
+    # the plot's own svg fits its box: nothing drawn under the next panel
+    svg = c.js("document.querySelector('#xy .main-svg').getBoundingClientRect().bottom")
+    assert svg <= c.js("document.querySelector('#plotter-panel').getBoundingClientRect().bottom")
+    assert c.js("document.scrollingElement.scrollHeight") <= h
+    if present:
+        assert c.js("document.getElementById('xy').data[0].line.width") >= 4
+        assert c.js("document.getElementById('xy').layout.font.size") >= 18
+    c.shot(f"layout-{w}x{h}-{'presentation' if present else 'normal'}")
+    c.check_clean()
+
+
+def test_reset_starts_fresh_paper_and_keep_paper_overlays_each_run(
+        browser: Browser, live_server: str) -> None:
+    c = Console(browser, live_server, "/?patch=fig06_mass_spring")
+    c.page.select_option("#speed", "max")
+    c.page.click("#mode-OPERATE")
+    c.run_until(5.0)
+    c.page.click("#mode-RESET")
+    c.page.wait_for_function("window.beacConsole.mode === 'RESET' && "
+                             "document.getElementById('xy').data[0].x.length === 0")
+    c.page.select_option("#speed", "beac")
+    c.page.click("#mode-OPERATE")
+    c.run_until(1.5)
+    c.page.click("#mode-HOLD")
+    c.page.wait_for_function("window.beacConsole.mode === 'HOLD'")
+    c.page.wait_for_timeout(300)
+    t_end = c.js("window.beacConsole.lastT")
+    names = c.js("window.beacConsole.recorder")
+    t, xi = trace(c, "recorder", names.index("xi"))
+    assert t[0] < 0.05 and t[-1] <= t_end + 1e-9 and np.all(np.diff(t) > 0)   # no line back
+    assert t_end < 4.0                       # so nothing is from the 5 s before RESET
+    px, py = trace(c, "xy", 0)
+    assert c.js("document.getElementById('xy').data.length") == 1     # no overlay
+    assert len(px) == len(xi) and np.array_equal(px, xi)   # every pen point is of this run
+    # a typed setting beyond the pot's end stop is refused with the reason, not clamped
+    acks = len(c.js("window.beacConsole.acks"))
+    c.page.fill("#knob-num", "1.5")
+    c.page.press("#knob-num", "Enter")
+    assert "end stop" in c.page.inner_text("#knob-why")
+    assert len(c.js("window.beacConsole.acks")) == acks
+    assert c.js("window.beacConsole.pots.P1") == pytest.approx(0.4)
+    # keep paper: the next RESET keeps this run in its own colour, labelled with P1
+    c.page.fill("#knob-num", "0.8")
+    c.page.press("#knob-num", "Enter")
+    c.page.wait_for_function(f"window.beacConsole.acks.length > {acks}")
+    c.page.check("#keep-paper")
+    c.page.click("#mode-RESET")
+    c.page.wait_for_function("document.getElementById('xy').data.length === 2")
+    c.page.click("#mode-OPERATE")
+    c.run_until(1.0)
+    c.page.click("#mode-HOLD")
+    kept = c.js("document.getElementById('xy').data[1]")
+    assert kept["name"].startswith("run 2: P1 = 0.800")
+    assert np.array_equal(np.asarray(kept["x"], float), px)
+    assert kept["line"]["color"] != c.js("document.getElementById('xy').data[0].line.color")
+    assert c.js("document.getElementById('xy').data[0].name").startswith("run 3")
+    c.shot("reset_keep_paper")
+    c.check_clean()
+
+
+def test_a_viewer_follows_the_controllers_pot_without_reload(browser: Browser,
+                                                              live_server: str) -> None:
+    ctl = Console(browser, live_server, "/?patch=fig06_mass_spring")
+    share = ctl.page.locator("#share").get_attribute("href") or ""
+    view = Console(browser, live_server, urlparse(share).path + "#" + urlparse(share).fragment)
+    assert view.page.input_value("#pot-P1") == "0.4"
+    ctl.page.fill("#knob-num", "0.7")
+    ctl.page.press("#knob-num", "Enter")
+    ctl.page.wait_for_function("window.beacConsole.acks.some(a => a.of === 'set')")
+    # the issue asks for the viewer to show it within a second of the change
+    view.page.wait_for_function("document.querySelector('#pot-P1').value === '0.7' && "
+                                "document.querySelector('#knob-num').value === '0.700'",
+                                timeout=1000)
+    ctl.page.select_option("#speed", "max")
+    view.page.wait_for_function("document.querySelector('#speed').value === 'max'",
+                                timeout=1000)
+    view.shot("viewer_follows_pot")
+    ctl.check_clean()
+    view.check_clean()
+
+
+def test_a_session_longer_than_the_run_cap_still_gets_its_report(browser: Browser) -> None:
+    with running_server({"BEAC_MAX_RUN_COMPUTER_S": "40"}) as (base, _):
+        c = Console(browser, base, "/?patch=fig06_mass_spring")
+        c.page.select_option("#speed", "max")
+        c.page.click("#mode-OPERATE")
+        c.run_until(60.0)
+        c.page.click("#mode-HOLD")
+        c.page.click("#tab-share")
+        c.page.click("#report")
+        c.page.wait_for_selector("#report-link:not([hidden])", timeout=180_000)
+        assert "a run may take 40 s" in c.page.inner_text("#report-note")
+        href = c.page.get_attribute("#report-link", "href")
+        job = httpx.get(f"http://{base}{href.rsplit('/', 1)[0]}", timeout=30).json()
+        assert job["status"] == "done" and job["request"]["until_computer_s"] == 40.0
+        r = httpx.get(f"http://{base}{href}", timeout=120)
+        assert r.status_code == 200 and "Spring" in r.text
+        c.shot("long_session_report")
+        c.check_clean()
+
+
+def test_a_mistyped_patch_shows_the_list_with_the_closest_name(browser: Browser,
+                                                               live_server: str) -> None:
+    c = Console(browser, live_server, "/?patch=pescarra", wait=False)
+    c.page.wait_for_selector("#chooser:not([hidden])")
+    assert c.page.inner_text("#chooser .suggestion a.suggested").startswith("pescara")
+    listed = httpx.get(f"http://{live_server}/api/patches").json()
+    assert c.page.locator("#chooser li").count() == len(listed)
+    assert "pescarra" in c.page.inner_text("#chooser h2")
+    c.shot("unknown_patch")
+    c.check_clean()
+
+
+@pytest.mark.parametrize("path,selector", [("/docs", ".opblock"),
+                                           ("/redoc", "[data-section-id^='tag/']")])
+def test_the_api_documentation_renders_with_the_network_blocked(
+        browser: Browser, live_server: str, path: str, selector: str) -> None:
+    page = browser.new_page(viewport={"width": 1366, "height": 768})
+    blocked: list[str] = []
+
+    def route(r) -> None:  # noqa: ANN001
+        if urlparse(r.request.url).hostname == "127.0.0.1":
+            r.continue_()
+        else:
+            blocked.append(r.request.url)
+            r.abort()
+
+    page.route("**/*", route)
+    page.goto(f"http://{live_server}{path}")
+    page.wait_for_selector(selector, timeout=30_000)
+    assert page.locator(selector).count() >= 5
+    assert not blocked, blocked
+    ART.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(ART / f"docs{path.replace('/', '-')}.png"))
+    page.close()

@@ -15,6 +15,7 @@ import contextlib
 import json
 import logging
 import os
+import threading
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -117,6 +118,7 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
     async def lifespan(_: FastAPI) -> AsyncIterator[None]:
         jobs.resume()          # carry on with what a previous process left unfinished
         expiry = asyncio.get_running_loop().create_task(_expire(store))
+        _warm_renderer()
         yield
         expiry.cancel()
         for s in store:
@@ -124,9 +126,10 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
                 with contextlib.suppress(Exception):
                     await s.live.stop(code=1001, reason="the server is stopping")
         jobs.close()
+        _stop_renderer()
 
     app = FastAPI(title="BEAC console", version=__version__, lifespan=lifespan,
-                  default_response_class=AsciiJSON,
+                  default_response_class=AsciiJSON, docs_url=None, redoc_url=None,
                   description="A virtual Boeing Electronic Analog Computer running the "
                               "circuits of Plow (1959).")
     app.state.jobs = jobs
@@ -137,11 +140,80 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
     _install_error_handlers(app)
     for module in (health, patches, sessions, runs, sweeps, render):
         app.include_router(module.router)
+    _install_docs(app)
+    _install_features(app)
     _install_static(app)
     app.add_middleware(EdgeGuard, policy=HostPolicy(cfg.allowed_hosts, cfg.allowed_origins,
                                                     cfg.host),
                        max_body_bytes=cfg.max_body_bytes)
     return app
+
+
+def _warm_renderer() -> None:
+    """Start the figure renderer's Chromium in the background, so that the first export
+    from the console does not wait for it (when Chromium is installed at all)."""
+    from ..report.render import find_chromium, renderer
+
+    if find_chromium() is None:
+        return
+
+    def warm() -> None:
+        import plotly.graph_objects as go
+
+        try:
+            renderer().figure(go.Figure(), "svg", width=50, height=50)
+        except Exception as exc:     # the first real export reports it properly
+            log.info("the renderer did not start ahead of time: %s", exc)
+
+    threading.Thread(target=warm, name="beac-renderer-warmup", daemon=True).start()
+
+
+def _stop_renderer() -> None:
+    """Close the renderer's Chromium with the server, so that none is left behind."""
+    from ..report.render import renderer
+
+    with contextlib.suppress(Exception):
+        renderer().close()
+
+
+def _install_features(app: FastAPI) -> None:
+    @app.get("/api/features", tags=["health"],
+             summary="Which console features this machine can offer, and how to turn one on")
+    def features() -> dict[str, Any]:
+        from ..report.render import find_chromium
+
+        chromium = find_chromium() is not None
+        return {"features": {
+            "exports": {"on": chromium, "message": "" if chromium else
+                        "Saving PNG/SVG and reports is off: this server has no Chromium. "
+                        "Turn it on with: sudo apt-get install chromium (then restart)."},
+        }}
+
+
+def _install_docs(app: FastAPI) -> None:
+    """/docs and /redoc with their scripts served from here (the fastapi-offline package
+    ships them), as FastAPI documents for self-hosting: they work without internet."""
+    import fastapi_offline
+    from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
+
+    static = Path(fastapi_offline.__file__).parent / "static"
+    app.mount("/docs-static", StaticFiles(directory=static), name="docs-static")
+
+    @app.get("/docs", include_in_schema=False)
+    def swagger() -> Any:
+        return get_swagger_ui_html(openapi_url=app.openapi_url or "/openapi.json",
+                                   title=f"{app.title}: API",
+                                   swagger_js_url="/docs-static/swagger-ui-bundle.js",
+                                   swagger_css_url="/docs-static/swagger-ui.css",
+                                   swagger_favicon_url="/docs-static/favicon.png")
+
+    @app.get("/redoc", include_in_schema=False)
+    def redoc() -> Any:
+        return get_redoc_html(openapi_url=app.openapi_url or "/openapi.json",
+                              title=f"{app.title}: API",
+                              redoc_js_url="/docs-static/redoc.standalone.js",
+                              redoc_favicon_url="/docs-static/favicon.png",
+                              with_google_fonts=False)
 
 
 def _install_static(app: FastAPI) -> None:

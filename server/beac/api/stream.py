@@ -248,6 +248,16 @@ def _speed_value(speed: Any, machine: Machine) -> float:
     return float(speed)
 
 
+def quantity_text(q: Any) -> str:
+    """A parameter as a person writes it and pint reads it back: ``0.979 ft²``,
+    ``0.1 lbf·s/ft`` (pint's compact pretty format), a plain number as ``4.85``."""
+    if not hasattr(q, "units"):
+        return f"{q:g}"
+    if q.dimensionless and str(q.units) == "dimensionless":
+        return f"{q.magnitude:g}"
+    return f"{q:~gP}"
+
+
 def check_curve(m: Machine) -> dict[str, Any] | None:
     """The curve a patch declares under ``[plot] check``, in volts of the plotted sign.
 
@@ -315,10 +325,11 @@ class Live:
                           "per_volt": c.factor, "label": c.label} for i, c in enumerate(chans)],
             "pots": [{"name": k, "setting": v, "meaning": p.pots[k].meaning}
                      for k, v in m.pot_values().items()],
-            "parameters": [{"name": k, "value": f"{ns[k]:~g}", "meaning": s.meaning}
+            "parameters": [{"name": k, "value": quantity_text(ns[k]), "meaning": s.meaning}
                            for k, s in p.parameters.items()],
             "relays": p.relays, "amplifiers": p.amplifiers,
             "hardware_errors": m.net.error_values(m.settings),
+            "settings": self.settings_message(),
             "plot": p.plot,
             "check_curve": check_curve(m),
             "time_bases": {"computer": "s", "real": "computer time / alpha_t",
@@ -327,6 +338,18 @@ class Live:
             "frame": {"header": "<4sBBHIIIdd", "header_bytes": FRAME.size,
                       "dtype": "<f4", "order": "samples x channels"},
         }
+
+    def settings_message(self) -> dict[str, Any]:
+        """Every setting a viewer's controls show: sent to everyone after each change, so
+        that a viewer's pots follow the controller's without a reload."""
+        m = self.machine
+        ns = m.net.namespace(m.settings)
+        return {"type": "settings",
+                "pots": [{"name": k, "setting": v} for k, v in m.pot_values().items()],
+                "parameters": [{"name": k, "value": quantity_text(ns[k])}
+                               for k in m.patch.parameters],
+                "hardware_errors": m.net.error_values(m.settings),
+                "speed": self._speed_out(), "mode": m.mode}
 
     def _speed_out(self) -> float | str:
         return "max" if math.isinf(self.speed) else self.speed
@@ -406,6 +429,8 @@ class Live:
                     c.push("hello", self.hello(c))
             client.push("ack", {"type": "ack", "id": mid, "of": kind, "applies_from": m.t
                                 if kind != "patch" else 0.0})
+            if kind in ("set", "speed"):
+                self.broadcast("settings", self.settings_message())
             self.broadcast("state", self.state())
         except BeacError as exc:
             client.push("error", {"type": "error", "id": mid, "message": exc.message,

@@ -9,6 +9,7 @@ handshake (see docs/protocol.md), so a browser can tell them apart.
 from __future__ import annotations
 
 import asyncio
+import json
 import math
 from typing import Any
 
@@ -100,6 +101,7 @@ async def put_settings(change: SettingsChange, session: ControlledSession) -> di
         session.machine.assign(change.values)
         pots = session.machine.pot_values()
     if session.live is not None:
+        session.live.broadcast("settings", session.live.settings_message())
         session.live.broadcast("state", session.live.state())
     return {"pots": pots, "t_computer": session.machine.t}
 
@@ -107,14 +109,33 @@ async def put_settings(change: SettingsChange, session: ControlledSession) -> di
 @router.post("/api/sessions/{sid}/report", status_code=202,
              responses=errors(401, 403, 404, 409, 422, 429),
              summary="Queue a run of a session's patch and settings, for its report")
-async def session_report(session: ControlledSession, jobs: JobsDep, owner: OwnerDep) -> Any:
+async def session_report(session: ControlledSession, jobs: JobsDep, owner: OwnerDep,
+                         cfg: SettingsDep) -> Any:
     """The run starts from RESET with the session's present settings and lasts as long
-    as the session has run (or the patch's default duration if it has not)."""
+    as the session has run (or the patch's default duration if it has not), but never
+    longer than a run may: a long demo gets a report of a run as long as the cap allows,
+    whose figures are its last cycles, instead of a refusal.  Its samples are spaced so
+    that the run stays within the samples a run may compute."""
     async with session.lock:
         m = session.machine
+        until = min(m.t, cfg.max_run_computer_s) if m.t > 0 else None
+        dt = float(m.options.sample_dt)
+        sample_dt = None
+        if until is not None and until / dt > cfg.max_run_samples:
+            sample_dt = dt * math.ceil(until / dt / cfg.max_run_samples)
         req = RunJobRequest(patch=m.patch.id, settings=session_assignments(m.settings),
-                            until=m.t if m.t > 0 else None)
-    return await submit(jobs, req, None, owner, "/api/runs")
+                            until=until, sample_dt=sample_dt)
+        session_t = m.t
+    resp = await submit(jobs, req, None, owner, "/api/runs")
+    if until is not None and until < session_t:
+        body = json.loads(bytes(resp.body))
+        body["note"] = (f"The session has run {session_t:.0f} s of computer time and a run "
+                        f"may take {cfg.max_run_computer_s:g} s: the report runs {until:.0f} s "
+                        "from RESET with the present settings, and its diagrams are that "
+                        "run's last cycles.")
+        return JSONResponse(body, status_code=resp.status_code,
+                            headers={"Location": resp.headers["location"]})
+    return resp
 
 
 @router.websocket("/ws/sessions/{sid}")

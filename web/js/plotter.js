@@ -1,0 +1,161 @@
+// The X–Y plotter: the pen draws one channel against another on paper that RESET renews.
+//
+// The ink is kept here in volts (of the physical sign), so the same paper can be shown in
+// volts or in physical units, and re-drawn in presentation mode without losing a point.
+// With "keep paper", RESET moves the run's ink to an overlay in its own colour, labelled
+// with the settings it ran at, as the thesis's figures overlay several runs.
+
+import { $, channel, on, st } from "./state.js";
+import { axisTitle, factor, sign } from "./units.js";
+import { plotConfig, plotStyle } from "./layout.js";
+
+export const XY_POINTS = 8000;     // ink on the paper before the oldest is recycled
+const RUN_COLOURS = ["#8a8a8a", "#b04a00", "#2e8b57", "#7a3fa0", "#c0392b", "#1b7f9e"];
+const PEN_COLOUR = "#1f3b99";
+
+const ui = {};
+const paper = { x: [], y: [], newX: [], newY: [], overlays: [], physical: true, penDown: true };
+st.plotter = paper;
+
+export function initPlotter() {
+  Object.assign(ui, { plot: $("#xy"), x: $("#xy-x"), y: $("#xy-y"), pen: $("#pen"),
+                      clear: $("#clear-xy"), keep: $("#keep-paper"), units: $("#xy-units") });
+  ui.x.addEventListener("change", () => { clearOverlays(); clearPaper(); });
+  ui.y.addEventListener("change", () => { clearOverlays(); clearPaper(); });
+  ui.clear.addEventListener("click", () => { clearOverlays(); clearPaper(); });
+  ui.pen.addEventListener("change", () => setPen(ui.pen.checked));
+  ui.units.addEventListener("change", () => {
+    paper.physical = ui.units.value === "physical";
+    redraw();
+  });
+  on("hello", onHello);
+  on("fresh-paper", newRun);
+  on("samples", onSamples);
+  on("settings", () => { if (paper.x.length === 0) redraw(); });
+  on("layout", redraw);
+}
+
+function setPen(down) {
+  paper.penDown = down;
+  ui.pen.checked = down;
+}
+
+function onHello(h) {
+  const names = h.channels.map((c) => new Option(c.label || c.name, c.name));
+  const xy = h.plot?.xy ?? [h.channels[0]?.name, h.channels[1]?.name];
+  ui.x.replaceChildren(...names.map((o) => o.cloneNode(true)));
+  ui.y.replaceChildren(...names);
+  ui.x.value = xy[0];
+  ui.y.value = xy[1];
+  st.runs = 1;
+  clearOverlays();
+  clearPaper();
+}
+
+function clearOverlays() { paper.overlays = []; }
+
+/** The run's settings in a few words: what differs from the patch's own. */
+export function runLabel() {
+  const h = st.hello;
+  const changed = [];
+  for (const p of h.pots) {
+    const now = st.pots[p.name];
+    if (now !== undefined && Math.abs(now - p.setting) > 5e-7) changed.push(`${p.name} = ${now.toFixed(3)}`);
+  }
+  for (const p of h.parameters) {
+    const now = st.parameters[p.name];
+    if (now !== undefined && now !== p.value) changed.push(`${p.name} = ${now}`);
+  }
+  const on = Object.entries(st.hardwareErrors).filter(([, f]) => Object.values(f).some((v) => v !== 0));
+  if (on.length) changed.push(`errors on ${on.map(([k]) => k).join(", ")}`);
+  return `run ${st.runs}: ${changed.length ? changed.slice(0, 3).join(", ") + (changed.length > 3 ? ` and ${changed.length - 3} more` : "") : "the patch's settings"}`;
+}
+
+function newRun() {
+  if (ui.keep.checked && paper.x.length > 1) {
+    paper.overlays.push({ x: paper.x, y: paper.y, label: runLabel(),
+                          colour: RUN_COLOURS[paper.overlays.length % RUN_COLOURS.length] });
+  } else if (!ui.keep.checked) {
+    clearOverlays();
+  }
+  st.runs += 1;
+  clearPaper();
+}
+
+function clearPaper() {
+  paper.x = [];
+  paper.y = [];
+  paper.newX = [];
+  paper.newY = [];
+  redraw();
+}
+
+function axes() {
+  return [channel(ui.x.value), channel(ui.y.value)];
+}
+
+function onSamples({ n, c, vals }) {
+  if (!paper.penDown) return;
+  const [cx, cy] = axes();
+  if (!cx || !cy) return;
+  const ix = cx.index, iy = cy.index, sx = sign(cx), sy = sign(cy);
+  for (let i = 0; i < n; i++) {
+    paper.newX.push(sx * vals[i * c + ix]);
+    paper.newY.push(sy * vals[i * c + iy]);
+  }
+}
+
+export function plotterDue() { return paper.newX.length > 0; }
+
+/** Put the new ink on the paper (one extendTraces). */
+export function drawPlotter() {
+  const [cx, cy] = axes();
+  const fx = factor(cx, paper.physical), fy = factor(cy, paper.physical);
+  const nx = paper.newX, ny = paper.newY;
+  paper.newX = [];
+  paper.newY = [];
+  for (let i = 0; i < nx.length; i++) { paper.x.push(nx[i]); paper.y.push(ny[i]); }
+  const over = paper.x.length - XY_POINTS;
+  if (over > 0) { paper.x.splice(0, over); paper.y.splice(0, over); }
+  Plotly.extendTraces(ui.plot, { x: [nx.map((v) => v * fx)], y: [ny.map((v) => v * fy)] },
+                      [0], XY_POINTS);
+}
+
+/** Everything on the paper again, in the present units and style. */
+export function redraw() {
+  if (!st.hello) return;
+  const [cx, cy] = axes();
+  if (!cx || !cy) return;
+  const s = plotStyle();
+  const fx = factor(cx, paper.physical), fy = factor(cy, paper.physical);
+  const scale = (a, f) => a.map((v) => v * f);
+  paper.x.push(...paper.newX);
+  paper.y.push(...paper.newY);
+  paper.newX = [];
+  paper.newY = [];
+  const traces = [{ x: scale(paper.x, fx), y: scale(paper.y, fy), type: "scatter",
+                    mode: "lines", name: paper.overlays.length ? `${runLabel()} (now)` : "pen",
+                    line: { color: PEN_COLOUR, width: s.line } }];
+  const check = st.hello.check_curve;
+  if (check) {
+    traces.push({ x: scale(check.x, fx), y: scale(check.y, fy), type: "scatter", mode: "markers",
+                  name: check.label, marker: { color: "#b04a00", size: s.marker, symbol: "circle-open" } });
+  }
+  for (const o of paper.overlays) {
+    traces.push({ x: scale(o.x, fx), y: scale(o.y, fy), type: "scatter", mode: "lines",
+                  name: o.label, line: { color: o.colour, width: s.line * 0.75 } });
+  }
+  const legend = traces.length > 1;
+  Plotly.react(ui.plot, traces, {
+    margin: { l: s.marginL, r: 16, t: legend ? s.font * 2.2 : 10, b: s.marginB },
+    paper_bgcolor: "#fffdf7", plot_bgcolor: "#fffdf7", uirevision: `${cx.name}-${cy.name}-${paper.physical}`,
+    xaxis: { title: { text: axisTitle(cx, paper.physical) }, zeroline: true, automargin: true },
+    yaxis: { title: { text: axisTitle(cy, paper.physical) }, zeroline: true, automargin: true },
+    showlegend: legend, legend: { orientation: "h", x: 0, y: 1.02, yanchor: "bottom" },
+    font: { size: s.font },
+  }, plotConfig);
+  ui.plot.dataset.units = paper.physical ? "physical" : "volts";
+  ui.plot.setAttribute("aria-label", `X–Y plotter: ${axisTitle(cy, paper.physical)} against ${axisTitle(cx, paper.physical)}`);
+}
+
+export function initPen() { setPen(true); }

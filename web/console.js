@@ -44,7 +44,8 @@ function frame() {
 }
 
 function onHello(h) {
-  ui.patch.disabled = !st.controller;
+  // after every panel has built its controls for this patch: a viewer can only watch
+  for (const e of document.querySelectorAll(".control")) e.disabled = !st.controller;
   ui.patch.value = h.patch.id;
   ui.figure.textContent = h.patch.figure && /^\d/.test(h.patch.figure)
     ? `Fig. ${h.patch.figure}` : (h.patch.figure ? h.patch.figure : "");

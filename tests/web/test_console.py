@@ -104,7 +104,8 @@ def test_pescara_indicator_diagram_matches_beac_run(browser: Browser, live_serve
     c.page.click("#mode-HOLD")
     out = subprocess.run([sys.executable, "-m", "beac.cli", "run", "pescara", "--json"],
                          capture_output=True, text=True, check=True, timeout=300)
-    ref = json.loads(out.stdout)["metrics"]["free_piston"]
+    ref = json.loads(out.stdout)["metrics"]
+    ref = ref.get("free_piston", ref)
     last = slice(-500, None)            # the last ~8 cycles (samples 0.17 s apart)
     layout = c.js("({x: document.getElementById('xy').layout.xaxis.title.text,"
                   " y: document.getElementById('xy').layout.yaxis.title.text})")

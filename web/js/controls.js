@@ -54,7 +54,6 @@ function onHello(h) {
   document.body.classList.toggle("viewer", !st.controller);
   ui.role.textContent = st.controller ? "you control this machine" : "viewer: watching only";
   ui.role.className = `badge ${st.controller ? "ok" : ""}`;
-  for (const e of document.querySelectorAll(".control")) e.disabled = !st.controller;
   ui.speed.querySelector('[value="real"]').textContent =
     `real machine (×${+alphaT().toPrecision(3)})`;
   cycle.channel = h.plot?.xy?.[0] ?? h.channels[0]?.name;

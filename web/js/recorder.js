@@ -97,15 +97,20 @@ export function drawRecorder() {
     xaxis: { range: [tStart, tStart + w], dtick: Number(ui.tdiv.value), tick0: 0,
              title: { text: `computer time, s (${ui.tdiv.value} s per division)` },
              showgrid: true, gridcolor: "#d8d3c4", anchor: n ? `y${n > 1 ? n : ""}` : "y" },
-    shapes: [], datarevision: (drawRecorder.rev = (drawRecorder.rev ?? 0) + 1),
+    shapes: [], annotations: [], datarevision: (drawRecorder.rev = (drawRecorder.rev ?? 0) + 1),
   };
   const traces = strip.names.map((name, k) => {
     const c = channel(name);
     const f = factor(c, strip.physical);
     const axis = k === 0 ? "yaxis" : `yaxis${k + 1}`;
     const top = 1 - k * (h + gap);
-    layout[axis] = { domain: [Math.max(0, top - h), top], title: { text: shortTitle(c, strip.physical), font: { color: COLOURS[k % COLOURS.length] } },
-                     automargin: true, zeroline: true, gridcolor: "#e6e1d3", nticks: s.ticks };
+    layout[axis] = { domain: [Math.max(0, top - h), top], automargin: true, zeroline: true,
+                     gridcolor: "#e6e1d3", nticks: s.ticks };
+    // each strip's name and unit written on the strip itself, level, as on a chart recorder
+    layout.annotations.push({ text: shortTitle(c, strip.physical), xref: "paper", x: 0.005,
+                              xanchor: "left", yref: `${k === 0 ? "y" : `y${k + 1}`} domain`, y: 1,
+                              yanchor: "top", showarrow: false, bgcolor: "rgba(255,253,247,0.8)",
+                              font: { color: COLOURS[k % COLOURS.length], size: s.font } });
     return { x: strip.t, y: strip.v[k].map((v) => v * f), type: "scatter", mode: "lines",
              name: shortTitle(c, strip.physical), xaxis: "x", yaxis: k === 0 ? "y" : `y${k + 1}`,
              line: { color: COLOURS[k % COLOURS.length], width: s.line } };

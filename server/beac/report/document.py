@@ -241,11 +241,31 @@ def _figures_html(rep: Report, svgs: dict[str, str] | None) -> str:
             svg = svgs[name]
             parts.append(svg[svg.find("<svg"):] if "<svg" in svg else svg)
         else:
-            parts.append(pio.to_html(fig, full_html=False, include_plotlyjs=first,
+            parts.append(pio.to_html(_decimated(fig), full_html=False, include_plotlyjs=first,
                                      config={"displaylogo": False}))
             first = False
         parts.append("</div>")
     return "".join(parts)
+
+
+HTML_POINTS = 2500
+"""Points per trace in the HTML report's interactive figures: a screen shows no more, and
+the page stays small (the PDF's vector figures keep every point)."""
+
+
+def _decimated(fig: Any) -> Any:
+    """A copy of the figure with every long trace thinned to about HTML_POINTS points."""
+    import plotly.graph_objects as go
+
+    out = go.Figure(fig)
+    for tr in out.data:
+        n = 0 if tr.x is None else len(tr.x)
+        # marks (vertical strokes separated by gaps) are kept whole
+        if n > HTML_POINTS and tr.y is not None and len(tr.y) == n and tr.hoverinfo != "skip":
+            step = math.ceil(n / HTML_POINTS)
+            tr.x = tr.x[::step]
+            tr.y = tr.y[::step]
+    return out
 
 
 def _page(rep: Report, svgs: dict[str, str] | None) -> str:

@@ -9,7 +9,7 @@ CHROMIUM := /usr/bin/chromium
 PDFTOPPM := /usr/bin/pdftoppm
 APT_INSTALL := apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends
 
-.PHONY: console test bench lint clean
+.PHONY: console chromium-for-console test bench lint clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -35,7 +35,14 @@ $(PDFTOPPM):
 	  exit 1; \
 	fi
 
-console: $(STAMP)
+# the console's exports and reports need Chromium: installed when we may, else said plainly
+chromium-for-console:
+	@if [ -x $(CHROMIUM) ]; then :; \
+	elif [ "$$(id -u)" = 0 ]; then $(APT_INSTALL) chromium fonts-dejavu-core; \
+	else echo "note: saving PNG/SVG and reports is off until Chromium is installed:" \
+	  "sudo apt-get install chromium (the console says so too)" >&2; fi
+
+console: $(STAMP) chromium-for-console
 	$(BIN)/beac serve
 
 test: $(STAMP) $(CHROMIUM) $(PDFTOPPM)

@@ -21,6 +21,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import result  # noqa: E402
 from beac.api.local import running_server  # noqa: E402
 
+ART = Path(__file__).resolve().parents[1] / "artifacts" / "console"
+
 PROBE = """() => {
   window.__bench = { frames: 0, longest: 0, last: performance.now() };
   const tick = (now) => {
@@ -38,6 +40,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=60.0)
     args = ap.parse_args()
+    ART.mkdir(parents=True, exist_ok=True)
     with running_server() as (host, _), sync_playwright() as p:
         base = f"http://{host}"
         b = p.chromium.launch(executable_path="/usr/bin/chromium", args=[
@@ -57,13 +60,21 @@ def main() -> None:
         bench = page.evaluate("window.__bench")
         heap1 = page.evaluate("(gc(), performance.memory.usedJSHeapSize)") / 2**20
         t_comp = page.evaluate("window.beacConsole.lastT")
+        draws = page.evaluate("window.beacConsole.drawMs || {xy: [], recorder: []}")
+        page.screenshot(path=str(ART / "bench-pescara-real-1920.png"))
         b.close()
     fps = bench["frames"] / wall
+
+    def p95(xs: list[float]) -> float:
+        return float(sorted(xs)[int(0.95 * (len(xs) - 1))]) if xs else float("nan")
     print(f"frames drawn per second  {fps:.1f}")
     print(f"longest frame            {bench['longest']:.1f} ms")
     print(f"JS heap                  {heap0:.1f} MB -> {heap1:.1f} MB")
     print(f"computer time reached    {t_comp:.1f} s in {wall:.1f} s of wall time")
+    print(f"redraw p95               plotter {p95(draws['xy']):.1f} ms, "
+          f"recorder {p95(draws['recorder']):.1f} ms")
     result(fps=fps, long_frame_ms=bench["longest"], heap_growth_mb=heap1 - heap0,
+           plotter_draw_ms_p95=p95(draws["xy"]), recorder_draw_ms_p95=p95(draws["recorder"]),
            heap_start_mb=heap0, heap_end_mb=heap1, seconds=wall)
 
 

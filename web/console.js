@@ -23,6 +23,14 @@ const MIN_GAP_MS = { xy: 50, recorder: 100 };
 const lastDrawn = { xy: 0, recorder: 0 };
 let turn = 0;
 
+// the last 200 redraw times of each plot, ms (bench/console.py reads them)
+st.drawMs = { xy: [], recorder: [] };
+function timed(which, t0) {
+  const a = st.drawMs[which];
+  a.push(performance.now() - t0);
+  if (a.length > 200) a.shift();
+}
+
 function frame() {
   if (st.hello) {
     const now = performance.now();
@@ -33,10 +41,12 @@ function frame() {
     if (xyDue && (turn === 0 || !recDue)) {
       drawPlotter();
       lastDrawn.xy = now;
+      timed("xy", now);
       sendSeen();          // at max speed the server waits for pages that fall behind
     } else if (recDue) {
       drawRecorder();
       lastDrawn.recorder = now;
+      timed("recorder", now);
       sendSeen();
     }
   }

@@ -90,9 +90,13 @@ def test_report_numbers_are_the_runs(pescara: RunResult, cli_json: dict) -> None
     # the digital reference column agrees with the run (issue 3's check, kept in the report)
     assert comp["stroke_in"]["reference"] == pytest.approx(m["stroke_in"], rel=1e-6)
     assert all(figure_has_data(f) for f in rep.figures.values())
-    # self-contained: plotly.js inlined once, nothing fetched
-    assert len(re.findall(r"plotly\.js v\d+\.\d+\.\d+", page)) >= 1
-    assert "<script src" not in page
+    # self-contained and small: the figures drawn as SVG, nothing fetched
+    assert len(page.encode()) < document.HTML_LIMIT_BYTES
+    assert page.count("<svg") >= len(rep.figures) and "<script src" not in page
+    # interactive: plotly.js inlined once, the traces thinned
+    live = document.to_html(rep, interactive=True)
+    assert len(re.findall(r"plotly\.js v\d+\.\d+\.\d+", live)) == 1
+    assert "<script src" not in live
 
 
 def test_report_pdf_opens_page_by_page(tmp_path: Path, cli_json: dict) -> None:

@@ -70,6 +70,15 @@ def trace(c: Console, plot: str, i: int) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(x, float), np.asarray(y, float)
 
 
+def record(c: Console, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """The time recorder's record of a channel in volts of the physical sign (every sample;
+    the strip draws at most a few per pixel)."""
+    t, v = c.js(f"""(() => {{ const s = window.beacConsole.strip;
+        const k = s.names.indexOf('{name}');
+        return [s.t, s.v[k]]; }})()""")
+    return np.asarray(t, float), np.asarray(v, float)
+
+
 def test_relay_driver_square_wave_switches_at_the_sine_zeros(browser: Browser,
                                                             live_server: str) -> None:
     c = Console(browser, live_server, "/?patch=fig25_relay_driver")
@@ -78,8 +87,7 @@ def test_relay_driver_square_wave_switches_at_the_sine_zeros(browser: Browser,
     c.page.click("#mode-OPERATE")
     c.run_until(8.0)
     c.page.click("#mode-HOLD")
-    names = c.js("window.beacConsole.recorder")
-    t, drv = trace(c, "recorder", names.index("driver"))
+    t, drv = record(c, "driver")
     assert set(np.unique(np.round(drv))) <= {-10.0, 10.0}        # the square wave
     dt = np.median(np.diff(t))
     adjacent = np.diff(t) < 1.5 * dt         # a slow page may have lost frames: skip gaps
@@ -144,8 +152,7 @@ def test_a_pot_turned_with_the_keyboard_is_acked_and_the_damping_changes(
     setting = float(c.page.locator("#pot-P1").input_value())
     assert setting == pytest.approx(0.53, abs=1e-9)
     c.run_until(t_a + 6.0)
-    names = c.js("window.beacConsole.recorder")
-    t, xi = trace(c, "recorder", names.index("xi"))
+    t, xi = record(c, "xi")
     after = t > t_a + 0.5
     peaks = [i for i in np.nonzero(after)[0][1:-1] if xi[i] > xi[i - 1] and xi[i] >= xi[i + 1]
              and xi[i] > 0]
@@ -193,10 +200,8 @@ def test_the_viewer_link_shows_the_same_traces_read_only(browser: Browser,
     ctl.run_until(3.0)
     view.run_until(3.0)
     ctl.page.click("#mode-HOLD")
-    names = ctl.js("window.beacConsole.recorder")
-    i = names.index("F_F")
-    t1, f1 = trace(ctl, "recorder", i)
-    t2, f2 = trace(view, "recorder", i)
+    t1, f1 = record(ctl, "F_F")
+    t2, f2 = record(view, "F_F")
     common, a, b = np.intersect1d(np.round(t1, 6), np.round(t2, 6), return_indices=True)
     assert len(common) > 100 and np.array_equal(f1[a], f2[b])
     view.shot("viewer")
@@ -323,12 +328,15 @@ def test_reset_starts_fresh_paper_and_keep_paper_overlays_each_run(
     c.page.wait_for_timeout(300)
     t_end = c.js("window.beacConsole.lastT")
     names = c.js("window.beacConsole.recorder")
-    t, xi = trace(c, "recorder", names.index("xi"))
+    t_drawn, _ = trace(c, "recorder", names.index("xi"))
+    assert t_drawn[0] < 0.05 and t_drawn[-1] <= t_end + 1e-9
+    t, xi = record(c, "xi")
     assert t[0] < 0.05 and t[-1] <= t_end + 1e-9 and np.all(np.diff(t) > 0)   # no line back
     assert t_end < 4.0                       # so nothing is from the 5 s before RESET
     px, py = trace(c, "xy", 0)
     assert c.js("document.getElementById('xy').data.length") == 1     # no overlay
-    assert len(px) == len(xi) and np.array_equal(px, xi)   # every pen point is of this run
+    per_volt = abs(c.js("window.beacConsole.hello.channels.find(c => c.name === 'xi').per_volt"))
+    assert len(px) == len(xi) and np.allclose(px, xi * per_volt, rtol=1e-12, atol=0)  # this run
     # a typed setting beyond the pot's end stop is refused with the reason, not clamped
     acks = len(c.js("window.beacConsole.acks"))
     c.page.fill("#knob-num", "1.5")

@@ -93,6 +93,7 @@ export function initLayout() {
       const key = `${Math.round(e.contentRect.width)}x${Math.round(e.contentRect.height)}`;
       if (seen.get(e.target) === key) continue;
       seen.set(e.target, key);
+      st.resizes = (st.resizes ?? 0) + 1;
       if (e.target.data) Plotly.Plots.resize(e.target);
     }
   });

@@ -9,7 +9,7 @@ import { $, channel, on, st } from "./state.js";
 import { axisTitle, factor, sign } from "./units.js";
 import { plotConfig, plotStyle } from "./layout.js";
 
-export const XY_POINTS = 8000;     // ink on the paper before the oldest is recycled
+export const XY_POINTS = 6000;     // ink on the paper before the oldest is recycled
 const RUN_COLOURS = ["#8a8a8a", "#b04a00", "#2e8b57", "#7a3fa0", "#c0392b", "#1b7f9e"];
 const PEN_COLOUR = "#1f3b99";
 
@@ -149,8 +149,8 @@ export function redraw() {
   Plotly.react(ui.plot, traces, {
     margin: { l: s.marginL, r: 16, t: legend ? s.font * 2.2 : 10, b: s.marginB },
     paper_bgcolor: "#fffdf7", plot_bgcolor: "#fffdf7", uirevision: `${cx.name}-${cy.name}-${paper.physical}`,
-    xaxis: { title: { text: axisTitle(cx, paper.physical) }, zeroline: true, automargin: true },
-    yaxis: { title: { text: axisTitle(cy, paper.physical) }, zeroline: true, automargin: true },
+    xaxis: { title: { text: axisTitle(cx, paper.physical) }, zeroline: true },
+    yaxis: { title: { text: axisTitle(cy, paper.physical) }, zeroline: true },
     showlegend: legend, legend: { orientation: "h", x: 0, y: 1.02, yanchor: "bottom" },
     font: { size: s.font },
   }, plotConfig);

@@ -7,10 +7,11 @@ import { factor, shortTitle, sign } from "./units.js";
 import { plotConfig, plotStyle } from "./layout.js";
 
 export const REC_POINTS = 5000;     // samples per channel kept
+const PER_PIXEL = 2;                // samples drawn per pixel column of the strip at most
 const COLOURS = ["#1f3b99", "#b04a00", "#2e8b57", "#7a3fa0", "#c0392b", "#1b7f9e", "#6b5b00", "#444"];
 
 const ui = {};
-const strip = { names: [], t: [], v: [], newT: [], newV: [], physical: true, dirty: false };
+const strip = { names: [], t: [], v: [], newT: [], newV: [], physical: true, dirty: false, scales: {} };
 st.strip = strip;
 
 export function initRecorder() {
@@ -50,6 +51,7 @@ function restart(names) {
   strip.v = names.map(() => []);
   strip.newT = [];
   strip.newV = names.map(() => []);
+  strip.scales = {};
   strip.dirty = true;
   drawRecorder();
 }
@@ -88,40 +90,99 @@ export function drawRecorder() {
     strip.t.splice(0, cut);
     strip.v.forEach((a) => a.splice(0, cut));
   }
+  // what is drawn: the window's samples, at most a few per pixel column (every k-th
+  // sample, exact values); the record itself keeps them all for exports and readers
+  let first = 0;
+  while (first < strip.t.length && strip.t[first] < tStart) first++;
+  const room = Math.max(200, PER_PIXEL * (ui.plot.clientWidth || 600));
+  const k = Math.max(1, Math.ceil((strip.t.length - first) / room));
+  const pick = (a) => {
+    if (k === 1 && first === 0) return a;
+    const out = [];
+    for (let i = first; i < a.length; i += k) out.push(a[i]);
+    return out;
+  };
+  const shownT = pick(strip.t);
+  strip.shownStride = k;
   const n = strip.names.length;
-  const gap = n > 1 ? 0.06 : 0;
-  const h = n ? (1 - gap * (n - 1)) / n : 1;
+  // One axis, one band per channel: each band has its own scale (ticks in its own unit)
+  // and its name written on it.  A band's scale only grows after RESET, so a trace keeps
+  // its place as the strip scrolls.  One axis draws in a third of the time of n subplots.
+  const BAND = 0.84;
   const layout = {
     margin: { l: s.marginL, r: 12, t: 8, b: s.marginB }, paper_bgcolor: "#fffdf7",
     plot_bgcolor: "#fffdf7", showlegend: false, font: { size: s.font },
     xaxis: { range: [tStart, tStart + w], dtick: Number(ui.tdiv.value), tick0: 0,
              title: { text: `computer time, s (${ui.tdiv.value} s per division)` },
-             showgrid: true, gridcolor: "#d8d3c4", anchor: n ? `y${n > 1 ? n : ""}` : "y" },
-    shapes: [], annotations: [], datarevision: (drawRecorder.rev = (drawRecorder.rev ?? 0) + 1),
+             showgrid: true, gridcolor: "#d8d3c4", zeroline: false },
+    yaxis: { range: [-0.04, n + 0.02], tickvals: [], ticktext: [], showgrid: true,
+             gridcolor: "#ebe6d8", zeroline: false, fixedrange: true },
+    datarevision: (drawRecorder.rev = (drawRecorder.rev ?? 0) + 1),
   };
-  const traces = strip.names.map((name, k) => {
+  strip.bands = [];
+  const labels = [];
+  const traces = strip.names.map((name, j) => {
     const c = channel(name);
     const f = factor(c, strip.physical);
-    const axis = k === 0 ? "yaxis" : `yaxis${k + 1}`;
-    const top = 1 - k * (h + gap);
-    layout[axis] = { domain: [Math.max(0, top - h), top], automargin: true, zeroline: true,
-                     gridcolor: "#e6e1d3", nticks: s.ticks };
-    // each strip's name and unit written on the strip itself, level, as on a chart recorder
-    layout.annotations.push({ text: shortTitle(c, strip.physical), xref: "paper", x: 0.005,
-                              xanchor: "left", yref: `${k === 0 ? "y" : `y${k + 1}`} domain`, y: 1,
-                              yanchor: "top", showarrow: false, bgcolor: "rgba(255,253,247,0.8)",
-                              font: { color: COLOURS[k % COLOURS.length], size: s.font } });
-    return { x: strip.t, y: strip.v[k].map((v) => v * f), type: "scatter", mode: "lines",
-             name: shortTitle(c, strip.physical), xaxis: "x", yaxis: k === 0 ? "y" : `y${k + 1}`,
-             line: { color: COLOURS[k % COLOURS.length], width: s.line } };
-  });
-  for (const t of st.relayTimes) {
-    if (t >= tStart && t <= t1) {
-      layout.shapes.push({ type: "line", x0: t, x1: t, yref: "paper", y0: 0, y1: 1,
-                           line: { color: "#d9a400", width: 1, dash: "dot" } });
+    const colour = COLOURS[j % COLOURS.length];
+    const vals = pick(strip.v[j]).map((v) => v * f);
+    const key = `${name}-${strip.physical}`;
+    const seen = strip.scales[key] ?? (strip.scales[key] = { lo: Infinity, hi: -Infinity });
+    for (const v of vals) if (Number.isFinite(v)) { seen.lo = Math.min(seen.lo, v); seen.hi = Math.max(seen.hi, v); }
+    const [lo, hi, step] = niceRange(seen.lo, seen.hi);
+    const base = n - 1 - j;
+    const map = (v) => base + ((v - lo) / (hi - lo)) * BAND;
+    for (let v = lo; v <= hi + step * 1e-6; v += step) {
+      layout.yaxis.tickvals.push(map(v));
+      layout.yaxis.ticktext.push(tickText(v, step));
     }
+    strip.bands.push({ name, lo, hi, base, band: BAND });
+    labels.push({ text: shortTitle(c, strip.physical), colour, y: base + BAND });
+    return { x: shownT, y: vals.map(map), type: "scatter", mode: "lines", name: shortTitle(c, strip.physical),
+             line: { color: colour, width: s.line }, hoverinfo: "skip" };
+  });
+  // relay switchings: one trace of dotted strokes across every band
+  const mx = [], my = [];
+  for (const t of st.relayTimes) {
+    if (t >= tStart && t <= t1) { mx.push(t, t, null); my.push(-0.04, n, null); }
   }
-  if (layout.shapes.length > 200) layout.shapes = layout.shapes.slice(-200);
+  traces.push({ x: mx, y: my, type: "scatter", mode: "lines", name: "relay switchings",
+                hoverinfo: "skip", line: { color: "#d9a400", width: 1, dash: "dot" } });
   Plotly.react(ui.plot, traces, layout, plotConfig);
+  placeLabels(labels, layout, s);
   ui.plot.dataset.units = strip.physical ? "physical" : "volts";
+}
+
+/** Bounds and tick step for a band: round numbers, two or three intervals. */
+function niceRange(lo, hi) {
+  if (!Number.isFinite(lo) || !Number.isFinite(hi)) return [-1, 1, 1];
+  if (hi - lo < 1e-9 * Math.max(1, Math.abs(hi))) { lo -= Math.max(1e-3, Math.abs(lo) * 0.1); hi += Math.max(1e-3, Math.abs(hi) * 0.1); }
+  const raw = (hi - lo) / 2.5;
+  const mag = 10 ** Math.floor(Math.log10(raw));
+  const step = [1, 2, 2.5, 5, 10].map((m) => m * mag).find((x) => x >= raw) ?? 10 * mag;
+  return [Math.floor(lo / step) * step, Math.ceil(hi / step) * step, step];
+}
+
+function tickText(v, step) {
+  const d = Math.max(0, -Math.floor(Math.log10(step) + 1e-9));
+  const x = Math.abs(v) < step * 1e-6 ? 0 : v;
+  return x.toFixed(Math.min(d, 6));
+}
+
+/** Each band's name and unit, written level on the band (HTML over the plot: cheaper for
+ * Plotly to redraw than annotations). */
+function placeLabels(labels, layout, s) {
+  let box = ui.plot.parentElement.querySelector(".bandnames");
+  if (!box) {
+    box = el("div", { className: "bandnames" });
+    ui.plot.parentElement.append(box);
+  }
+  const key = labels.map((l) => l.text).join("|") + `|${ui.plot.clientHeight}|${ui.plot.offsetTop}|${s.font}`;
+  if (box.dataset.key === key) return;
+  box.dataset.key = key;
+  const [r0, r1] = layout.yaxis.range;
+  const top = ui.plot.offsetTop + layout.margin.t;
+  const h = ui.plot.clientHeight - layout.margin.t - layout.margin.b;
+  box.replaceChildren(...labels.map((l) => el("span", {
+    className: "bandname", style: `top:${top + ((r1 - l.y) / (r1 - r0)) * h}px; left:${ui.plot.offsetLeft + layout.margin.l + 4}px; color:${l.colour}; font-size:${s.font}px` }, l.text)));
 }

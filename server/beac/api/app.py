@@ -199,21 +199,29 @@ def _install_docs(app: FastAPI) -> None:
     static = Path(fastapi_offline.__file__).parent / "static"
     app.mount("/docs-static", StaticFiles(directory=static), name="docs-static")
 
+    # Redoc's sidebar shows its maker's logo from the maker's CDN: the page's policy keeps
+    # every image local, so no request leaves a classroom's network
+    local_images = {"Content-Security-Policy": "img-src 'self' data:"}
+
     @app.get("/docs", include_in_schema=False)
     def swagger() -> Any:
-        return get_swagger_ui_html(openapi_url=app.openapi_url or "/openapi.json",
+        page = get_swagger_ui_html(openapi_url=app.openapi_url or "/openapi.json",
                                    title=f"{app.title}: API",
                                    swagger_js_url="/docs-static/swagger-ui-bundle.js",
                                    swagger_css_url="/docs-static/swagger-ui.css",
                                    swagger_favicon_url="/docs-static/favicon.png")
+        page.headers.update(local_images)
+        return page
 
     @app.get("/redoc", include_in_schema=False)
     def redoc() -> Any:
-        return get_redoc_html(openapi_url=app.openapi_url or "/openapi.json",
+        page = get_redoc_html(openapi_url=app.openapi_url or "/openapi.json",
                               title=f"{app.title}: API",
                               redoc_js_url="/docs-static/redoc.standalone.js",
                               redoc_favicon_url="/docs-static/favicon.png",
                               with_google_fonts=False)
+        page.headers.update(local_images)
+        return page
 
 
 def _install_static(app: FastAPI) -> None:

@@ -2,8 +2,9 @@
 
 :func:`build` gathers everything from one :class:`~beac.analysis.runs.RunResult`
 into a :class:`Report`; :func:`to_html` writes it as one self-contained page
-(plotly.js inlined: interactive and offline), and :func:`to_pdf` prints the
-same content, with the figures as SVG, through the headless renderer.
+(figures as SVG, under 2 MB; or interactive, with plotly.js inlined), and
+:func:`to_pdf` prints the same content, with the figures as SVG, through the
+headless renderer.
 
 The run's own numbers (``beac run --json``) are embedded in the page as JSON
 (``<script id="beac-run" type="application/json">``) so a reader or a test can
@@ -22,7 +23,7 @@ import plotly.io as pio
 
 from ..analysis import appendix5
 from .figures import figure_has_data, run_figure, run_figure_names
-from .render import Renderer, renderer
+from .render import Renderer, RendererUnavailable, renderer
 
 # Section 16.1, as printed: (key, item, unit, Analog 1959, Pescara)
 SECTION_16 = [
@@ -283,16 +284,34 @@ def _page(rep: Report, svgs: dict[str, str] | None) -> str:
             "</script></body></html>")
 
 
-def to_html(rep: Report) -> str:
-    """The report as one self-contained, interactive HTML page."""
+HTML_LIMIT_BYTES = 2_000_000
+"""What a report page may weigh: small enough to mail to a class."""
+
+
+def to_html(rep: Report, r: Renderer | None = None, *, interactive: bool = False) -> str:
+    """The report as one self-contained HTML page, with nothing to fetch.
+
+    By default its figures are vector graphics (SVG, thinned to what a screen shows), so
+    the page stays well under HTML_LIMIT_BYTES; plotly.js alone weighs more than twice
+    that.  ``interactive=True`` inlines plotly.js once instead (zoom and hover, about
+    5 MB), as does a machine without Chromium to draw the SVG."""
+    if not interactive:
+        try:
+            return _page(rep, _svgs(rep, r or renderer(), thin=True))
+        except RendererUnavailable:
+            pass
     return _page(rep, None)
+
+
+def _svgs(rep: Report, r: Renderer, *, thin: bool) -> dict[str, str]:
+    svgs = {name: r.figure(_decimated(fig) if thin else fig, "svg").decode("utf-8")
+            for name, fig in rep.figures.items() if figure_has_data(fig)}
+    for name in rep.figures:
+        svgs.setdefault(name, "<p>(no data)</p>")
+    return svgs
 
 
 def to_pdf(rep: Report, r: Renderer | None = None) -> bytes:
     """The same content as a PDF, figures as vector graphics."""
     r = r or renderer()
-    svgs = {name: r.figure(fig, "svg").decode("utf-8") for name, fig in rep.figures.items()
-            if figure_has_data(fig)}
-    for name in rep.figures:
-        svgs.setdefault(name, "<p>(no data)</p>")
-    return r.html_to_pdf(_page(rep, svgs))
+    return r.html_to_pdf(_page(rep, _svgs(rep, r, thin=False)))

@@ -124,3 +124,13 @@ def test_report_command_refuses_a_bad_output_name(tmp_path: Path) -> None:
     proc = subprocess.run([sys.executable, "-m", "beac.cli", "report", "pescara", "--out",
                            str(tmp_path / "r.docx")], capture_output=True, text=True)
     assert proc.returncode == 2 and ".html or .pdf" in proc.stderr
+
+
+def test_a_run_too_short_to_settle_says_so(pescara: RunResult) -> None:
+    """A report of a few cycles names the run's length, not a 'decaying' engine."""
+    short = run_patch("pescara", until=20.0)        # 0.2 s of the machine: one cycle
+    assert short.metrics()["state"] != "steady"
+    page = document.to_html(document.build(short, reference=False), interactive=True)
+    assert "Too short to tell" in page
+    assert "Too short to tell" not in document._metrics_html(
+        document.build(pescara, reference=False).run)

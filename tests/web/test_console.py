@@ -123,6 +123,13 @@ def test_pescara_indicator_diagram_matches_beac_run(browser: Browser, live_serve
     assert np.min(x[last]) == pytest.approx(ref["engine_clearance_in"], rel=0.01)
     assert np.max(x[last]) == pytest.approx(ref["engine_clearance_in"] + ref["stroke_in"],
                                             rel=0.01)
+    # units as the thesis writes them, and still read back by the machine
+    assert c.page.input_value('#params input[data-name="A_E"]') == "0.979 ft²"
+    assert c.page.input_value('#params input[data-name="v"]') == "0.1 lbf·s/ft"
+    # the recorder's gridlines are its time/div, ten divisions across
+    rec = c.js("(() => { const l = document.getElementById('recorder').layout.xaxis;"
+               " return [l.dtick, l.range[1] - l.range[0]]; })()")
+    assert rec == [1, pytest.approx(10.0)]
     c.shot("pescara_indicator_diagram")
     c.page.select_option("#xy-units", "volts")
     c.page.wait_for_function("document.getElementById('xy').dataset.units === 'volts'")
@@ -354,11 +361,12 @@ def test_reset_starts_fresh_paper_and_keep_paper_overlays_each_run(
     c.page.click("#mode-OPERATE")
     c.run_until(1.0)
     c.page.click("#mode-HOLD")
+    # each run is labelled with the settings it was drawn at
     kept = c.js("document.getElementById('xy').data[1]")
-    assert kept["name"].startswith("run 2: P1 = 0.800")
+    assert kept["name"] == "run 2: the patch's settings"
     assert np.array_equal(np.asarray(kept["x"], float), px)
     assert kept["line"]["color"] != c.js("document.getElementById('xy').data[0].line.color")
-    assert c.js("document.getElementById('xy').data[0].name").startswith("run 3")
+    assert c.js("document.getElementById('xy').data[0].name") == "run 3: P1 = 0.800 (now)"
     c.shot("reset_keep_paper")
     c.check_clean()
 
@@ -412,6 +420,10 @@ def test_a_mistyped_patch_shows_the_list_with_the_closest_name(browser: Browser,
     listed = httpx.get(f"http://{live_server}/api/patches").json()
     assert c.page.locator("#chooser li").count() == len(listed)
     assert "pescarra" in c.page.inner_text("#chooser h2")
+    # figures named as the thesis names them
+    text = c.page.inner_text("#chooser")
+    assert "Fig. 9, 10: Isentropic" in text and "Fix 1: function-generator gas spring" in text
+    assert "Conclusions" not in text and "Fig. Fix" not in text
     c.shot("unknown_patch")
     c.check_clean()
 

@@ -31,7 +31,11 @@ export function initPlotter() {
   on("hello", onHello);
   on("fresh-paper", newRun);
   on("samples", onSamples);
-  on("settings", () => { if (paper.x.length === 0) redraw(); });
+  on("settings", () => {
+    if (paper.settings && st.mode === "OPERATE"
+        && JSON.stringify(snapshot()) !== JSON.stringify(paper.settings)) paper.changedWhileRunning = true;
+    if (paper.x.length === 0) redraw();
+  });
   on("layout", redraw);
 }
 
@@ -54,21 +58,30 @@ function onHello(h) {
 
 function clearOverlays() { paper.overlays = []; }
 
-/** The run's settings in a few words: what differs from the patch's own. */
-export function runLabel() {
+function snapshot() {
+  return { pots: { ...st.pots }, parameters: { ...st.parameters },
+           errors: JSON.parse(JSON.stringify(st.hardwareErrors)) };
+}
+
+/** A run's settings in a few words: what differs from the patch's own, as they were when
+ * the pen started drawing it (and a word if they changed while it ran). */
+export function runLabel(at = paper.settings ?? snapshot()) {
   const h = st.hello;
   const changed = [];
   for (const p of h.pots) {
-    const now = st.pots[p.name];
-    if (now !== undefined && Math.abs(now - p.setting) > 5e-7) changed.push(`${p.name} = ${now.toFixed(3)}`);
+    const v = at.pots[p.name];
+    if (v !== undefined && Math.abs(v - p.setting) > 5e-7) changed.push(`${p.name} = ${v.toFixed(3)}`);
   }
   for (const p of h.parameters) {
-    const now = st.parameters[p.name];
-    if (now !== undefined && now !== p.value) changed.push(`${p.name} = ${now}`);
+    const v = at.parameters[p.name];
+    if (v !== undefined && v !== p.value) changed.push(`${p.name} = ${v}`);
   }
-  const on = Object.entries(st.hardwareErrors).filter(([, f]) => Object.values(f).some((v) => v !== 0));
+  const on = Object.entries(at.errors).filter(([, f]) => Object.values(f).some((v) => v !== 0));
   if (on.length) changed.push(`errors on ${on.map(([k]) => k).join(", ")}`);
-  return `run ${st.runs}: ${changed.length ? changed.slice(0, 3).join(", ") + (changed.length > 3 ? ` and ${changed.length - 3} more` : "") : "the patch's settings"}`;
+  const words = changed.length
+    ? changed.slice(0, 3).join(", ") + (changed.length > 3 ? ` and ${changed.length - 3} more` : "")
+    : "the patch's settings";
+  return `run ${st.runs}: ${words}${paper.changedWhileRunning ? " (changed while running)" : ""}`;
 }
 
 function newRun() {
@@ -83,6 +96,8 @@ function newRun() {
 }
 
 function clearPaper() {
+  paper.settings = null;          // taken again when the pen starts this run
+  paper.changedWhileRunning = false;
   paper.x = [];
   paper.y = [];
   paper.newX = [];
@@ -96,6 +111,7 @@ function axes() {
 
 function onSamples({ n, c, vals }) {
   if (!paper.penDown) return;
+  if (!paper.settings) paper.settings = snapshot();
   const [cx, cy] = axes();
   if (!cx || !cy) return;
   const ix = cx.index, iy = cy.index, sx = sign(cx), sy = sign(cy);

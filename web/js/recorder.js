@@ -164,9 +164,9 @@ function niceRange(lo, hi) {
 }
 
 function tickText(v, step) {
-  const d = Math.max(0, -Math.floor(Math.log10(step) + 1e-9));
   const x = Math.abs(v) < step * 1e-6 ? 0 : v;
-  return x.toFixed(Math.min(d, 6));
+  if (step < 1e-4 || step >= 1e6) return x === 0 ? "0" : x.toExponential(1);
+  return x.toFixed(Math.max(0, -Math.floor(Math.log10(step) + 1e-9)));
 }
 
 /** Each band's name and unit, written level on the band (HTML over the plot: cheaper for

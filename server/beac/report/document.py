@@ -22,6 +22,7 @@ from typing import Any
 import plotly.io as pio
 
 from ..analysis import appendix5
+from ..analysis.freepiston import CYCLES
 from .figures import figure_has_data, run_figure, run_figure_names
 from .render import Renderer, RendererUnavailable, renderer
 
@@ -189,7 +190,27 @@ def _metrics_html(run: dict[str, Any]) -> str:
             rows += [[f"{name}: {k}", cell(v)] for k, v in vals.items()]
         else:
             rows.append([name, cell(vals)])
-    return "<h2>Results of the run</h2>" + _table(["quantity", "value"], rows, numeric={1})
+    return ("<h2>Results of the run</h2>" + _too_short_note(run)
+            + _table(["quantity", "value"], rows, numeric={1}))
+
+
+def _too_short_note(run: dict[str, Any]) -> str:
+    """A word when a free-piston run is too short for its state to mean anything: with
+    fewer cycles than the state compares, "decaying" or "transient" says nothing of the
+    engine, only of the run's length."""
+    fp = run["metrics"].get("free_piston")
+    if not isinstance(fp, dict):
+        fp = run["metrics"] if "cycles" in run["metrics"] else None
+    if fp is None:
+        return ""
+    cycles = fp.get("cycles") or 0
+    if cycles > CYCLES:
+        return ""
+    return (f"<p class='note'><strong>Too short to tell:</strong> this run holds {cycles} "
+            f"complete cycle{'s' if cycles != 1 else ''}, and the machine's state (steady, "
+            f"decaying, …) compares the last {CYCLES}; its state "
+            f"“{_e(fp.get('state', ''))}” describes the run's length, not the engine. Run the "
+            "machine longer (OPERATE for longer before the report) to see it settle.</p>")
 
 
 def _appendix_html(rep: Report) -> str:

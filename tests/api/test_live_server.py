@@ -97,3 +97,38 @@ def test_a_stalled_client_does_not_delay_a_fast_one(server: str) -> None:
     assert peak["queued"] <= 64 * 1024         # the stalled one's queue stayed under its cap
     gaps = [m for m in seen if m["type"] == "gap"]
     assert gaps and gaps[0]["frames_dropped"] > 0 and gaps[0]["t_to"] > gaps[0]["t_from"]
+
+
+async def _settings_seen_by_viewer(base: str, s: dict) -> tuple[dict, dict, dict]:
+    async def until_settings(ws: websockets.ClientConnection) -> dict:
+        while True:
+            msg = await asyncio.wait_for(ws.recv(), 20)
+            if isinstance(msg, str) and json.loads(msg)["type"] == "settings":
+                return json.loads(msg)
+
+    ctl_url = f"ws://{base}/ws/sessions/{s['id']}?token={s['token']}"
+    async with websockets.connect(ctl_url, max_size=None) as ctl, \
+            websockets.connect(f"ws://{base}/ws/sessions/{s['viewer']}", max_size=None) as view:
+        await ctl.recv()
+        hello = json.loads(await view.recv())
+        await ctl.send(json.dumps({"type": "set", "id": 1, "values": {
+            "P14.1": 0.5, "fuel_energy": "40000 ft*lbf"}}))
+        by_set = await until_settings(view)
+        r = httpx.put(f"http://{base}/api/sessions/{s['id']}/settings",
+                      json={"values": {"P16": 0.3}}, headers={"X-Session-Token": s["token"]})
+        assert r.status_code == 200
+        by_rest = await until_settings(view)
+    return hello, by_set, by_rest
+
+
+def test_every_viewer_hears_each_settings_change(server: str) -> None:
+    """A viewer's controls follow the controller's: each change (over the websocket or the
+    REST route) reaches the viewer as a settings message with the new values."""
+    s = _create(server, "pescara")
+    hello, by_set, by_rest = asyncio.run(_settings_seen_by_viewer(server, s))
+    params = {p["name"]: p["value"] for p in hello["settings"]["parameters"]}
+    assert params["A_E"] == "0.979 ft²"          # as the thesis writes it
+    assert {p["name"]: p["setting"] for p in by_set["pots"]}["P14.1"] == 0.5
+    assert {p["name"]: p["value"] for p in by_set["parameters"]}["fuel_energy"] == \
+        "40000 ft·lbf"
+    assert {p["name"]: p["setting"] for p in by_rest["pots"]}["P16"] == 0.3

@@ -134,7 +134,8 @@ export function drawRecorder() {
     const map = (v) => base + ((v - lo) / (hi - lo)) * BAND;
     for (let v = lo; v <= hi + step * 1e-6; v += step) {
       layout.yaxis.tickvals.push(map(v));
-      layout.yaxis.ticktext.push(tickText(v, step));
+      // a band's lowest label would touch the top label of the band below it
+      layout.yaxis.ticktext.push(v === lo && j < n - 1 ? "" : tickText(v, step));
     }
     strip.bands.push({ name, lo, hi, base, band: BAND });
     labels.push({ text: shortTitle(c, strip.physical), colour, y: base + BAND });

@@ -183,12 +183,20 @@ def test_overload_lamp_lights_and_stays_lit_until_reset(browser: Browser,
     assert "on" in (lamp.get_attribute("class") or "")
     title = lamp.get_attribute("title") or ""
     assert "overloaded at t = 5.10" in title
+    # the control bar names it with its time in words, and the patch file says why
+    note = c.page.locator("#overload-note")
+    assert note.is_visible()
+    assert "A14 overloaded 5.1 s of computer time after RESET (51 ms of the real machine)" \
+        in note.inner_text()
+    note.locator("summary").click()
+    assert "5,000 ft/s² that 50 V stands for on A14" in note.inner_text()
     c.run_until(200.0, timeout=60_000)
     assert "on" in (lamp.get_attribute("class") or "")        # latched
     c.shot("overload_lamp")
     c.page.click("#mode-RESET")
     c.page.wait_for_function("document.querySelector('#t-computer').textContent === '0.000'")
     assert "on" not in (lamp.get_attribute("class") or "")
+    assert not note.is_visible()
     c.check_clean()
 
 

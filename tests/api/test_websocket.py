@@ -165,4 +165,3 @@ def test_disconnect_mid_stream_leaves_no_task_running(client: TestClient) -> Non
     st = client.get(f"/api/sessions/{s['id']}").json()
     assert st["streaming"] is False and st["clients"] == []
     assert st["t_computer"] > 0          # the machine keeps its state for the next client
-

@@ -2,8 +2,9 @@
 
 :func:`build` gathers everything from one :class:`~beac.analysis.runs.RunResult`
 into a :class:`Report`; :func:`to_html` writes it as one self-contained page
-(plotly.js inlined: interactive and offline), and :func:`to_pdf` prints the
-same content, with the figures as SVG, through the headless renderer.
+(figures as SVG, under 2 MB; or interactive, with plotly.js inlined), and
+:func:`to_pdf` prints the same content, with the figures as SVG, through the
+headless renderer.
 
 The run's own numbers (``beac run --json``) are embedded in the page as JSON
 (``<script id="beac-run" type="application/json">``) so a reader or a test can
@@ -21,8 +22,9 @@ from typing import Any
 import plotly.io as pio
 
 from ..analysis import appendix5
+from ..analysis.freepiston import CYCLES
 from .figures import figure_has_data, run_figure, run_figure_names
-from .render import Renderer, renderer
+from .render import Renderer, RendererUnavailable, renderer
 
 # Section 16.1, as printed: (key, item, unit, Analog 1959, Pescara)
 SECTION_16 = [
@@ -188,7 +190,27 @@ def _metrics_html(run: dict[str, Any]) -> str:
             rows += [[f"{name}: {k}", cell(v)] for k, v in vals.items()]
         else:
             rows.append([name, cell(vals)])
-    return "<h2>Results of the run</h2>" + _table(["quantity", "value"], rows, numeric={1})
+    return ("<h2>Results of the run</h2>" + _too_short_note(run)
+            + _table(["quantity", "value"], rows, numeric={1}))
+
+
+def _too_short_note(run: dict[str, Any]) -> str:
+    """A word when a free-piston run is too short for its state to mean anything: with
+    fewer cycles than the state compares, "decaying" or "transient" says nothing of the
+    engine, only of the run's length."""
+    fp = run["metrics"].get("free_piston")
+    if not isinstance(fp, dict):
+        fp = run["metrics"] if "cycles" in run["metrics"] else None
+    if fp is None:
+        return ""
+    cycles = fp.get("cycles") or 0
+    if cycles > CYCLES:
+        return ""
+    return (f"<p class='note'><strong>Too short to tell:</strong> this run holds {cycles} "
+            f"complete cycle{'s' if cycles != 1 else ''}, and the machine's state (steady, "
+            f"decaying, …) compares the last {CYCLES}; its state "
+            f"“{_e(fp.get('state', ''))}” describes the run's length, not the engine. Run the "
+            "machine longer (OPERATE for longer before the report) to see it settle.</p>")
 
 
 def _appendix_html(rep: Report) -> str:
@@ -241,11 +263,31 @@ def _figures_html(rep: Report, svgs: dict[str, str] | None) -> str:
             svg = svgs[name]
             parts.append(svg[svg.find("<svg"):] if "<svg" in svg else svg)
         else:
-            parts.append(pio.to_html(fig, full_html=False, include_plotlyjs=first,
+            parts.append(pio.to_html(_decimated(fig), full_html=False, include_plotlyjs=first,
                                      config={"displaylogo": False}))
             first = False
         parts.append("</div>")
     return "".join(parts)
+
+
+HTML_POINTS = 2500
+"""Points per trace in the HTML report's interactive figures: a screen shows no more, and
+the page stays small (the PDF's vector figures keep every point)."""
+
+
+def _decimated(fig: Any) -> Any:
+    """A copy of the figure with every long trace thinned to about HTML_POINTS points."""
+    import plotly.graph_objects as go
+
+    out = go.Figure(fig)
+    for tr in out.data:
+        n = 0 if tr.x is None else len(tr.x)
+        # marks (vertical strokes separated by gaps) are kept whole
+        if n > HTML_POINTS and tr.y is not None and len(tr.y) == n and tr.hoverinfo != "skip":
+            step = math.ceil(n / HTML_POINTS)
+            tr.x = tr.x[::step]
+            tr.y = tr.y[::step]
+    return out
 
 
 def _page(rep: Report, svgs: dict[str, str] | None) -> str:
@@ -263,16 +305,34 @@ def _page(rep: Report, svgs: dict[str, str] | None) -> str:
             "</script></body></html>")
 
 
-def to_html(rep: Report) -> str:
-    """The report as one self-contained, interactive HTML page."""
+HTML_LIMIT_BYTES = 2_000_000
+"""What a report page may weigh: small enough to mail to a class."""
+
+
+def to_html(rep: Report, r: Renderer | None = None, *, interactive: bool = False) -> str:
+    """The report as one self-contained HTML page, with nothing to fetch.
+
+    By default its figures are vector graphics (SVG, thinned to what a screen shows), so
+    the page stays well under HTML_LIMIT_BYTES; plotly.js alone weighs more than twice
+    that.  ``interactive=True`` inlines plotly.js once instead (zoom and hover, about
+    5 MB), as does a machine without Chromium to draw the SVG."""
+    if not interactive:
+        try:
+            return _page(rep, _svgs(rep, r or renderer(), thin=True))
+        except RendererUnavailable:
+            pass
     return _page(rep, None)
+
+
+def _svgs(rep: Report, r: Renderer, *, thin: bool) -> dict[str, str]:
+    svgs = {name: r.figure(_decimated(fig) if thin else fig, "svg").decode("utf-8")
+            for name, fig in rep.figures.items() if figure_has_data(fig)}
+    for name in rep.figures:
+        svgs.setdefault(name, "<p>(no data)</p>")
+    return svgs
 
 
 def to_pdf(rep: Report, r: Renderer | None = None) -> bytes:
     """The same content as a PDF, figures as vector graphics."""
     r = r or renderer()
-    svgs = {name: r.figure(fig, "svg").decode("utf-8") for name, fig in rep.figures.items()
-            if figure_has_data(fig)}
-    for name in rep.figures:
-        svgs.setdefault(name, "<p>(no data)</p>")
-    return r.html_to_pdf(_page(rep, svgs))
+    return r.html_to_pdf(_page(rep, _svgs(rep, r, thin=False)))

@@ -63,6 +63,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         if data["lamps"]:
             lit = ", ".join(f"{k} at {v:.4g} s" for k, v in data["lamps"].items())
             print(f"  overload lamps lit: {lit}")
+        over = data["metrics"].get("overloads_in_cycles")
+        if over:
+            amps = ", ".join(f"{k} ({v['peak_v']:g} V{', clipped' if v['clipped'] else ''})"
+                             for k, v in over.items())
+            print(f"  overloaded in the cycles analysed: {amps}: the figures are the "
+                  "computer's, not the machine's (rescale with 'beac scale')")
     return 0 if data["status"] == "ok" else 1
 
 

@@ -8,23 +8,34 @@ that list alone, so the two are compared on equal terms.
 States:
 
 ``steady``     the last cycles repeat: period and stroke within ``STEADY_TOL``
-``runaway``    an amplifier overloaded during the cycles analysed, the run
-               halted (a divider's divisor reached zero: a piston at a head),
-               or a piston reached a head
+``overloaded`` an amplifier reached ±50 V (or clipped at 51 V) during the cycles
+               analysed: the figures are the clipped computer's, not the machine's
+               (rescale, ``beac scale``, or sweep with ``--autoscale``)
+``runaway``    the run halted (a divider's divisor reached zero: a piston at a
+               head) or a piston reached a head.  In the ideal equations the gas
+               pressures stop the piston short of its heads; on the computer a head
+               strike follows a clipped pressure, so a runaway point that lists
+               overloads is one to rerun unclipped (``--autoscale`` does)
 ``decaying``   the stroke shrinks cycle after cycle, or the piston stopped
 ``transient``  none of these yet: not settled by the end of the run
 
-Overloads during the start-up transient (before the cycles analysed) are
-reported but do not make the state ``runaway``: the first compression from
-rest overshoots the steady clearance.
+An amplifier is overloaded in a cycle when its output leaves ±50 V during it,
+whatever its latched lamp says (the lamp lights once, at the first excursion;
+the engine reports every excursion).  Overloads during the start-up transient,
+before the cycles analysed, are reported but do not make the state
+``overloaded``: the first compression from rest overshoots the steady clearance,
+and the cycle the machine then settles into is the machine's.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
+from ..engine.elements import LINEAR_RANGE_V
 
 STEADY_TOL = 1e-4
 """Relative change of period and stroke over the last cycles for 'steady'."""
@@ -40,19 +51,37 @@ class Reversal:
     p_engine_psia: float
 
 
+OverloadsSince = Callable[[float], dict[str, dict[str, Any]]]
+"""Real time -> the amplifiers overloaded from then to the end of the run, each with
+``peak_v`` (the largest |output| seen, volts), ``clipped`` (the glow tube engaged),
+``clips`` (how often) and ``first_real_s``."""
+
+
 def cycle_metrics(revs: list[Reversal], *, c_in: float, b_in: float, x_p_in: float,
                   overload_times_real: list[float] | None = None, halted: bool = False,
-                  t_end_real: float | None = None) -> dict[str, Any]:
+                  t_end_real: float | None = None,
+                  overloads_since: OverloadsSince | None = None,
+                  unclipped: bool = False) -> dict[str, Any]:
+    """The metrics of the last ``CYCLES`` cycles of ``revs`` and the machine's state.
+
+    ``overloads_since`` tells which amplifiers overloaded in the cycles analysed
+    (None: a digital solution, which has no amplifiers).  With ``unclipped`` (ideal
+    amplifiers, no glow tube) they are listed, as the volts a real BEAC would have
+    needed, but the computation was not clipped and the state is the machine's."""
     odc = [r for r in revs if r.odc]
     idc = [r for r in revs if not r.odc]
     out: dict[str, Any] = {"cycles": max(len(odc) - 1, 0)}
     overloads = sorted(overload_times_real or [])
+    out["overloads_real_s"] = overloads
+    out["overloaded_amplifiers"] = ""
+    out["overloads_in_cycles"] = {}
     if len(odc) < 2 or not idc:
         out.update({k: None for k in ("frequency_cpm", "stroke_in", "engine_clearance_in",
                                        "compressor_clearance_in", "bounce_clearance_in",
                                        "engine_effective_stroke_in", "peak_engine_pressure_psia")})
         out["steady"] = False
         out["state"] = "runaway" if halted else "decaying"
+        _whole_run(out, overloads_since)
         return out
     # cycles ODC -> ODC, each with the IDC inside it
     cycles = []
@@ -63,6 +92,9 @@ def cycle_metrics(revs: list[Reversal], *, c_in: float, b_in: float, x_p_in: flo
     if not cycles:
         out["steady"] = False
         out["state"] = "runaway" if halted else "transient"
+        _whole_run(out, overloads_since)
+        if not halted and not unclipped and out["overloads_in_cycles"]:
+            out["state"] = "overloaded"
         return out
     last = cycles[-CYCLES:]
     periods = np.array([b.t_real - a.t_real for a, _, b in last])
@@ -81,15 +113,20 @@ def cycle_metrics(revs: list[Reversal], *, c_in: float, b_in: float, x_p_in: flo
         "cycles": len(cycles),
     })
     window_start = last[0][0].t_real
-    overload_in_window = any(t >= window_start for t in overloads)
+    in_window = overloads_since(window_start) if overloads_since is not None else {}
+    out["analysed_from_real_s"] = float(window_start)
+    out["overloads_in_cycles"] = in_window
+    out["overloaded_amplifiers"] = ", ".join(in_window)
     steady = bool(len(last) >= 2 and np.ptp(periods) <= STEADY_TOL * period
                   and np.ptp(strokes) <= STEADY_TOL * np.mean(strokes))
     all_strokes = np.array([0.5 * (a.x_in + b.x_in) - i.x_in for a, i, b in cycles[-6:]])
     shrinking = bool(len(all_strokes) >= 4 and np.all(np.diff(all_strokes) < 0)
                      and all_strokes[-1] < all_strokes[0] * (1 - 10 * STEADY_TOL))
     stalled = t_end_real is not None and (t_end_real - revs[-1].t_real) > 3 * period
-    if halted or overload_in_window or x_min <= 0.0:
+    if halted or x_min <= 0.0:
         state = "runaway"
+    elif in_window and not unclipped:
+        state = "overloaded"
     elif steady:
         state = "steady"
     elif shrinking or stalled:
@@ -99,8 +136,14 @@ def cycle_metrics(revs: list[Reversal], *, c_in: float, b_in: float, x_p_in: flo
     out["steady"] = steady and state == "steady"
     out["state"] = state
     out["steady_tolerance"] = STEADY_TOL
-    out["overloads_real_s"] = overloads
     return out
+
+
+def _whole_run(out: dict[str, Any], overloads_since: OverloadsSince | None) -> None:
+    """No complete cycle to analyse: the overloads of the whole run are the ones that count."""
+    if overloads_since is not None:
+        out["overloads_in_cycles"] = overloads_since(0.0)
+        out["overloaded_amplifiers"] = ", ".join(out["overloads_in_cycles"])
 
 
 def last_cycles_window(events: list[Any], cycles: int = 3, driver: str = "Av"
@@ -127,11 +170,70 @@ def from_run(machine: Any, chunk: Any, spec: dict[str, Any]) -> dict[str, Any]:
             revs.append(Reversal(e.t / alpha_t, e.value < 0,
                                  float(e.signals[xi.signal] * xi.factor),
                                  float(e.signals[pe.signal] * pe.factor)))
-    over = [e.t / alpha_t for e in chunk.events if e.kind == "overload"]
+    lamps = machine.sim.lamps
+    first = sorted(t / alpha_t for t in lamps.values() if t is not None)
 
     def inch(name: str) -> float:
         return float(ns[name].to("inch").magnitude)
 
     return cycle_metrics(revs, c_in=inch("c"), b_in=inch("b"), x_p_in=inch("x_p"),
-                         overload_times_real=over, halted=chunk.status != "ok",
-                         t_end_real=chunk.t1 / alpha_t)
+                         overload_times_real=first, halted=chunk.status != "ok",
+                         t_end_real=chunk.t1 / alpha_t,
+                         overloads_since=lambda t: overloads_since(machine, chunk, t * alpha_t),
+                         unclipped=bool(machine.settings.unclipped))
+
+
+def overloads_since(machine: Any, chunk: Any, t0: float) -> dict[str, dict[str, Any]]:
+    """The amplifiers whose output was outside ±50 V at some time from ``t0`` (computer
+    seconds) to the end of ``chunk``: from the engine's overload events (one per
+    excursion past 50 V, and its return), the glow-tube clips, and the samples."""
+    net = machine.net
+    alpha_t = machine.alpha_t
+    amps = net.lamp_index
+    out: dict[str, dict[str, Any]] = {}
+    outside: dict[str, float] = {}          # amplifier -> start of its excursion
+    for e in chunk.events:
+        if e.element not in amps:
+            continue
+        if e.kind == "overload":
+            outside.setdefault(e.element, e.t)
+        elif e.kind == "overload_end":
+            start = outside.pop(e.element, chunk.t0)   # outside since the chunk began
+            if e.t >= t0:
+                _note(out, e.element, max(start, t0) / alpha_t)
+        elif e.kind in ("limit_hi", "limit_lo") and e.t >= t0 and e.value != 0 \
+                and e.signals is not None \
+                and abs(e.signals[net.signal_index[e.element]]) >= LINEAR_RANGE_V:
+            rec = _note(out, e.element, e.t / alpha_t)
+            rec["clipped"] = True
+            rec["clips"] += 1
+    for el, start in outside.items():        # still outside at the end of the run
+        _note(out, el, max(start, t0) / alpha_t)
+    # a lamp lit before the run's first event and never back inside the range
+    for el, t_lit in machine.sim.lamps.items():
+        if t_lit is not None and el not in out and _still_outside(machine, el):
+            _note(out, el, max(t_lit, t0) / alpha_t)
+    times, values = chunk.times, chunk.values
+    sel = times >= t0 if times.size else np.zeros(0, bool)
+    for el, rec in out.items():
+        sig = net.signal_index[el]
+        peak = LINEAR_RANGE_V
+        if sel.any():
+            peak = max(peak, float(np.max(np.abs(values[sel, sig]))))
+        for e in chunk.events:
+            if e.element == el and e.t >= t0 and e.signals is not None:
+                peak = max(peak, float(abs(e.signals[sig])))
+        rec["peak_v"] = round(peak, 3)
+    return {k: out[k] for k in sorted(out, key=lambda k: (len(k), k))}
+
+
+def _note(out: dict[str, dict[str, Any]], el: str, t_real: float) -> dict[str, Any]:
+    rec = out.setdefault(el, {"peak_v": LINEAR_RANGE_V, "clipped": False, "clips": 0,
+                              "first_real_s": t_real})
+    rec["first_real_s"] = min(rec["first_real_s"], t_real)
+    return rec
+
+
+def _still_outside(machine: Any, el: str) -> bool:
+    b = machine.sim.b
+    return int(b.lamp_on[machine.net.lamp_index[el]]) in (1, -1)

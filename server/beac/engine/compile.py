@@ -59,6 +59,9 @@ def _roots(ns: Namespace) -> dict[str, float] | None:
         ns.roots = {k: _root(v) for k, v in ns.values.items()}
     return ns.roots
 
+UNCLIPPED_V = 1e12
+"""The glow tube's place in the unclipped mode: a bound no signal reaches."""
+
 MULT_COEF = {"boeing": 1.0 / 50.0, "donner": -1.0 / 100.0}
 """Appendix II items 5 and 6."""
 DIV_SCALE = {"donner": 100.0, "boeing": 100.0}
@@ -73,17 +76,22 @@ class Settings:
     parameters (quantities or strings with units); ``errors`` maps an element
     id to its hardware-error fields, with ``enabled`` to switch them on or off;
     ``all_errors`` switches every element's errors at once (``None`` keeps
-    what the patch says).
+    what the patch says).  ``unclipped`` removes the glow tubes: ideal amplifiers
+    without the 51 V clip (a patch's own diode limiters stay), so a run shows how far
+    each amplifier would go; their lamps still light past 50 V.  Automatic scaling
+    measures the peaks this way.
     """
 
     pots: dict[str, float] = field(default_factory=dict)
     params: dict[str, Any] = field(default_factory=dict)
     errors: dict[str, dict[str, Any]] = field(default_factory=dict)
     all_errors: bool | None = None
+    unclipped: bool | None = None
 
     def copy(self) -> Settings:
         return Settings(dict(self.pots), dict(self.params),
-                        {k: dict(v) for k, v in self.errors.items()}, self.all_errors)
+                        {k: dict(v) for k, v in self.errors.items()}, self.all_errors,
+                        self.unclipped)
 
 
 @dataclass
@@ -273,6 +281,7 @@ class Network:
         errs = self.error_values(settings)
         p = np.zeros(self.n_params)
         src = self.patch.source
+        clip = UNCLIPPED_V if settings.unclipped else GLOW_TUBE_V
         for idx, kind, eid, fld in self._fillers:
             el = self.patch.elements.get(eid)
             if kind == "gain":
@@ -292,13 +301,15 @@ class Network:
                     if el and fld in el.fields else 0.0
             elif kind == "lo" or kind == "hi":
                 lim = el.fields.get("limit", {}) if el else {}
-                bound = -GLOW_TUBE_V if kind == "lo" else GLOW_TUBE_V
+                bound = -clip if kind == "lo" else clip
                 if kind in lim:
                     b = num(lim[kind], "V", eid, f"limit.{kind}", "V")
-                    bound = max(b, -GLOW_TUBE_V) if kind == "lo" else min(b, GLOW_TUBE_V)
+                    bound = max(b, -clip) if kind == "lo" else min(b, clip)
                 p[idx] = bound
             elif kind == "error":
                 p[idx] = errs[eid][str(fld)]
+            elif kind == "clip_lo" or kind == "clip_hi":
+                p[idx] = -clip if kind == "clip_lo" else clip
             elif kind.startswith("const:"):
                 p[idx] = float(kind[6:])
             elif kind == "fg":
@@ -609,8 +620,8 @@ def compile_patch(patch: Patch, *, validate_with: Settings | None = None) -> Net
             par("volts", eid, "a") if "a" in f else par("const:50", eid)
             par("volts", eid, "b") if "b" in f else par("const:50", eid)
             par("error", eid, "offset")
-            par("const:-51", eid)
-            par("const:51", eid)
+            par("clip_lo", eid)
+            par("clip_hi", eid)
             row[K.C_X1] = mode()
             guards += [(K.G_CMP, i, 0, 0), (K.G_AMP_HI, i, 5, 0), (K.G_AMP_LO, i, 4, 0)]
         elif t == "multiplier":
@@ -621,8 +632,8 @@ def compile_patch(patch: Patch, *, validate_with: Settings | None = None) -> Net
             # quadrant order: bit 0 set when x < 0, bit 1 when y < 0
             for q in ("gain_pp", "gain_np", "gain_pn", "gain_nn"):
                 par("error", eid, q)
-            par("const:-51", eid)
-            par("const:51", eid)
+            par("clip_lo", eid)
+            par("clip_hi", eid)
             row[K.C_X1] = sig(f["x"])
             row[K.C_X2] = sig(f["y"])
             row[K.C_X3] = mode()
@@ -635,14 +646,14 @@ def compile_patch(patch: Patch, *, validate_with: Settings | None = None) -> Net
             else:
                 row[K.C_PAR] = par(f"const:{DIV_SCALE[f.get('kind', 'donner')]!r}", eid)
             par("error", eid, "offset")
-            par("const:-51", eid)
-            par("const:51", eid)
+            par("clip_lo", eid)
+            par("clip_hi", eid)
             row[K.C_X1] = sig(f["divisor"])
             guards += [(K.G_AMP_HI, i, 3, 0), (K.G_AMP_LO, i, 2, 0), (K.G_DIV, i, 0, 0)]
         elif t == "funcgen":
             row[K.C_KIND] = K.OP_FG
-            row[K.C_PAR] = par("const:-51", eid)
-            par("const:51", eid)
+            row[K.C_PAR] = par("clip_lo", eid)
+            par("clip_hi", eid)
             npt = len(f["points"])
             for j in range(2 * npt):
                 par("fg", eid, str(j))
@@ -689,7 +700,8 @@ def parse_assignments(items: Mapping[str, Any], net: Network) -> Settings:
 
     ``P14.1=0.654`` is a pot; ``fuel_energy=44000 ft*lbf`` a parameter;
     ``M2.gain_pn=0.01`` or ``M2.errors=on`` a hardware error; ``errors=on``
-    switches every element's errors.
+    switches every element's errors; ``unclipped=on`` takes the glow tubes out
+    (ideal amplifiers, see :class:`Settings`).
     """
     s = Settings()
     els = net.patch.elements
@@ -700,6 +712,8 @@ def parse_assignments(items: Mapping[str, Any], net: Network) -> Settings:
             s.params[name] = value
         elif name == "errors":
             s.all_errors = _onoff(value, name)
+        elif name == "unclipped":
+            s.unclipped = _onoff(value, name)
         elif "." in name and name.rsplit(".", 1)[0] in els:
             eid, fld = name.rsplit(".", 1)
             if fld in ("errors", "enabled"):

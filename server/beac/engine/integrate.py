@@ -22,14 +22,18 @@ import numpy as np
 
 from . import kernel as K
 from .compile import Network
+from .elements import LINEAR_RANGE_V
 from .errors import IntegrationError, SettingError
 
 EVENT_NAMES = {
     K.G_AMP_HI: "limit_hi", K.G_AMP_LO: "limit_lo", K.G_LAMP_HI: "overload",
     K.G_LAMP_LO: "overload", K.G_INT_HI: "limit_hi", K.G_INT_LO: "limit_lo",
     K.G_INT_REL: "limit_release", K.G_CMP: "comparator", K.G_DIV: "divisor",
-    K.G_WATCH: "watch", K.G_RELAY: "relay",
+    K.G_WATCH: "watch", K.G_RELAY: "relay", K.G_LAMP_END: "overload_end",
 }
+"""Event kinds.  ``overload`` is an output leaving the linear range (value +1 above
++50 V, -1 below -50 V), at every excursion, not only when the lamp first lights;
+``overload_end`` is its return inside +-50 V."""
 
 MAX_DURATION = 1e6
 """Longest computer time one advance may cover (s): about 11.6 days of BEAC time."""
@@ -133,8 +137,9 @@ class Simulation:
         self.kernel_seconds = 0.0
         """Wall time spent inside the compiled kernel (for benchmarks)."""
         self.event_elements: frozenset[str] | None = None
-        """When set, chunks keep only the events of these elements (and every overload):
-        a sweep point keeps what its metrics read.  Every event still happens."""
+        """When set, chunks keep only the events of these elements (and every overload
+        and glow-tube clip): a sweep point keeps what its metrics read.  Every event
+        still happens."""
         self._op_names = {i: eid for eid, i in net.op_index.items()}
         self._relay_names = {i: rid for rid, i in net.relay_index.items()}
         self._restart(self.t, fresh=True)
@@ -311,8 +316,13 @@ class Simulation:
             else:
                 name = self._op_names[idx]
             kind = EVENT_NAMES.get(code, str(code))
-            if keep is not None and name not in keep and kind != "overload":
-                continue
+            if keep is not None and name not in keep and kind not in ("overload",
+                                                                      "overload_end"):
+                # a glow-tube clip (a limit at 51 V, not a diode limiter) is kept too
+                sig = self.net.signal_index.get(name)
+                if not (kind.startswith("limit") and sig is not None
+                        and abs(snaps[k][sig]) >= LINEAR_RANGE_V):
+                    continue
             out.append(Event(t, kind, name, value, snaps[k]))
         return out
 

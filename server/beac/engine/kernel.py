@@ -75,6 +75,15 @@ G_FG_HI = 12
 G_DIV = 13
 G_WATCH = 14
 G_RELAY = 15  # not a guard: the event code of a delayed relay switching
+G_LAMP_END = 16  # not a guard: the event code of an output coming back inside +-50 V
+
+# overload lamp states (``lamp_on``): dark; lit and the output above +50 V; lit and
+# below -50 V; lit and back inside the linear range.  A lit lamp stays lit until RESET,
+# but every excursion past 50 V is an event, so each cycle's overloads are seen.
+LAMP_DARK = 0
+LAMP_ABOVE = 1
+LAMP_BELOW = -1
+LAMP_INSIDE = 2
 
 # guard table columns: kind, op, two kind-specific fields, and the guard's cone
 # (``seq[G_C0:G_C1]``: the entries of the evaluation sequence its value reads)
@@ -316,13 +325,14 @@ def guards(j0, j1, gd, ops, p, y, v, raw, aux, draw, modes, relay_state, lamp_on
             else:
                 e = -1 if m == -1 else 1
         elif kind == G_LAMP_HI or kind == G_LAMP_LO:
-            if lamp_on[ops[i, C_LAMP]] == 0:
-                if kind == G_LAMP_HI:
+            ls = lamp_on[ops[i, C_LAMP]]
+            if kind == G_LAMP_HI:
+                if ls != LAMP_BELOW:
                     val = raw[ops[i, C_OUT]] - LINEAR
-                    e = -1
-                else:
-                    val = raw[ops[i, C_OUT]] + LINEAR
-                    e = 1
+                    e = 1 if ls == LAMP_ABOVE else -1
+            elif ls != LAMP_ABOVE:
+                val = raw[ops[i, C_OUT]] + LINEAR
+                e = -1 if ls == LAMP_BELOW else 1
         elif kind == G_INT_HI or kind == G_INT_LO or kind == G_INT_REL:
             rr = ops[i, C_X1]
             held = rr >= 0 and relay_state[rr] == ops[i, C_X2]
@@ -413,9 +423,16 @@ def fire(gd, j, t, ops, p, relays, y, modes, relay_state, pend_t, pend_target, l
             modes[m] = 0 if modes[m] == -1 else -1
         n_ev = _log(ev_t, ev_i, n_ev, t, kind, i, modes[m])
     elif kind == G_LAMP_HI or kind == G_LAMP_LO:
-        lamp_on[ops[i, C_LAMP]] = 1
-        lamp_t[ops[i, C_LAMP]] = t
-        n_ev = _log(ev_t, ev_i, n_ev, t, kind, i, 1)
+        la = ops[i, C_LAMP]
+        out = LAMP_ABOVE if kind == G_LAMP_HI else LAMP_BELOW
+        if lamp_on[la] == out:
+            lamp_on[la] = LAMP_INSIDE
+            n_ev = _log(ev_t, ev_i, n_ev, t, G_LAMP_END, i, 0)
+        else:
+            if lamp_on[la] == LAMP_DARK:
+                lamp_t[la] = t
+            lamp_on[la] = out
+            n_ev = _log(ev_t, ev_i, n_ev, t, kind, i, out)
     elif kind == G_INT_HI:
         modes[ops[i, C_MODE]] = 1
         y[ops[i, C_STATE]] = p[ops[i, C_PAR] + 3]
@@ -506,9 +523,15 @@ def init_modes(ops, args, seq, gd, relays, p, t, y, modes, relay_state, lamp_on,
     evaluate(ops, args, seq, 0, FULL, p, y, modes, relay_state, v, raw, aux, dy, draw, False)
     for i in range(ops.shape[0]):
         la = ops[i, C_LAMP]
-        if la >= 0 and not lamp_on[la] and abs(raw[ops[i, C_OUT]]) > LINEAR:
-            lamp_on[la] = 1
-            lamp_t[la] = t
+        if la < 0:
+            continue
+        r = raw[ops[i, C_OUT]]
+        if abs(r) > LINEAR:
+            if lamp_on[la] == LAMP_DARK:
+                lamp_t[la] = t
+            lamp_on[la] = LAMP_ABOVE if r > 0.0 else LAMP_BELOW
+        elif lamp_on[la] != LAMP_DARK:
+            lamp_on[la] = LAMP_INSIDE
 
 
 @njit(cache=True)

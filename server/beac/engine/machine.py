@@ -93,6 +93,8 @@ class Machine:
             for eid, errs in change.errors.items():
                 if "enabled" in errs:
                     new.errors[eid]["enabled"] = errs["enabled"]
+        if change.unclipped is not None:
+            new.unclipped = change.unclipped
         p = self.net.build_params(new)          # validates before anything changes
         channels = self.net.channels(new)
         self.settings = new

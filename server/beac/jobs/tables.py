@@ -12,10 +12,10 @@ import plotly.graph_objects as go
 
 FREE_PISTON = ["frequency_cpm", "stroke_in", "engine_clearance_in", "compressor_clearance_in",
                "bounce_clearance_in", "engine_effective_stroke_in", "peak_engine_pressure_psia",
-               "cycles", "steady"]
-STATES = ["steady", "transient", "decaying", "runaway", "error"]
+               "cycles", "steady", "overloaded_amplifiers"]
+STATES = ["steady", "transient", "decaying", "overloaded", "runaway", "error"]
 STATE_COLOURS = {"steady": "#2e8b57", "transient": "#e0b040", "decaying": "#4a78c0",
-                 "runaway": "#c0392b", "error": "#555555"}
+                 "overloaded": "#8e44ad", "runaway": "#c0392b", "error": "#555555"}
 
 _NUM = re.compile(r"^\s*([-+0-9.eEinfa]+)\s*(.*)$")
 

@@ -3,7 +3,8 @@
 ``beac patches`` lists the patches; ``beac run PATCH`` runs one and prints its
 metrics (``--json`` for one JSON object); ``beac report PATCH --out F.pdf``
 writes its report and ``beac plot PATCH --figure P_E-x --out F.png`` one
-figure.  Errors print one line that says
+figure; ``beac scale PATCH`` chooses its scale factors (Appendix IV's worksheet).
+Errors print one line that says
 what to fix and exit with status 2.
 """
 
@@ -124,6 +125,35 @@ def cmd_plot(args: argparse.Namespace) -> int:
     else:
         out.write_bytes(renderer().figure(fig, fmt))
     print(f"beac: wrote {out}")
+    return 0
+
+
+def _headroom(text: str) -> float:
+    """``40V``, ``40 V`` or ``40``: volts."""
+    t = text.strip().lower().removesuffix("v").strip()
+    try:
+        v = float(t)
+    except ValueError:
+        raise BeacError(f"--headroom takes volts, e.g. 40V; got {text!r}",
+                        field="--headroom") from None
+    return v
+
+
+def cmd_scale(args: argparse.Namespace) -> int:
+    from .analysis import autoscale
+    from .engine.patch import load_patch
+    out = _output(args.out, ("toml",))[0] if args.out else None
+    patch = load_patch(args.patch)
+    path = Path(args.patch) if args.patch.endswith(".toml") else None
+    s = autoscale.choose(patch, _assignments(args.set or []), until=args.until,
+                         until_real=args.until_real, headroom_v=_headroom(args.headroom))
+    if args.json:
+        print(json.dumps(s.to_json(), indent=2, default=str))
+    else:
+        print(autoscale.worksheet(s))
+    if out is not None:
+        out.write_text(autoscale.rewrite_patch(patch, s, path), encoding="utf-8")
+        print(f"beac: wrote {out} (run it with 'beac run {out}')", file=sys.stderr)
     return 0
 
 
@@ -310,6 +340,17 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--max-points", type=int, default=100_000, help="refuse larger grids")
     w.add_argument("--json", action="store_true", help="print the table as JSON")
     w.set_defaults(func=cmd_sweep)
+    c = sub.add_parser("scale", help="choose a patch's scale factors so that no amplifier "
+                                     "overloads (Appendix IV, automatically)")
+    c.add_argument("patch", help="a patch id or a path to a .toml file")
+    c.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="a setting to scale for (fuel_energy='46000 ft*lbf'); repeatable")
+    _duration_options(c, "to measure the peaks over")
+    c.add_argument("--headroom", default="40V", metavar="VOLTS",
+                   help="the largest peak any amplifier may reach (default 40V)")
+    c.add_argument("--out", metavar="FILE.toml", help="write the rescaled patch here")
+    c.add_argument("--json", action="store_true", help="print the scaling as JSON")
+    c.set_defaults(func=cmd_scale)
     s = sub.add_parser("serve", help="start the console server")
     s.add_argument("--host", help="address to bind (default 127.0.0.1, or BEAC_HOST)")
     s.add_argument("--port", type=int, help="port (default 8000, or BEAC_PORT)")
@@ -335,7 +376,7 @@ def _warn_if_cold() -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.command in ("run", "serve", "report", "plot", "sweep"):
+    if args.command in ("run", "serve", "report", "plot", "sweep", "scale"):
         _warn_if_cold()
     try:
         return int(args.func(args))

@@ -193,7 +193,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                             field="patch") from None
     req = SweepRequest(patch=None if text is not None else args.patch, patch_text=text,
                        settings=_assignments(args.set or []), until=args.until,
-                       until_real=args.until_real, grid=grid, rtol=args.rtol)
+                       until_real=args.until_real, grid=grid, rtol=args.rtol,
+                       autoscale=True if args.autoscale else None)
     if not args.dask and not _kernel_cached():
         # compile once here: the local workers then load it from the cache, rather than
         # each compiling its own copy at the same time
@@ -339,6 +340,9 @@ def build_parser() -> argparse.ArgumentParser:
                                                   "temporary directory)")
     w.add_argument("--max-points", type=int, default=100_000, help="refuse larger grids")
     w.add_argument("--json", action="store_true", help="print the table as JSON")
+    w.add_argument("--autoscale", action="store_true",
+                   help="rescale each point that overloads (as 'beac scale' does) and run "
+                        "it again: the map of the machine, not of the computer's scaling")
     w.set_defaults(func=cmd_sweep)
     c = sub.add_parser("scale", help="choose a patch's scale factors so that no amplifier "
                                      "overloads (Appendix IV, automatically)")

@@ -137,11 +137,11 @@ def _network(patch_id: str, source: str) -> Network:
     return compile_patch(load_patch(patch_id))
 
 
-def peaks(patch: Patch, net: Network, assignments: dict[str, Any], until: float
-          ) -> dict[str, float]:
+def peaks(patch: Patch, net: Network, assignments: dict[str, Any], until: float, *,
+          rtol: float | None = None, sample_dt: float | None = None) -> dict[str, float]:
     """Every amplifier's peak |volts| over a run with ideal (unclipped) amplifiers."""
     settings = parse_assignments({**assignments, "unclipped": "on"}, net)
-    opts = options_for(patch)
+    opts = options_for(patch, rtol=rtol, atol=rtol, sample_dt=sample_dt)
     m = Machine(patch, settings, opts, network=net)
     chunk = m.run_until(until)
     out: dict[str, float] = {}
@@ -241,19 +241,23 @@ def pot_raw(net: Network, assignments: dict[str, Any]) -> dict[str, float]:
 def choose(patch: Patch | str, assignments: dict[str, Any] | None = None, *,
            until: float | None = None, until_real: float | None = None,
            headroom_v: float = DEFAULT_HEADROOM_V,
-           exps: dict[str, dict[str, float]] | None = None) -> Scaling:
-    """Measure a patch at ``assignments`` and choose its scale factors."""
+           exps: dict[str, dict[str, float]] | None = None, net: Network | None = None,
+           rtol: float | None = None) -> Scaling:
+    """Measure a patch at ``assignments`` and choose its scale factors.
+
+    ``exps`` (from an earlier call, :attr:`Scaling.exponents`) saves measuring how the
+    volts follow the scale factors again: that depends on the patch, not the point."""
     from .runs import duration_from
     p = _load(patch)
     if not (isinstance(headroom_v, int | float) and 1.0 <= headroom_v <= LINEAR_RANGE_V):
         raise SettingError(f"headroom must be between 1 and {LINEAR_RANGE_V:g} V, got "
                            f"{headroom_v!r}", field="headroom")
-    net = compile_patch(p)
+    net = net if net is not None else compile_patch(p)
     assignments = dict(assignments or {})
     parse_assignments(assignments, net)             # unknown names: the usual error
     ns0 = net.namespace(parse_assignments(assignments, net))
     t_end = duration_from(p, until, until_real, ns0.alpha_t)
-    base = peaks(p, net, assignments, t_end)
+    base = peaks(p, net, assignments, t_end, rtol=rtol)
     if exps is None:
         exps = exponents(p, net, assignments, t_end / 10, None)
     names = scale_names(p)
@@ -314,7 +318,7 @@ def choose(patch: Patch | str, assignments: dict[str, Any] | None = None, *,
             continue
         # step back up the factor that lowers this pot toward 0..1
         up = None
-        for n in names:
+        for n in sorted(names, key=lambda n: (len(readers[n]), n)):
             if alpha[n] > old[n] * (1 - 1e-9) and x < 0:
                 continue
             test = dict(alpha)
@@ -446,3 +450,41 @@ def _set_in_section(text: str, section: str, values: dict[str, str], *, table: b
               else f'{k} = "{v}"\n') for k, v in todo.items()]
     lines[end:end] = extra
     return "".join(lines)
+
+
+# --- a sweep's point ------------------------------------------------------------------------
+
+_EXPONENTS: dict[int, dict[str, dict[str, float]]] = {}
+"""Per compiled network (a worker keeps its networks): how its volts follow its factors."""
+
+
+def needs_rescaling(result: dict[str, Any]) -> bool:
+    """An overloaded point, or a runaway one that clipped first (the clip may be the cause)."""
+    met = result.get("metrics") or {}
+    state = result.get("state")
+    return state == "overloaded" or (state == "runaway" and bool(met.get("overloads_in_cycles")))
+
+
+def rescale_point(patch: Patch, net: Network, assignments: dict[str, Any], until: float,
+                  result: dict[str, Any], run: Any, *, rtol: float | None = None,
+                  headroom_v: float = DEFAULT_HEADROOM_V) -> dict[str, Any]:
+    """A sweep point's result with ``--autoscale``: rescaled and run again if it overloaded.
+
+    ``run(assignments)`` runs the point as the sweep does; the result says which scaling
+    it used (``scaling``) and what the patch as written gave (``unscaled``)."""
+    if not needs_rescaling(result):
+        return {**result, "scaling": "as patched"}
+    before = {"state": result.get("state"),
+              "frequency_cpm": (result.get("metrics") or {}).get("frequency_cpm"),
+              "overloaded_amplifiers": (result.get("metrics") or {}).get(
+                  "overloaded_amplifiers")}
+    try:
+        s = choose(patch, assignments, until=until, headroom_v=headroom_v,
+                   exps=_EXPONENTS.get(id(net)), net=net, rtol=rtol)
+    except BeacError as exc:
+        # the ideal machine halts too: it is the machine that runs away, not the scaling
+        return {**result, "state": "runaway", "scaling": f"none ({exc.message})",
+                "unscaled": before}
+    _EXPONENTS.setdefault(id(net), s.exponents)
+    again = run({**assignments, **s.settings})
+    return {**again, "scaling": s.label(), "scale_settings": s.settings, "unscaled": before}

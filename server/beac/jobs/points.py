@@ -101,6 +101,8 @@ def run_batch(task: dict[str, Any]) -> list[tuple[int, str, dict[str, Any]]]:
             res = run_point(patch, net, {**fixed, **params}, float(task["until"]),
                             sample_dt=task.get("sample_dt"), arrays=bool(task.get("arrays")),
                             rtol=task.get("rtol"))
+            if task.get("autoscale"):
+                res = _autoscaled(patch, net, {**fixed, **params}, res, task)
             out.append((idx, "done", res))
         except BeacError as exc:
             out.append((idx, "failed", {"error": str(exc), "state": "error"}))
@@ -109,6 +111,18 @@ def run_batch(task: dict[str, Any]) -> list[tuple[int, str, dict[str, Any]]]:
                                         "trace": traceback.format_exc(limit=5),
                                         "state": "error"}))
     return out
+
+
+def _autoscaled(patch: Patch, net: Network, assignments: dict[str, Any], res: dict[str, Any],
+                task: dict[str, Any]) -> dict[str, Any]:
+    """``--autoscale``: a point that overloaded, rescaled (beac scale) and run again."""
+    from ..analysis.autoscale import rescale_point
+    until = float(task["until"])
+
+    def again(a: dict[str, Any]) -> dict[str, Any]:
+        return run_point(patch, net, a, until, sample_dt=task.get("sample_dt"),
+                         arrays=bool(task.get("arrays")), rtol=task.get("rtol"))
+    return rescale_point(patch, net, assignments, until, res, again, rtol=task.get("rtol"))
 
 
 def warm() -> None:

@@ -121,7 +121,8 @@ class JobRunner:
                 task = {"patch": req.get("patch"), "patch_text": req.get("patch_text"),
                         "settings": req.get("settings", {}), "until": req["until_computer_s"],
                         "sample_dt": req.get("sample_dt") if run else None,
-                        "rtol": req.get("rtol"), "points": batch, "arrays": run}
+                        "rtol": req.get("rtol"), "points": batch, "arrays": run,
+                        "autoscale": bool(req.get("autoscale"))}
                 idxs = {i for i, _ in batch}
                 with self._cv:
                     self._inflight.setdefault(jid, set()).update(idxs)

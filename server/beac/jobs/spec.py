@@ -63,6 +63,9 @@ class RunJobRequest(JobBase):
 class SweepRequest(JobBase):
     grid: dict[str, GridAxis] | None = Field(None, max_length=8)
     points: list[dict[str, Scalar]] | None = Field(None, description="explicit points")
+    autoscale: bool | None = Field(None, description="rescale each point that overloads "
+                                   "(as beac scale does) and run it again; the table says "
+                                   "which scaling each point used")
 
 
 @dataclass

@@ -56,7 +56,9 @@ def rows(job: dict[str, Any], points: list[dict[str, Any]]) -> tuple[list[str], 
                 metric_cols.append(k)
     order = [c for c in FREE_PISTON if c in metric_cols] + \
             [c for c in metric_cols if c not in FREE_PISTON]
-    cols = ["idx", *names, "state", *order, "status", "error"]
+    scaled = any("scaling" in (p["result"] or {}) for p in points)
+    cols = ["idx", *names, "state", *(["scaling"] if scaled else []), *order, "status",
+            "error"]
     out = []
     for p in points:
         res = p["result"] or {}
@@ -64,6 +66,8 @@ def rows(job: dict[str, Any], points: list[dict[str, Any]]) -> tuple[list[str], 
         for n in names:
             row[n] = split_value(p["params"].get(n))[0]
         row["state"] = res.get("state") if p["status"] != "pending" else "pending"
+        if scaled:
+            row["scaling"] = res.get("scaling", "")
         met = res.get("metrics") or {}
         for c in order:
             row[c] = met.get(c)

@@ -6,7 +6,8 @@ Measured in one run, on the same points:
 (b) a loop of single engine runs in this process (``run_patch`` per point),
 (c) the solve_ivp baseline of bench/engine.py (the digital reference at the
     loosest tolerance that keeps frequency and stroke within 1e-4), per point,
-and Dask LocalCluster with one and with two worker processes.
+and Dask LocalCluster with one and with two worker processes; and the project's
+sweep again with ``autoscale`` (``autoscale_overhead``: its time over the plain one's).
 
 (b) and (c) run on a sample of the points (they are slow); rates are points
 per wall second; each sweep figure is the best of two sweeps.
@@ -34,22 +35,24 @@ UNTIL_REAL = 3.2          # ≈ 30 cycles at the machine's 500–600 cycles per 
 REPEAT = 2                # sweeps timed per configuration; the best counts
 
 
-def request(n: int, rtol: float | None) -> SweepRequest:
+def request(n: int, rtol: float | None, autoscale: bool = False) -> SweepRequest:
     side = max(2, round(math.sqrt(n)))
-    return SweepRequest(patch="pescara", until_real=UNTIL_REAL, rtol=rtol, grid={
+    return SweepRequest(patch="pescara", until_real=UNTIL_REAL, rtol=rtol,
+                        autoscale=True if autoscale else None, grid={
         "fuel_energy": GridAxis(start=36000, stop=48000, count=side),
         "P_b0": GridAxis(start=270, stop=310, count=max(1, n // side))})
 
 
 def timed_sweep(n: int, rtol: float | None, *, workers: int | None = None,
-                dask: str | None = None) -> tuple[float, int, list[dict]]:
+                dask: str | None = None, autoscale: bool = False
+                ) -> tuple[float, int, list[dict]]:
     with tempfile.TemporaryDirectory() as d:
         svc = JobService(d, Limits(10**6, 1e6, 10**9), workers=workers, dask=dask)
         try:
             ex = svc.runner.executor                      # workers up and warm first
             if hasattr(ex, "_pool"):
                 list(ex._pool.map(abs, range(4 * ex.workers)))
-            job, _ = svc.submit(request(n, rtol))
+            job, _ = svc.submit(request(n, rtol, autoscale))
             t0 = time.perf_counter()
             svc.runner.wait(job["id"], 3600.0)        # woken by each finished batch
             dt = time.perf_counter() - t0
@@ -78,6 +81,8 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--points", type=int, default=400)
     ap.add_argument("--sample", type=int, default=12, help="points timed for (b) and (c)")
+    ap.add_argument("--autoscale-only", action="store_true",
+                    help="time only the plain and the autoscaled sweep")
     args = ap.parse_args()
 
     # each method at the loosest tolerance that keeps frequency and stroke within 1e-4 of
@@ -95,6 +100,18 @@ def main() -> None:
     t_a, n_a, pts = min(runs, key=lambda r: r[0] / r[1])
     rate_a = n_a / t_a
     print(f"(a) {n_a} points in {t_a:.2f} s (best of {REPEAT})", flush=True)
+    # the same points with --autoscale: each one that overloads is rescaled and run again
+    t_s, n_s, pts_s = min((timed_sweep(args.points, e_rtol, autoscale=True)
+                           for _ in range(REPEAT)), key=lambda r: r[0] / r[1])
+    rescaled = sum(1 for p in pts_s if (p["result"] or {}).get("scaling", "as patched")
+                   != "as patched")
+    overhead = (t_s / n_s) / (t_a / n_a)
+    print(f"autoscaled: {n_s} points in {t_s:.2f} s, {rescaled} rescaled; "
+          f"overhead {overhead:.2f}", flush=True)
+    if args.autoscale_only:
+        result(points_per_s=round(rate_a, 2), autoscaled_points_per_s=round(n_s / t_s, 2),
+               rescaled_points=rescaled, autoscale_overhead=round(overhead, 2), points=n_a)
+        return
     states: dict[str, int] = {}
     for p in pts:
         s = (p["result"] or {}).get("state", "?")
@@ -138,7 +155,8 @@ def main() -> None:
            speedup_vs_loop=round(rate_a / rate_b, 2), baseline_rtol=b_rtol, engine_rtol=e_rtol,
            dask_1_points_per_s=round(dask_rates[1], 2),
            dask_2_points_per_s=round(dask_rates[2], 2),
-           dask_2_over_1=round(dask_rates[2] / dask_rates[1], 2), points=n_a)
+           dask_2_over_1=round(dask_rates[2] / dask_rates[1], 2), points=n_a,
+           autoscale_overhead=round(overhead, 2), rescaled_points=rescaled)
 
 
 if __name__ == "__main__":

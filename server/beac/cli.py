@@ -157,6 +157,20 @@ def cmd_scale(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_fit(args: argparse.Namespace) -> int:
+    from .analysis import fit
+    targets = dict(fit.parse_target(t) for t in args.target or [])
+    vary = dict(fit.parse_vary(v) for v in args.vary or [])
+    r = fit.fit(args.patch, targets, vary, settings=_assignments(args.set or []),
+                until=args.until, until_real=args.until_real, rtol=args.rtol,
+                autoscale=not args.no_autoscale, max_evaluations=args.max_runs)
+    if args.json:
+        print(json.dumps(r.to_json(), indent=2, default=str))
+    else:
+        print(fit.summary(r))
+    return 0
+
+
 def _progress(done: int, total: int, t0: float, final: bool = False) -> None:
     import time
     rate = done / max(time.monotonic() - t0, 1e-9)
@@ -355,6 +369,21 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--out", metavar="FILE.toml", help="write the rescaled patch here")
     c.add_argument("--json", action="store_true", help="print the scaling as JSON")
     c.set_defaults(func=cmd_scale)
+    f = sub.add_parser("fit", help="find the settings whose run gives target metrics "
+                                   "(least squares)")
+    f.add_argument("patch", help="a patch id")
+    f.add_argument("--target", action="append", metavar="NAME=VALUE",
+                   help="a metric to reach (frequency_cpm=600, stroke_in=17.5); repeatable")
+    f.add_argument("--vary", action="append", metavar="NAME=LO:HI",
+                   help="a parameter to vary within LO..HI, in the patch's unit; repeatable")
+    f.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="a fixed setting; repeatable")
+    _duration_options(f, "per run")
+    f.add_argument("--max-runs", type=int, default=80, help="most runs the fit may make")
+    f.add_argument("--no-autoscale", action="store_true",
+                   help="do not rescale runs that overload")
+    f.add_argument("--json", action="store_true")
+    f.set_defaults(func=cmd_fit)
     s = sub.add_parser("serve", help="start the console server")
     s.add_argument("--host", help="address to bind (default 127.0.0.1, or BEAC_HOST)")
     s.add_argument("--port", type=int, help="port (default 8000, or BEAC_PORT)")
@@ -380,7 +409,7 @@ def _warn_if_cold() -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.command in ("run", "serve", "report", "plot", "sweep", "scale"):
+    if args.command in ("run", "serve", "report", "plot", "sweep", "scale", "fit"):
         _warn_if_cold()
     try:
         return int(args.func(args))

@@ -39,10 +39,10 @@ from typing import Any
 
 import numpy as np
 
-from ..engine.compile import Network, compile_patch, parse_assignments
+from ..engine.compile import Network, _root_factor, _roots, compile_patch, parse_assignments
 from ..engine.elements import LINEAR_RANGE_V
 from ..engine.errors import BeacError, SettingError
-from ..engine.expressions import evaluate
+from ..engine.expressions import evaluate, float_function
 from ..engine.machine import Machine, options_for
 from ..engine.patch import Patch, load_patch
 from ..engine.units import parse_quantity, parse_unit, to_float
@@ -144,15 +144,11 @@ def peaks(patch: Patch, net: Network, assignments: dict[str, Any], until: float,
     opts = options_for(patch, rtol=rtol, atol=rtol, sample_dt=sample_dt)
     m = Machine(patch, settings, opts, network=net)
     chunk = m.run_until(until)
-    out: dict[str, float] = {}
-    vals = chunk.values
-    for amp in net.lamp_index:
-        sig = net.signal_index[amp]
-        pk = float(np.max(np.abs(vals[:, sig]))) if vals.size else 0.0
-        for e in chunk.events:
-            if e.signals is not None:
-                pk = max(pk, float(abs(e.signals[sig])))
-        out[amp] = pk
+    rows = [chunk.values] + [e.signals[None, :] for e in chunk.events
+                             if e.signals is not None]
+    allv = np.abs(np.concatenate(rows)) if any(r.size for r in rows) else None
+    top = allv.max(axis=0) if allv is not None else np.zeros(net.n_signals)
+    out = {amp: float(top[net.signal_index[amp]]) for amp in net.lamp_index}
     if chunk.status != "ok":
         raise BeacError(f"the unclipped run halted ({chunk.message}): the machine itself "
                         "runs away at these settings, no scaling can help", field="patch")
@@ -238,6 +234,32 @@ def pot_raw(net: Network, assignments: dict[str, Any]) -> dict[str, float]:
     return out
 
 
+class _Pots:
+    """Pot settings for trial scale factors on plain floats (SI root magnitudes), as the
+    engine's fast path evaluates them: the choice tries dozens of scalings."""
+
+    def __init__(self, net: Network, assignments: dict[str, Any], units: dict[str, str]
+                 ) -> None:
+        settings = parse_assignments(assignments, net)
+        ns = net.namespace(settings)
+        self.roots = _roots(ns)
+        self.fixed = {k: float(v) for k, v in settings.pots.items()}
+        self.units = {n: _root_factor(u) for n, u in units.items()}
+        self.net = net
+        self.assignments = assignments
+        self.names = units
+
+    def __call__(self, alpha: dict[str, float], gains: dict[str, float]) -> dict[str, float]:
+        if self.roots is None:                # offset units somewhere: the slow path
+            return pot_raw(self.net, _settings(self.assignments, alpha, self.names, gains))
+        r = dict(self.roots)
+        for n, v in alpha.items():
+            r[n] = v * self.units[n]
+        r.update(gains)
+        return {name: self.fixed.get(name, float(float_function(str(pot.setting))(r)))
+                for name, pot in self.net.patch.pots.items()}
+
+
 def choose(patch: Patch | str, assignments: dict[str, Any] | None = None, *,
            until: float | None = None, until_real: float | None = None,
            headroom_v: float = DEFAULT_HEADROOM_V,
@@ -287,6 +309,7 @@ def choose(patch: Patch | str, assignments: dict[str, Any] | None = None, *,
         else:
             alpha[n] = series_at_least(need) if need > 0 else series_at_least(old[n])
     notes: list[str] = []
+    pot_at = _Pots(net, assignments, units)
     gains0 = gain_choices(p, net, assignments)
     gains = dict(gains0)
     for _ in range(200):
@@ -298,8 +321,7 @@ def choose(patch: Patch | str, assignments: dict[str, Any] | None = None, *,
             n = min(cands, key=lambda n: (len(readers[n]), -exps[worst][n], n))
             alpha[n] = series_next(alpha[n])
             continue
-        trial = _settings(assignments, alpha, units, gains)
-        pots = pot_raw(net, trial)
+        pots = pot_at(alpha, gains)
         bad = {k: x for k, x in pots.items() if not -1e-9 <= x <= 1 + 1e-9}
         if not bad:
             break
@@ -307,7 +329,7 @@ def choose(patch: Patch | str, assignments: dict[str, Any] | None = None, *,
         fixed = False
         for g in [g for g in gains if g in _names(patch_pot(p, k))]:
             flip = STANDARD_GAINS[1] if gains[g] == STANDARD_GAINS[0] else STANDARD_GAINS[0]
-            again = pot_raw(net, _settings(assignments, alpha, units, {**gains, g: flip}))
+            again = pot_at(alpha, {**gains, g: flip})
             if -1e-9 <= again[k] <= 1 + 1e-9:
                 notes.append(f"pot {k} would be {x:.4g}: its input moves to gain "
                              f"{_fmt(flip)} ({g})")
@@ -323,7 +345,7 @@ def choose(patch: Patch | str, assignments: dict[str, Any] | None = None, *,
                 continue
             test = dict(alpha)
             test[n] = series_next(alpha[n])
-            y = pot_raw(net, _settings(assignments, test, units, gains))[k]
+            y = pot_at(test, gains)[k]
             if abs(y - min(max(y, 0.0), 1.0)) < abs(x - min(max(x, 0.0), 1.0)):
                 up = n
                 break
@@ -458,6 +480,10 @@ _EXPONENTS: dict[int, dict[str, dict[str, float]]] = {}
 """Per compiled network (a worker keeps its networks): how its volts follow its factors."""
 
 
+_LAST: dict[int, Scaling] = {}
+"""Per compiled network: the last scaling chosen (tried first on the next point)."""
+
+
 def needs_rescaling(result: dict[str, Any]) -> bool:
     """An overloaded point, or a runaway one that clipped first (the clip may be the cause)."""
     met = result.get("metrics") or {}
@@ -471,13 +497,26 @@ def rescale_point(patch: Patch, net: Network, assignments: dict[str, Any], until
     """A sweep point's result with ``--autoscale``: rescaled and run again if it overloaded.
 
     ``run(assignments)`` runs the point as the sweep does; the result says which scaling
-    it used (``scaling``) and what the patch as written gave (``unscaled``)."""
+    it used (``scaling``) and what the patch as written gave (``unscaled``).  The scaling
+    chosen for the previous rescaled point of this worker is tried first and kept if the
+    point then runs without overload; otherwise the point is measured and scaled afresh."""
     if not needs_rescaling(result):
         return {**result, "scaling": "as patched"}
     before = {"state": result.get("state"),
               "frequency_cpm": (result.get("metrics") or {}).get("frequency_cpm"),
               "overloaded_amplifiers": (result.get("metrics") or {}).get(
                   "overloaded_amplifiers")}
+    last = _LAST.get(id(net))
+    if last is not None:
+        # the scaling found for an earlier point of this sweep, tried first: neighbours
+        # of a grid mostly need the same one, and a rerun costs less than a measurement
+        try:
+            again = run({**assignments, **last.settings})
+        except BeacError:
+            again = None
+        if again is not None and not needs_rescaling(again) and again.get("state") != "runaway":
+            return {**again, "scaling": last.label(), "scale_settings": last.settings,
+                    "unscaled": before}
     try:
         s = choose(patch, assignments, until=until, headroom_v=headroom_v,
                    exps=_EXPONENTS.get(id(net)), net=net, rtol=rtol)
@@ -486,5 +525,6 @@ def rescale_point(patch: Patch, net: Network, assignments: dict[str, Any], until
         return {**result, "state": "runaway", "scaling": f"none ({exc.message})",
                 "unscaled": before}
     _EXPONENTS.setdefault(id(net), s.exponents)
+    _LAST[id(net)] = s
     again = run({**assignments, **s.settings})
     return {**again, "scaling": s.label(), "scale_settings": s.settings, "unscaled": before}

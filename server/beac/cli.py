@@ -99,7 +99,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     from .report import document
     out, fmt = _output(args.out, ("html", "pdf"))
     result = _run_from_args(args)
-    rep = document.build(result, reference=not args.no_reference)
+    rep = document.build(result, reference=not args.no_reference, fit=not args.no_fit)
     if fmt == "html":
         out.write_text(document.to_html(rep), encoding="utf-8")
     else:
@@ -330,6 +330,9 @@ def build_parser() -> argparse.ArgumentParser:
         if name == "report":
             q.add_argument("--no-reference", action="store_true",
                            help="leave out the digital reference column")
+            q.add_argument("--no-fit", action="store_true",
+                           help="leave out the settings fitted to section 16 (beac fit, "
+                                "about 40 runs)")
             q.set_defaults(func=cmd_report)
         else:
             q.add_argument("--figure", default="recorder",

@@ -72,13 +72,37 @@ class Report:
     thesis: list[appendix5.Item] = field(default_factory=list)
     comparison: list[dict[str, Any]] = field(default_factory=list)
     reference: dict[str, Any] | None = None
+    fit: dict[str, Any] | None = None
+    """``beac fit`` to section 16's frequency, stroke and engine clearance."""
+    meanings: dict[str, str] = field(default_factory=dict)
+    """What each pot and parameter is, as the patch states it."""
 
 
-def build(run: Any, *, reference: bool = True) -> Report:
-    """Everything a report shows, from one run."""
+FIT_TARGETS = {"frequency_cpm": 600.0, "stroke_in": 17.5, "engine_clearance_in": 1.10}
+FIT_VARY = {"fuel_energy": (35000.0, 60000.0), "P_b0": (200.0, 400.0), "P_t": (40.0, 100.0)}
+
+
+def thesis_fit(run: Any) -> dict[str, Any] | None:
+    """The settings of this machine that reproduce section 16's frequency, stroke and
+    engine clearance (fuel energy, P_b0 and P_t varied), or None for another patch."""
+    from ..analysis.fit import fit
+    p = run.machine.patch
+    if not all(n in p.parameters for n in FIT_VARY):
+        return None
+    r = fit(p.id, FIT_TARGETS, FIT_VARY, until_real=min(run.chunk.t1 / run.machine.alpha_t,
+                                                         10.0))
+    return r.to_json()
+
+
+def build(run: Any, *, reference: bool = True, fit: bool = False) -> Report:
+    """Everything a report shows, from one run; with ``fit`` also the settings that
+    reproduce section 16 (about 40 more runs)."""
     data = run.to_json()
     figs = {name: run_figure(run, name) for name in run_figure_names(run)}
     rep = Report(title=data["title"], patch=data["patch"], run=data, figures=figs)
+    p = run.machine.patch
+    rep.meanings = {**{k: v.meaning for k, v in p.pots.items()},
+                    **{k: v.meaning for k, v in p.parameters.items()}}
     if "free_piston" not in run.machine.patch.metrics:
         return rep
     try:
@@ -91,20 +115,30 @@ def build(run: Any, *, reference: bool = True) -> Report:
 
         ref, d = reference_for(run.machine, data["until_real_s"], rtol=1e-9)
         rep.reference = ref.metrics(d)
+    if fit:
+        rep.fit = thesis_fit(run)
     metrics = data["metrics"]
     if isinstance(metrics.get("free_piston"), dict):
         metrics = metrics["free_piston"]
     av = {it.key: it.value for it in rep.appendix}
+    fitted = (rep.fit or {}).get("metrics", {})
     for key, name, unit, analog, pescara in SECTION_16:
         this = metrics.get(key) if key in GEOMETRY else av.get(key)
         ref_v = rep.reference.get(key) if (rep.reference and key in GEOMETRY) else None
+        # a percentage is compared in percentage points, not in a percentage of it
+        diff = _points if unit == "%" else _pct
         rep.comparison.append({
             "key": key, "item": name, "unit": unit, "analog_1959": analog, "pescara": pescara,
             "this_run": this, "reference": ref_v,
-            "vs_1959_pct": _pct(this, analog), "vs_pescara_pct": _pct(this, pescara),
+            "fit": fitted.get(key) if key in GEOMETRY else None,
+            "vs_1959_pct": diff(this, analog), "vs_pescara_pct": diff(this, pescara),
             "vs_reference": (None if this is None or ref_v is None else this - ref_v),
         })
     return rep
+
+
+def _points(a: float | None, b: float | None) -> float | None:
+    return None if a is None or b is None else a - b
 
 
 def _pct(a: float | None, b: float | None) -> float | None:
@@ -155,12 +189,15 @@ def _unit(u: str) -> str:
             "percent": "%", "lb/hr": "lb/hr"}.get(u, u)
 
 
-def _settings_html(run: dict[str, Any]) -> str:
+def _settings_html(run: dict[str, Any], meanings: dict[str, str] | None = None) -> str:
     st = run["settings"]
+    mean = meanings or {}
     parts = ["<h2>Settings</h2>"]
-    parts.append(_table(["pot", "setting"], [[k, f"{v:.4f}"] for k, v in st["pots"].items()],
+    parts.append(_table(["pot", "setting", "meaning"],
+                        [[k, f"{v:.4f}", mean.get(k, "")] for k, v in st["pots"].items()],
                         numeric={1}))
-    parts.append(_table(["parameter", "value"], [[k, v] for k, v in st["parameters"].items()]))
+    parts.append(_table(["parameter", "value", "meaning"],
+                        [[k, v, mean.get(k, "")] for k, v in st["parameters"].items()]))
     errs = st["hardware_errors"]
     if errs:
         rows = [[eid, ", ".join(f"{k} = {v:g}" for k, v in f.items())] for eid, f in errs.items()]
@@ -188,7 +225,71 @@ def _metrics_html(run: dict[str, Any]) -> str:
             rows += [[f"{name}: {k}", cell(v)] for k, v in vals.items()]
         else:
             rows.append([name, cell(vals)])
-    return "<h2>Results of the run</h2>" + _table(["quantity", "value"], rows, numeric={1})
+    return ("<h2>Every metric of the run</h2><p class='note'>As <code>beac run --json</code> "
+            "gives them, to full precision.</p>"
+            + _table(["quantity", "value"], rows, numeric={1}))
+
+
+LABELS = {"frequency_cpm": ("frequency", "cycles/min", 4),
+          "stroke_in": ("stroke", "in", 4),
+          "engine_clearance_in": ("engine clearance", "in", 3),
+          "compressor_clearance_in": ("compressor clearance", "in", 3),
+          "bounce_clearance_in": ("bounce clearance", "in", 3),
+          "engine_effective_stroke_in": ("engine effective stroke", "in", 3),
+          "peak_engine_pressure_psia": ("peak engine pressure", "psia", 4)}
+STATE_WORDS = {
+    "steady": "runs steadily: the last cycles repeat",
+    "overloaded": "is OVERLOADED: amplifiers clipped in the cycles analysed, so the figures "
+                  "are the clipped computer's, not the machine's (rescale with beac scale)",
+    "runaway": "ran away: the run halted with a piston at a head",
+    "decaying": "is decaying: the stroke shrinks cycle after cycle",
+    "transient": "has not settled by the end of the run"}
+
+
+def _summary_html(rep: Report) -> str:
+    """The result first: the machine's state and figures, and what overloaded when."""
+    m = rep.run["metrics"]
+    if isinstance(m.get("free_piston"), dict):
+        m = m["free_piston"]
+    if "state" not in m:
+        return ""
+    parts = [f"<h2>Result</h2><p>The machine {_e(STATE_WORDS.get(m['state'], m['state']))}"
+             f" ({_e(m.get('cycles'))} cycles in {num(rep.run['until_real_s'], 3)} s of the "
+             "real machine).</p>"]
+    rows = []
+    for key, (label, unit, digits) in LABELS.items():
+        if m.get(key) is None:
+            continue
+        row = [f"{label}, {unit}", num(m[key], digits)]
+        ref = rep.reference.get(key) if rep.reference else None
+        row.append(num(ref, digits))
+        printed = next((c for c in rep.comparison if c["key"] == key), None)
+        row += [num(printed["analog_1959"], 4) if printed else "—",
+                num(printed["pescara"], 4) if printed else "—"]
+        rows.append(row)
+    parts.append(_table(["", "this run", "digital reference", "Analog 1959 (section 16)",
+                         "Pescara"], rows, numeric={1, 2, 3, 4}))
+    over = m.get("overloads_in_cycles") or {}
+    if over:
+        items = "; ".join(f"{a}: {num(v['peak_v'], 3)} V" + (", clipped at 51 V"
+                                                             if v.get("clipped") else "")
+                          + f", from t = {num(v['first_real_s'], 4)} s"
+                          for a, v in over.items())
+        parts.append(f"<p><b>Overloaded in the cycles analysed:</b> {_e(items)}.</p>")
+    elif m.get("overloads_real_s"):
+        times = ", ".join(f"{num(t, 3)} s" for t in m["overloads_real_s"])
+        parts.append("<p>No amplifier overloaded in the cycles analysed; lamps lit in the "
+                     f"start-up transient only (real time {_e(times)}).</p>")
+    else:
+        parts.append("<p>No amplifier overloaded.</p>")
+    if rep.fit:
+        fs = rep.fit
+        vals = ", ".join(f"{k} = {num(v, 5)} {fs['units'].get(k, '')}"
+                         for k, v in fs["settings"].items())
+        parts.append(f"<p>Section 16's 600 cycles/min, 17.5 in stroke and 1.10 in engine "
+                     f"clearance are reached by this machine at {_e(vals)} (beac fit); see "
+                     "the comparison below for what that leaves over.</p>")
+    return "".join(parts)
 
 
 def _appendix_html(rep: Report) -> str:
@@ -208,15 +309,36 @@ def _appendix_html(rep: Report) -> str:
 def _comparison_html(rep: Report) -> str:
     if not rep.comparison:
         return ""
-    rows = [[c["item"], num(c["analog_1959"], 4), num(c["pescara"], 4), num(c["this_run"], 5),
-             num(c["reference"], 5), num(c["vs_1959_pct"], 3), num(c["vs_pescara_pct"], 3),
-             num(c["vs_reference"], 3)] for c in rep.comparison]
-    return ("<h2>Beside section 16</h2><p class='note'>Analog 1959 and Pescara as printed in "
-            "section 16.1; the digital reference integrates the same machine with solve_ivp "
-            "(geometry only).</p>"
-            + _table(["item", "Analog 1959", "Pescara", "this run", "digital reference",
-                      "Δ vs 1959 %", "Δ vs Pescara %", "run − reference"], rows,
-                     numeric=set(range(1, 8))))
+    fit = rep.fit is not None
+
+    def delta(v: float | None, unit: str) -> str:
+        if v is None:
+            return "—"
+        return f"{v:+.1f} points" if unit == "%" else f"{v:+.1f} %"
+
+    rows = []
+    for c in rep.comparison:
+        row = [c["item"], num(c["analog_1959"], 4), num(c["pescara"], 4),
+               num(c["this_run"], 4), num(c["reference"], 4)]
+        if fit:
+            row.append(num(c["fit"], 4))
+        row += [delta(c["vs_1959_pct"], c["unit"]), delta(c["vs_pescara_pct"], c["unit"]),
+                "—" if c["vs_reference"] is None else f"{c['vs_reference']:.1e}"]
+        rows.append(row)
+    head = ["item", "Analog 1959", "Pescara", "this run", "digital reference"]
+    head += (["fitted to section 16"] if fit else [])
+    head += ["this run vs 1959", "this run vs Pescara", "run − reference"]
+    note = ("<p class='note'>Analog 1959 and Pescara as printed in section 16.1; the digital "
+            "reference integrates the same machine with solve_ivp (geometry only).")
+    if fit:
+        fs = rep.fit or {}
+        vals = ", ".join(f"{k} = {num(v, 5)} {fs['units'].get(k, '')}"
+                         for k, v in fs["settings"].items())
+        note += (f" The fitted column is this machine at the settings that reproduce "
+                 f"section 16's frequency, stroke and engine clearance ({_e(vals)}; beac fit, "
+                 f"{fs['evaluations']} runs); its other clearances were not fitted.")
+    return ("<h2>Beside section 16</h2>" + note + "</p>"
+            + _table(head, rows, numeric=set(range(1, len(head)))))
 
 
 def _thesis_html(rep: Report) -> str:
@@ -255,8 +377,9 @@ def _page(rep: Report, svgs: dict[str, str] | None) -> str:
     blob = json.dumps(payload, default=str).replace("</", "<\\/")
     body = [f"<h1>{_e(rep.title)}</h1>",
             f"<p class='note'>BEAC console report of patch <code>{_e(rep.patch)}</code>.</p>",
-            _settings_html(rep.run), _metrics_html(rep.run), _figures_html(rep, svgs),
-            _appendix_html(rep), _comparison_html(rep), _thesis_html(rep)]
+            _summary_html(rep), _comparison_html(rep), _figures_html(rep, svgs),
+            _appendix_html(rep), _thesis_html(rep), _metrics_html(rep.run),
+            _settings_html(rep.run, rep.meanings)]
     return ("<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
             f"<title>{_e(rep.title)}: BEAC console report</title><style>{CSS}</style></head>"
             f"<body>{''.join(body)}<script id='beac-run' type='application/json'>{blob}"

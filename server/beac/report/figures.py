@@ -152,6 +152,10 @@ def time_figure(t: np.ndarray, channels: Sequence[Series], *, title: str = "",
 
 # --- the figures of a run ----------------------------------------------------------------
 
+RECORDER_CYCLES = 4
+"""Cycles the recorder of a free-piston run shows."""
+
+
 def pair_name(x: str, y: str) -> str:
     return f"{y}-{x}"
 
@@ -178,8 +182,18 @@ def run_figure(run: Any, name: str, *, width: int | None = None,
         names = [c for c in m.patch.plot.get("recorder", list(chans)[:4]) if c in chans]
         t = run.times
         marks = [e.t for e in run.chunk.events if e.kind == "relay"]
-        return time_figure(t, [series_from_run(run, c) for c in names],
-                           title=f"{m.patch.title}: time recorder", marks=marks, **size)
+        title = f"{m.patch.title}: time recorder"
+        win = (last_cycles_window(run.chunk.events, RECORDER_CYCLES)
+               if "free_piston" in m.patch.metrics else None)
+        if win is not None:
+            # the last few cycles, legible, rather than every cycle under its relay marks
+            sel = (t >= win[0]) & (t <= win[1])
+            marks = [x for x in marks if win[0] <= x <= win[1]]
+            return time_figure(t[sel], [series_from_run(run, c, sel) for c in names],
+                               title=f"{title} (last {RECORDER_CYCLES} cycles)", marks=marks,
+                               **size)
+        return time_figure(t, [series_from_run(run, c) for c in names], title=title,
+                           marks=marks, **size)
     if "-" not in name:
         raise KeyError(name)
     y, x = name.split("-", 1)

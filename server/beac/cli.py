@@ -3,7 +3,8 @@
 ``beac patches`` lists the patches; ``beac run PATCH`` runs one and prints its
 metrics (``--json`` for one JSON object); ``beac report PATCH --out F.pdf``
 writes its report and ``beac plot PATCH --figure P_E-x --out F.png`` one
-figure.  Errors print one line that says
+figure; ``beac scale PATCH`` chooses its scale factors (Appendix IV's worksheet).
+Errors print one line that says
 what to fix and exit with status 2.
 """
 
@@ -63,6 +64,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         if data["lamps"]:
             lit = ", ".join(f"{k} at {v:.4g} s" for k, v in data["lamps"].items())
             print(f"  overload lamps lit: {lit}")
+        over = data["metrics"].get("overloads_in_cycles")
+        if over:
+            amps = ", ".join(f"{k} ({v['peak_v']:g} V{', clipped' if v['clipped'] else ''})"
+                             for k, v in over.items())
+            print(f"  overloaded in the cycles analysed: {amps}: the figures are the "
+                  "computer's, not the machine's (rescale with 'beac scale')")
     return 0 if data["status"] == "ok" else 1
 
 
@@ -92,7 +99,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     from .report import document
     out, fmt = _output(args.out, ("html", "pdf"))
     result = _run_from_args(args)
-    rep = document.build(result, reference=not args.no_reference)
+    rep = document.build(result, reference=not args.no_reference, fit=not args.no_fit)
     if fmt == "html":
         out.write_text(document.to_html(rep), encoding="utf-8")
     else:
@@ -118,6 +125,49 @@ def cmd_plot(args: argparse.Namespace) -> int:
     else:
         out.write_bytes(renderer().figure(fig, fmt))
     print(f"beac: wrote {out}")
+    return 0
+
+
+def _headroom(text: str) -> float:
+    """``40V``, ``40 V`` or ``40``: volts."""
+    t = text.strip().lower().removesuffix("v").strip()
+    try:
+        v = float(t)
+    except ValueError:
+        raise BeacError(f"--headroom takes volts, e.g. 40V; got {text!r}",
+                        field="--headroom") from None
+    return v
+
+
+def cmd_scale(args: argparse.Namespace) -> int:
+    from .analysis import autoscale
+    from .engine.patch import load_patch
+    out = _output(args.out, ("toml",))[0] if args.out else None
+    patch = load_patch(args.patch)
+    path = Path(args.patch) if args.patch.endswith(".toml") else None
+    s = autoscale.choose(patch, _assignments(args.set or []), until=args.until,
+                         until_real=args.until_real, headroom_v=_headroom(args.headroom))
+    if args.json:
+        print(json.dumps(s.to_json(), indent=2, default=str))
+    else:
+        print(autoscale.worksheet(s))
+    if out is not None:
+        out.write_text(autoscale.rewrite_patch(patch, s, path), encoding="utf-8")
+        print(f"beac: wrote {out} (run it with 'beac run {out}')", file=sys.stderr)
+    return 0
+
+
+def cmd_fit(args: argparse.Namespace) -> int:
+    from .analysis import fit
+    targets = dict(fit.parse_target(t) for t in args.target or [])
+    vary = dict(fit.parse_vary(v) for v in args.vary or [])
+    r = fit.fit(args.patch, targets, vary, settings=_assignments(args.set or []),
+                until=args.until, until_real=args.until_real, rtol=args.rtol,
+                autoscale=not args.no_autoscale, max_evaluations=args.max_runs)
+    if args.json:
+        print(json.dumps(r.to_json(), indent=2, default=str))
+    else:
+        print(fit.summary(r))
     return 0
 
 
@@ -157,7 +207,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                             field="patch") from None
     req = SweepRequest(patch=None if text is not None else args.patch, patch_text=text,
                        settings=_assignments(args.set or []), until=args.until,
-                       until_real=args.until_real, grid=grid, rtol=args.rtol)
+                       until_real=args.until_real, grid=grid, rtol=args.rtol,
+                       autoscale=True if args.autoscale else None)
     if not args.dask and not _kernel_cached():
         # compile once here: the local workers then load it from the cache, rather than
         # each compiling its own copy at the same time
@@ -279,6 +330,9 @@ def build_parser() -> argparse.ArgumentParser:
         if name == "report":
             q.add_argument("--no-reference", action="store_true",
                            help="leave out the digital reference column")
+            q.add_argument("--no-fit", action="store_true",
+                           help="leave out the settings fitted to section 16 (beac fit, "
+                                "about 40 runs)")
             q.set_defaults(func=cmd_report)
         else:
             q.add_argument("--figure", default="recorder",
@@ -303,7 +357,36 @@ def build_parser() -> argparse.ArgumentParser:
                                                   "temporary directory)")
     w.add_argument("--max-points", type=int, default=100_000, help="refuse larger grids")
     w.add_argument("--json", action="store_true", help="print the table as JSON")
+    w.add_argument("--autoscale", action="store_true",
+                   help="rescale each point that overloads (as 'beac scale' does) and run "
+                        "it again: the map of the machine, not of the computer's scaling")
     w.set_defaults(func=cmd_sweep)
+    c = sub.add_parser("scale", help="choose a patch's scale factors so that no amplifier "
+                                     "overloads (Appendix IV, automatically)")
+    c.add_argument("patch", help="a patch id or a path to a .toml file")
+    c.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="a setting to scale for (fuel_energy='46000 ft*lbf'); repeatable")
+    _duration_options(c, "to measure the peaks over")
+    c.add_argument("--headroom", default="40V", metavar="VOLTS",
+                   help="the largest peak any amplifier may reach (default 40V)")
+    c.add_argument("--out", metavar="FILE.toml", help="write the rescaled patch here")
+    c.add_argument("--json", action="store_true", help="print the scaling as JSON")
+    c.set_defaults(func=cmd_scale)
+    f = sub.add_parser("fit", help="find the settings whose run gives target metrics "
+                                   "(least squares)")
+    f.add_argument("patch", help="a patch id")
+    f.add_argument("--target", action="append", metavar="NAME=VALUE",
+                   help="a metric to reach (frequency_cpm=600, stroke_in=17.5); repeatable")
+    f.add_argument("--vary", action="append", metavar="NAME=LO:HI",
+                   help="a parameter to vary within LO..HI, in the patch's unit; repeatable")
+    f.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="a fixed setting; repeatable")
+    _duration_options(f, "per run")
+    f.add_argument("--max-runs", type=int, default=80, help="most runs the fit may make")
+    f.add_argument("--no-autoscale", action="store_true",
+                   help="do not rescale runs that overload")
+    f.add_argument("--json", action="store_true")
+    f.set_defaults(func=cmd_fit)
     s = sub.add_parser("serve", help="start the console server")
     s.add_argument("--host", help="address to bind (default 127.0.0.1, or BEAC_HOST)")
     s.add_argument("--port", type=int, help="port (default 8000, or BEAC_PORT)")
@@ -329,7 +412,7 @@ def _warn_if_cold() -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.command in ("run", "serve", "report", "plot", "sweep"):
+    if args.command in ("run", "serve", "report", "plot", "sweep", "scale", "fit"):
         _warn_if_cold()
     try:
         return int(args.func(args))

@@ -148,6 +148,24 @@ def _answer(make: Callable[[], tuple[bytes, str]]) -> tuple[Any, ...]:
         return ("error", "failed", f"{type(exc).__name__}: {exc}", None)
 
 
+def work_scale(patch_id: str, assignments: dict[str, Any], until: float,
+               headroom_v: float) -> tuple[Any, ...]:
+    """``beac scale`` for the API, as JSON bytes: a dozen runs with ideal amplifiers, in a
+    worker like a report (never in the server process)."""
+    def make() -> tuple[bytes, str]:
+        import json
+
+        from ..analysis import autoscale
+        from ..engine.patch import load_runnable
+
+        s = autoscale.choose(load_runnable(patch_id), assignments, until=until,
+                             headroom_v=headroom_v)
+        out = s.to_json()
+        out["worksheet"] = autoscale.worksheet(s)
+        return json.dumps(out).encode(), "application/json"
+    return _answer(make)
+
+
 def work_run_report(jid: str, request: dict[str, Any], fmt: str) -> tuple[Any, ...]:
     def make() -> tuple[bytes, str]:
         from ..report import document

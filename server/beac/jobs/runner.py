@@ -127,7 +127,8 @@ class JobRunner:
                         "sample_dt": req.get("sample_dt") if run else None,
                         "rtol": req.get("rtol"), "points": batch, "arrays": run,
                         "wall_s": self.point_wall_s,
-                        "cancel": ex.cancel_source(jid, self.store.path)}
+                        "cancel": ex.cancel_source(jid, self.store.path),
+                        "autoscale": bool(req.get("autoscale"))}
                 idxs = {i for i, _ in batch}
                 with self._cv:
                     self._inflight.setdefault(jid, set()).update(idxs)

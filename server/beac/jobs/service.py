@@ -30,6 +30,7 @@ from .renders import (
     work_render_figure,
     work_run_plot,
     work_run_report,
+    work_scale,
     work_sweep_map,
 )
 from .runner import JobRunner
@@ -208,6 +209,16 @@ class JobService:
         kind = body.get("kind", "figure")
         return await self.renders.call(work_render_figure, body, fmt, filename=f"{kind}.{fmt}",
                                        what=f"the {kind} figure")
+
+    async def scale(self, patch_id: str, assignments: dict[str, Any], until: float,
+                    headroom_v: float) -> dict[str, Any]:
+        """``beac scale``'s choice and worksheet (:func:`beac.analysis.autoscale.choose`),
+        made in a render worker under the same timeout and queue as a report."""
+        import json
+        r = await self.renders.call(work_scale, patch_id, assignments, until, headroom_v,
+                                    filename="scale.json", what=f"the scaling of '{patch_id}'")
+        out: dict[str, Any] = json.loads(r.data)
+        return out
 
     def close(self) -> None:
         self.runner.stop()

@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import signal
 import subprocess
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -71,9 +72,28 @@ def rss_mb(pid: int) -> float:
     return 0.0
 
 
+POLLER = """
+import sys, time, http.client, urllib.parse
+u = urllib.parse.urlsplit(sys.argv[1]); every = float(sys.argv[2])
+while True:
+    t0 = time.monotonic()
+    try:
+        c = http.client.HTTPConnection(u.hostname, u.port, timeout=1.0)
+        c.request("GET", u.path); st = c.getresponse().status; c.close()
+        line = f"{time.monotonic() - t0:.4f} {st}"
+    except Exception as exc:
+        line = f"{time.monotonic() - t0:.4f} {type(exc).__name__}"
+    print(line, flush=True)
+    time.sleep(max(0.0, every - (time.monotonic() - t0)))
+"""
+"""The poller runs in its own process, so that what it measures is the server's answer,
+not the wait for the test process's GIL while an attack thread builds its payload."""
+
+
 @dataclass
 class HealthWatch:
-    """Polls /healthz every 0.1 s on its own thread; a poll that fails counts as too slow."""
+    """Polls /healthz every 0.1 s from a process of its own; a poll that fails counts
+    as too slow."""
 
     url: str
     polls: list[float] = field(default_factory=list)
@@ -82,21 +102,25 @@ class HealthWatch:
     _polled: threading.Condition = field(default_factory=threading.Condition)
 
     def run(self) -> None:
-        with httpx.Client(timeout=1.0) as client:
-            while not self._stop.is_set():
-                t0 = time.monotonic()
-                try:
-                    r = client.get(self.url)
-                    took = time.monotonic() - t0
-                    if r.status_code != 200:
-                        self.failures.append(f"/healthz answered {r.status_code}")
-                except httpx.HTTPError as exc:
-                    took = time.monotonic() - t0
-                    self.failures.append(f"/healthz: {type(exc).__name__} after {took:.2f} s")
+        proc = subprocess.Popen([sys.executable, "-c", POLLER, self.url, str(POLL_EVERY_S)],
+                                stdout=subprocess.PIPE, text=True)
+        try:
+            assert proc.stdout is not None
+            for line in proc.stdout:
+                took_s, status = line.split()
+                took = float(took_s)
+                if status != "200":
+                    self.failures.append(f"/healthz: {status} after {took:.2f} s")
                 with self._polled:
                     self.polls.append(took)
                     self._polled.notify_all()
-                self._stop.wait(max(0.0, POLL_EVERY_S - (time.monotonic() - t0)))
+                if self._stop.is_set():
+                    break
+        finally:
+            proc.kill()
+            proc.wait(timeout=5)
+            if proc.stdout is not None:
+                proc.stdout.close()
 
     def wait_polls(self, n: int, timeout: float = 3.0) -> None:
         """Wait until ``n`` more polls have been answered (or have failed)."""

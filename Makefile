@@ -9,7 +9,7 @@ CHROMIUM := /usr/bin/chromium
 PDFTOPPM := /usr/bin/pdftoppm
 APT_INSTALL := apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends
 
-.PHONY: console test bench lint clean
+.PHONY: console test bench lint lock clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -46,6 +46,15 @@ bench: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check server tests bench
+
+# requirements.lock, the image's pins: pyproject's dependencies and its build backend,
+# for Python 3.11 on every platform, each file's hash.  Existing pins are kept unless
+# they no longer satisfy pyproject.toml; `make lock UPGRADE=1` takes the newest.
+lock: $(STAMP)
+	$(BIN)/python -m pip install -q 'uv>=0.9,<1'
+	printf 'setuptools>=68\nwheel\n' | $(BIN)/uv pip compile pyproject.toml - --universal \
+	  --python-version 3.11 --generate-hashes --quiet $(if $(UPGRADE),--upgrade) \
+	  -o requirements.lock
 
 clean:
 	rm -rf $(VENV) .pytest_cache

@@ -3,38 +3,73 @@
 #   docker run --rm -p 8000:8000 -v beac-jobs:/data -e BEAC_API_KEY=<16+ characters> beac-console
 # The job endpoints (batch runs, sweeps) need the X-API-Key header once the server binds
 # beyond loopback, as it does here; without BEAC_API_KEY they stay off (the console works).
-FROM python:3.11-slim-bookworm
+# The same image runs a Dask scheduler and workers: see compose.yaml.
+#
+# BASE is any Debian bookworm with Python 3.11 and its venv module; CI builds on one it
+# makes with debootstrap, since it reaches no image registry.
+ARG BASE=python:3.11-slim-bookworm
 
-ENV PYTHONDONTWRITEBYTECODE=1 \
-    PYTHONUNBUFFERED=1 \
-    PIP_NO_CACHE_DIR=1 \
+# --- build: the pinned dependencies (requirements.lock, every file's hash checked) in a
+# virtual environment, then the package itself, editable, so that it finds patches/ and
+# web/ beside server/ as in a checkout.  Nothing here compiles: every pin has a wheel.
+FROM ${BASE} AS build
+ENV PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1 \
+    PYTHONDONTWRITEBYTECODE=1
+RUN python3 -m venv /opt/venv
+COPY requirements.lock /tmp/requirements.lock
+RUN /opt/venv/bin/pip install --no-deps --require-hashes -r /tmp/requirements.lock
+WORKDIR /app
+COPY pyproject.toml README.md ./
+COPY server ./server
+# bytecode for the dependencies only (the run stage cannot write beside them); the
+# installers (pip, setuptools, wheel) are not needed at run time
+RUN /opt/venv/bin/pip install --no-deps --no-index --no-build-isolation -e . \
+    && /opt/venv/bin/pip uninstall -y -q pip setuptools wheel \
+    && find /opt/venv -name __pycache__ -prune -exec rm -rf {} + \
+    && /opt/venv/bin/python -m compileall -q -j 0 /opt/venv/lib
+
+# --- run: Debian's headless Chromium and one font (figure and report export), the
+# environment, the sources, and numba's kernel compiled once as the server's user
+FROM ${BASE}
+
+ENV LANG=C.UTF-8 \
+    PYTHONDONTWRITEBYTECODE=1 \
+    PYTHONUNBUFFERED=1 \
+    PATH=/opt/venv/bin:$PATH \
     BEAC_HOST=0.0.0.0 \
     BEAC_PORT=8000 \
-    BEAC_STORE_DIR=/data/jobs
+    BEAC_STORE_DIR=/data/jobs \
+    BEAC_CHROMIUM=/usr/bin/chromium-headless-shell
 
-# Debian's chromium and fonts: the report renderer (kaleido) drives them headless
 RUN apt-get update \
-    && apt-get install -y --no-install-recommends chromium fonts-dejavu-core \
-    && rm -rf /var/lib/apt/lists/*
+    && apt-get install -y --no-install-recommends chromium-headless-shell fonts-dejavu-core \
+    && rm -rf /var/lib/apt/lists/* /var/cache/apt/* /var/log/apt /var/log/dpkg.log \
+        /usr/share/doc/* /usr/share/man/* \
+    && useradd --create-home --uid 10001 --gid 0 beac \
+    && mkdir -p /data/jobs && chown -R 10001:0 /data && chmod -R g+rwX /data
 
+COPY --from=build /opt/venv /opt/venv
 WORKDIR /app
 COPY pyproject.toml README.md ./
 COPY server ./server
 COPY patches ./patches
 COPY web ./web
 
-# the package as pyproject.toml states it, then its compiled kernel warmed up once
-RUN pip install --no-cache-dir -e . \
-    && python -m beac.cli run fig06_mass_spring --until 1 > /dev/null
-
-RUN useradd --create-home --uid 10001 beac \
-    && mkdir -p /data/jobs && chown -R 10001 /data
+# numba caches the kernel beside its source when it can write there, and only then:
+# the directory is the server's user's (and group 0's, for a platform that runs the
+# image under another uid), and the warm-up runs as that user, so a fresh container
+# loads this compiled kernel instead of compiling it again
+RUN install -d -o 10001 -g 0 -m 775 /app/server/beac/engine/__pycache__
 USER 10001
+RUN beac run fig06_mass_spring --until 1 > /dev/null \
+    && python -c "from beac.jobs.points import warm; warm()" \
+    && ls /app/server/beac/engine/__pycache__/kernel.advance-*.nbi > /dev/null
+
 # the job store (SQLite and result arrays) survives the container
 VOLUME ["/data"]
 
 EXPOSE 8000
 HEALTHCHECK --interval=30s --timeout=5s --start-period=20s --retries=3 \
-    CMD ["python", "-c", "import urllib.request, sys; sys.exit(0 if urllib.request.urlopen('http://127.0.0.1:8000/healthz', timeout=4).status == 200 else 1)"]
-CMD ["beac", "serve", "--host", "0.0.0.0"]
+    CMD ["python", "-c", "import os, sys, urllib.request; url = 'http://127.0.0.1:%s/healthz' % os.environ.get('BEAC_PORT', '8000'); sys.exit(0 if urllib.request.urlopen(url, timeout=4).status == 200 else 1)"]
+CMD ["beac", "serve"]

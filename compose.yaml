@@ -1,0 +1,70 @@
+# BEAC console for a department: the console server, a Dask scheduler and two Dask
+# workers, all from the one image (so every worker runs the server's exact engine and
+# loads the kernel compiled into the image).
+#
+#   export BEAC_API_KEY="$(openssl rand -hex 16)"     # the job endpoints' admin key
+#   docker compose up -d --build                      # or: podman-compose up -d
+#   curl -s -H "X-API-Key: $BEAC_API_KEY" http://127.0.0.1:8000/api/sweeps
+#
+# Sweeps and batch runs posted to the server run on the workers; a worker that dies
+# mid-sweep loses no point (its tasks go to the other).  Add workers by copying a worker
+# service (one engine thread each; give a many-core host `--nworkers N`).  The server is
+# published on loopback only: put a TLS reverse proxy in front of it (README,
+# "Deploying for a department") and add the name it is reached by to BEAC_ALLOWED_HOSTS.
+name: beac
+
+x-image: &image
+  image: ${BEAC_IMAGE:-beac-console}
+  restart: unless-stopped
+
+services:
+  server:
+    <<: *image
+    build: .
+    command: ["beac", "serve"]
+    environment:
+      BEAC_HOST: 0.0.0.0
+      BEAC_PORT: "8000"
+      BEAC_API_KEY: ${BEAC_API_KEY:?set BEAC_API_KEY to a key of 16 or more characters}
+      BEAC_DASK_ADDRESS: tcp://scheduler:8786
+      # the names the server answers to besides loopback: its service name (other
+      # containers), and the public name the reverse proxy passes on
+      BEAC_ALLOWED_HOSTS: server,${BEAC_PUBLIC_HOST:-localhost}
+      BEAC_MAX_SESSIONS: "32"
+      BEAC_MAX_ACTIVE_JOBS: "8"
+      BEAC_MAX_SWEEP_POINTS: "20000"
+    ports:
+      - "127.0.0.1:8000:8000"
+    volumes:
+      - beac-jobs:/data
+    depends_on:
+      - scheduler
+
+  scheduler:
+    <<: *image
+    command: ["dask", "scheduler", "--host", "0.0.0.0", "--port", "8786", "--no-dashboard"]
+    healthcheck:
+      test: ["CMD", "python", "-c", "import socket; socket.create_connection(('127.0.0.1', 8786), 4).close()"]
+      interval: 30s
+      timeout: 5s
+
+  worker-1:
+    <<: *image
+    command: ["dask", "worker", "tcp://scheduler:8786", "--name", "worker-1",
+              "--nthreads", "1", "--no-dashboard"]
+    healthcheck:
+      test: ["NONE"]
+    depends_on:
+      - scheduler
+
+  worker-2:
+    <<: *image
+    command: ["dask", "worker", "tcp://scheduler:8786", "--name", "worker-2",
+              "--nthreads", "1", "--no-dashboard"]
+    healthcheck:
+      test: ["NONE"]
+    depends_on:
+      - scheduler
+
+volumes:
+  beac-jobs:

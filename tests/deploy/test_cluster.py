@@ -1,0 +1,189 @@
+"""The cluster recipe: compose.yaml's services (server, Dask scheduler, two workers)
+started from the image with the same commands and environment, on loopback: a sweep
+posted to the server runs on the workers (the scheduler's task stream says which) and
+equals a local sweep; a worker killed mid-sweep loses no point."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import httpx
+import pytest
+import yaml
+
+from podmanlib import (
+    KEY,
+    ROOT,
+    exec_json,
+    figure,
+    free_port,
+    local_sweep_table,
+    podman,
+    remove,
+    start,
+    unique,
+    wait_healthy,
+)
+
+GRID = {"fuel_energy": {"start": 30000, "stop": 60000, "count": 12},
+        "P_b0": {"start": 250, "stop": 330, "count": 5}}
+UNTIL_REAL = 5
+CLI_GRID = ["--grid", "fuel_energy=30000:60000:12", "--grid", "P_b0=250:330:5",
+            "--until-real", str(UNTIL_REAL)]
+N_POINTS = 12 * 5
+
+STREAM = (
+    "import json, os; from distributed import Client\n"
+    "c = Client(os.environ['BEAC_DASK_ADDRESS'], timeout=20)\n"
+    "names = {a: w['name'] for a, w in c.scheduler_info()['workers'].items()}\n"
+    "recs = c.run_on_scheduler(lambda dask_scheduler: [\n"
+    "    (r['key'], r['worker']) for r in dask_scheduler.get_task_stream()])\n"
+    "print(json.dumps({'workers': names, 'tasks': [[str(k), w] for k, w in recs]}))\n")
+
+
+def _loopback(value: str, ports: dict[str, int]) -> str:
+    """A compose value with the service names and ports made loopback ones."""
+    value = value.replace("tcp://scheduler:8786", f"tcp://127.0.0.1:{ports['scheduler']}")
+    return value
+
+
+def _services() -> dict[str, Any]:
+    return yaml.safe_load((ROOT / "compose.yaml").read_text())["services"]
+
+
+@pytest.fixture(scope="module")
+def cluster(image: str, volume: str) -> Iterator[dict[str, Any]]:
+    """compose.yaml's four services, each a container on the host's network bound to
+    127.0.0.1 (the recipe's own network and published port are the only changes)."""
+    services = _services()
+    assert set(services) == {"server", "scheduler", "worker-1", "worker-2"}
+    ports = {"scheduler": free_port(), "server": free_port()}
+    names: dict[str, str] = {}
+    try:
+        for svc in ("scheduler", "worker-1", "worker-2", "server"):
+            spec = services[svc]
+            assert spec["image"].startswith("${BEAC_IMAGE"), spec["image"]
+            cmd = [_loopback(str(w), ports) for w in spec["command"]]
+            if svc == "scheduler":
+                cmd[cmd.index("--host") + 1] = "127.0.0.1"
+                cmd[cmd.index("--port") + 1] = str(ports["scheduler"])
+            elif svc.startswith("worker"):
+                cmd += ["--host", "127.0.0.1"]
+            env = {k: _loopback(str(v), ports) for k, v in (spec.get("environment") or {}).items()}
+            args: list[str] = []
+            if svc == "server":
+                assert env.pop("BEAC_API_KEY").startswith("${BEAC_API_KEY")
+                env.update(BEAC_API_KEY=KEY, BEAC_HOST="127.0.0.1",
+                           BEAC_PORT=str(ports["server"]),
+                           BEAC_ALLOWED_HOSTS=env["BEAC_ALLOWED_HOSTS"].replace(
+                               "${BEAC_PUBLIC_HOST:-localhost}", "localhost"))
+                assert spec["volumes"] == ["beac-jobs:/data"]
+                args = ["-v", f"{volume}:/data"]
+            names[svc] = start(unique(svc), *args, image, *cmd, env=env)
+            if svc == "scheduler":
+                time.sleep(2)
+        base = f"127.0.0.1:{ports['server']}"
+        wait_healthy(base, names["server"])
+        for _ in range(120):
+            info = exec_json(names["server"], STREAM)
+            if sorted(info["workers"].values()) == ["worker-1", "worker-2"]:
+                break
+            time.sleep(1)
+        else:
+            raise AssertionError(f"the workers never joined the scheduler: {info}")
+        yield {"base": base, "names": names}
+    finally:
+        remove(*names.values())
+
+
+@pytest.fixture(scope="module")
+def local_table(image: str) -> list[dict[str, Any]]:
+    t0 = time.monotonic()
+    table = local_sweep_table(["pescara", *CLI_GRID])
+    figure(f"local sweep (one worker, fresh container): {len(table)} points in "
+           f"{time.monotonic() - t0:.1f} s")
+    return table
+
+
+def _post_sweep(base: str) -> str:
+    r = httpx.post(f"http://{base}/api/sweeps", headers={"X-API-Key": KEY},
+                   json={"patch": "pescara", "until_real": UNTIL_REAL, "grid": GRID})
+    assert r.status_code == 202, r.text
+    return str(r.json()["id"])
+
+
+def _sweep(base: str, jid: str, wait: float = 10) -> dict[str, Any]:
+    r = httpx.get(f"http://{base}/api/sweeps/{jid}", params={"wait": wait},
+                  headers={"X-API-Key": KEY}, timeout=wait + 20)
+    assert r.status_code == 200, r.text
+    return dict(r.json())
+
+
+def _finish(base: str, jid: str) -> dict[str, Any]:
+    for _ in range(90):
+        job = _sweep(base, jid)
+        if job["status"] in ("done", "failed", "cancelled"):
+            return job
+    raise AssertionError(f"sweep {jid} did not finish: {job['n_done']} done")
+
+
+def _tasks_by_worker(name: str, before: int) -> dict[str, int]:
+    info = exec_json(name, STREAM)
+    counts: dict[str, int] = {}
+    for key, addr in info["tasks"][before:]:
+        if key.startswith("run_batch"):
+            who = info["workers"].get(addr, addr)
+            counts[who] = counts.get(who, 0) + 1
+    return counts
+
+
+def _stream_len(name: str) -> int:
+    return len(exec_json(name, STREAM)["tasks"])
+
+
+def test_sweep_runs_on_the_workers_and_equals_a_local_sweep(
+        cluster: dict[str, Any], local_table: list[dict[str, Any]]) -> None:
+    base, server = cluster["base"], cluster["names"]["server"]
+    before = _stream_len(server)
+    t0 = time.monotonic()
+    job = _finish(base, _post_sweep(base))
+    wall = time.monotonic() - t0
+    assert job["status"] == "done" and job["n_done"] == N_POINTS and job["n_failed"] == 0
+    by_worker = _tasks_by_worker(server, before)
+    assert set(by_worker) == {"worker-1", "worker-2"}, by_worker
+    assert sorted(job["table"], key=lambda r: r["idx"]) == local_table
+    figure(f"cluster sweep: {N_POINTS} pescara points (until_real {UNTIL_REAL}) in "
+           f"{wall:.1f} s; run_batch tasks per worker per the scheduler: "
+           f"{json.dumps(by_worker)}")
+
+
+def test_a_worker_killed_mid_sweep_loses_no_point(
+        cluster: dict[str, Any], local_table: list[dict[str, Any]]) -> None:
+    base, names = cluster["base"], cluster["names"]
+    before = _stream_len(names["server"])
+    t0 = time.monotonic()
+    jid = _post_sweep(base)
+    for _ in range(600):
+        job = _sweep(base, jid, wait=0)
+        if job["n_done"] >= 10:
+            break
+        time.sleep(0.1)
+    assert job["status"] == "running", job["status"]
+    ran_before_kill = _tasks_by_worker(names["server"], before)
+    assert ran_before_kill.get("worker-2", 0) >= 1, ran_before_kill
+    podman("kill", names["worker-2"])
+    killed_at = job["n_done"]
+    job = _finish(base, jid)
+    wall = time.monotonic() - t0
+    assert job["status"] == "done" and job["n_done"] == N_POINTS and job["n_failed"] == 0
+    after = _tasks_by_worker(names["server"], before)
+    assert after.get("worker-1", 0) > ran_before_kill.get("worker-1", 0)
+    info = exec_json(names["server"], STREAM)
+    assert sorted(info["workers"].values()) == ["worker-1"]
+    assert sorted(job["table"], key=lambda r: r["idx"]) == local_table
+    figure(f"killed worker: worker-2 killed after {killed_at} of {N_POINTS} points; the "
+           f"sweep finished on worker-1 in {wall:.1f} s in all, no point lost; tasks per "
+           f"worker: {json.dumps(after)}")

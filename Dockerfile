@@ -22,11 +22,18 @@ RUN /opt/venv/bin/pip install --no-deps --require-hashes -r /tmp/requirements.lo
 WORKDIR /app
 COPY pyproject.toml README.md ./
 COPY server ./server
-# bytecode for the dependencies only (the run stage cannot write beside them); the
-# installers (pip, setuptools, wheel) are not needed at run time
+# what the run stage does not need goes: the installers (pip, setuptools, wheel), the
+# packages' own test suites, C headers and type stubs, and llvmlite's symbol table
+# (binutils' strip, in this stage only; the wheels' patched libraries are left as they
+# are, since stripping breaks them); then bytecode for the dependencies (the run stage
+# cannot write beside them)
 RUN /opt/venv/bin/pip install --no-deps --no-index --no-build-isolation -e . \
     && /opt/venv/bin/pip uninstall -y -q pip setuptools wheel \
-    && find /opt/venv -name __pycache__ -prune -exec rm -rf {} + \
+    && find /opt/venv -depth -type d \( -name __pycache__ -o -name tests -o -name include \) \
+        -exec rm -rf {} + \
+    && find /opt/venv -type f \( -name '*.pyi' -o -name '*.pxd' -o -name '*.h' \) -delete \
+    && apt-get update && apt-get install -y --no-install-recommends binutils \
+    && strip --strip-unneeded /opt/venv/lib/python3.11/site-packages/llvmlite/binding/libllvmlite.so \
     && /opt/venv/bin/python -m compileall -q -j 0 /opt/venv/lib
 
 # --- run: Debian's headless Chromium and one font (figure and report export), the
@@ -42,10 +49,15 @@ ENV LANG=C.UTF-8 \
     BEAC_STORE_DIR=/data/jobs \
     BEAC_CHROMIUM=/usr/bin/chromium-headless-shell
 
+# chromium-common's x11-utils brings Mesa's GL drivers and LLVM (170 MB) that a
+# headless shell run with --disable-gpu never loads: they are removed, with Chromium's
+# Vulkan validation layer and the translations
 RUN apt-get update \
     && apt-get install -y --no-install-recommends chromium-headless-shell fonts-dejavu-core \
+    && dpkg --remove --force-depends x11-utils libgl1-mesa-dri libglx-mesa0 libllvm15 libz3-4 \
     && rm -rf /var/lib/apt/lists/* /var/cache/apt/* /var/log/apt /var/log/dpkg.log \
-        /usr/share/doc/* /usr/share/man/* \
+        /usr/share/doc/* /usr/share/man/* /usr/share/locale/* \
+        /usr/lib/chromium/libVkLayer_khronos_validation.so \
     && useradd --create-home --uid 10001 --gid 0 beac \
     && mkdir -p /data/jobs && chown -R 10001:0 /data && chmod -R g+rwX /data
 

@@ -92,8 +92,9 @@ def test_lock_pins_every_dependency_with_hashes() -> None:
         assert name in pins, f"{req.name} is not in requirements.lock: run `make lock`"
         version, _ = pins[name]
         assert req.specifier.contains(version, prereleases=True), \
-            f"requirements.lock pins {req.name}=={version}, outside {req.specifier}: run `make lock`"
-    for name, (version, hashes) in pins.items():
+            f"requirements.lock pins {req.name}=={version}, outside {req.specifier}: " \
+            "run `make lock`"
+    for name, (_version, hashes) in pins.items():
         assert hashes and all(re.fullmatch(r"sha256:[0-9a-f]{64}", h) for h in hashes), name
 
 

@@ -13,7 +13,6 @@ from typing import Any
 import httpx
 import pytest
 import yaml
-
 from podmanlib import (
     KEY,
     ROOT,
@@ -163,27 +162,30 @@ def test_sweep_runs_on_the_workers_and_equals_a_local_sweep(
 def test_a_worker_killed_mid_sweep_loses_no_point(
         cluster: dict[str, Any], local_table: list[dict[str, Any]]) -> None:
     base, names = cluster["base"], cluster["names"]
-    before = _stream_len(names["server"])
+    server = names["server"]
+    before = _stream_len(server)
+    dead = {a for a, n in exec_json(server, STREAM)["workers"].items() if n == "worker-2"}
     t0 = time.monotonic()
     jid = _post_sweep(base)
-    for _ in range(600):
+    for _ in range(3000):
         job = _sweep(base, jid, wait=0)
-        if job["n_done"] >= 10:
+        if job["n_done"] >= 1:          # the first batch is in: kill at once
             break
-        time.sleep(0.1)
-    assert job["status"] == "running", job["status"]
-    ran_before_kill = _tasks_by_worker(names["server"], before)
-    assert ran_before_kill.get("worker-2", 0) >= 1, ran_before_kill
+        time.sleep(0.02)
     podman("kill", names["worker-2"])
     killed_at = job["n_done"]
+    assert job["status"] == "running" and killed_at < N_POINTS, job["status"]
+    at_kill = _tasks_by_worker(server, before)
     job = _finish(base, jid)
     wall = time.monotonic() - t0
     assert job["status"] == "done" and job["n_done"] == N_POINTS and job["n_failed"] == 0
-    after = _tasks_by_worker(names["server"], before)
-    assert after.get("worker-1", 0) > ran_before_kill.get("worker-1", 0)
-    info = exec_json(names["server"], STREAM)
+    after = _tasks_by_worker(server, before)
+    info = exec_json(server, STREAM)
     assert sorted(info["workers"].values()) == ["worker-1"]
+    # the killed worker had run batches of this sweep; the survivor ran the rest
+    assert sum(after.get(a, 0) for a in dead) >= 1, after
+    assert after.get("worker-1", 0) > at_kill.get("worker-1", 0), (at_kill, after)
     assert sorted(job["table"], key=lambda r: r["idx"]) == local_table
-    figure(f"killed worker: worker-2 killed after {killed_at} of {N_POINTS} points; the "
-           f"sweep finished on worker-1 in {wall:.1f} s in all, no point lost; tasks per "
-           f"worker: {json.dumps(after)}")
+    figure(f"killed worker: worker-2 killed when {killed_at} of {N_POINTS} points were "
+           f"stored; the sweep finished on worker-1 in {wall:.1f} s in all, no point lost, "
+           f"table equal to the local sweep; run_batch tasks per worker: {json.dumps(after)}")

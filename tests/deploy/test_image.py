@@ -13,7 +13,6 @@ from collections.abc import Iterator
 import httpx
 import pytest
 import websockets
-
 from podmanlib import (
     IMAGE,
     KEY,

@@ -7,9 +7,13 @@ and podman's configuration that the script sets up; ``make test`` does not colle
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
 from typing import Any
 
-from podmanlib import FIGURES, IMAGE, image, volume  # noqa: F401  (fixtures)
+# the helpers import as ``podmanlib`` under any of pytest's import modes
+sys.path.insert(0, str(Path(__file__).parent))
+from podmanlib import FIGURES, IMAGE, image, volume  # noqa: E402, F401  (fixtures)
 
 if not IMAGE:
     collect_ignore_glob = ["test_*.py"]

@@ -25,8 +25,9 @@ COPY server ./server
 # what the run stage does not need goes: the installers (pip, setuptools, wheel), the
 # packages' own test suites, C headers and type stubs, and llvmlite's symbol table
 # (binutils' strip, in this stage only; the wheels' patched libraries are left as they
-# are, since stripping breaks them); then bytecode for the dependencies (the run stage
-# cannot write beside them)
+# are, since stripping breaks them); then bytecode for the modules that the server, a
+# run, a report and the Dask scheduler and workers import (the run stage cannot write
+# beside them; bytecode for all of it would be 110 MB)
 RUN /opt/venv/bin/pip install --no-deps --no-index --no-build-isolation -e . \
     && /opt/venv/bin/pip uninstall -y -q pip setuptools wheel \
     && find /opt/venv -depth -type d \( -name __pycache__ -o -name tests -o -name include \) \
@@ -34,7 +35,14 @@ RUN /opt/venv/bin/pip install --no-deps --no-index --no-build-isolation -e . \
     && find /opt/venv -type f \( -name '*.pyi' -o -name '*.pxd' -o -name '*.h' \) -delete \
     && apt-get update && apt-get install -y --no-install-recommends binutils \
     && strip --strip-unneeded /opt/venv/lib/python3.11/site-packages/llvmlite/binding/libllvmlite.so \
-    && /opt/venv/bin/python -m compileall -q -j 0 /opt/venv/lib
+    && PYTHONDONTWRITEBYTECODE= /opt/venv/bin/python -c "import beac.cli, beac.api.app, \
+        beac.jobs.service, beac.jobs.executor, beac.report.render, beac.report.document, \
+        beac.report.figures, plotly.graph_objects, plotly.io, kaleido, uvicorn, \
+        uvicorn.loops.uvloop, uvicorn.protocols.http.httptools_impl, \
+        uvicorn.protocols.websockets.websockets_impl, distributed, \
+        distributed.cli.dask_scheduler, distributed.cli.dask_worker, dask.cli; \
+        beac.api.app.create_app()" \
+    && PYTHONDONTWRITEBYTECODE= /opt/venv/bin/beac run fig06_mass_spring --until 1 > /dev/null
 
 # --- run: Debian's headless Chromium and one font (figure and report export), the
 # environment, the sources, and numba's kernel compiled once as the server's user

@@ -37,12 +37,11 @@ RUN /opt/venv/bin/pip install --no-deps --no-index --no-build-isolation -e . \
     && strip --strip-unneeded /opt/venv/lib/python3.11/site-packages/llvmlite/binding/libllvmlite.so \
     && PYTHONDONTWRITEBYTECODE= /opt/venv/bin/python -c "import beac.cli, beac.api.app, \
         beac.jobs.service, beac.jobs.executor, beac.report.render, beac.report.document, \
-        beac.report.figures, plotly.graph_objects, plotly.io, kaleido, uvicorn, \
+        beac.report.figures, beac.analysis.runs, beac.jobs.points, plotly.graph_objects, plotly.io, kaleido, uvicorn, \
         uvicorn.loops.uvloop, uvicorn.protocols.http.httptools_impl, \
         uvicorn.protocols.websockets.websockets_impl, distributed, \
         distributed.cli.dask_scheduler, distributed.cli.dask_worker, dask.cli; \
-        beac.api.app.create_app()" \
-    && PYTHONDONTWRITEBYTECODE= /opt/venv/bin/beac run fig06_mass_spring --until 1 > /dev/null
+        beac.api.app.create_app()"
 
 # --- run: Debian's headless Chromium and one font (figure and report export), the
 # environment, the sources, and numba's kernel compiled once as the server's user

@@ -39,8 +39,9 @@ STREAM = (
     "c = Client(os.environ['BEAC_DASK_ADDRESS'], timeout=20)\n"
     "names = {a: w['name'] for a, w in c.scheduler_info()['workers'].items()}\n"
     "recs = c.run_on_scheduler(lambda dask_scheduler: [\n"
-    "    (r['key'], r['worker']) for r in dask_scheduler.get_task_stream()])\n"
-    "print(json.dumps({'workers': names, 'tasks': [[str(k), w] for k, w in recs]}))\n")
+    "    (str(r['key']), r['worker'], max(s['stop'] for s in r['startstops']))\n"
+    "    for r in dask_scheduler.get_task_stream()])\n"
+    "print(json.dumps({'workers': names, 'tasks': recs}))\n")
 
 
 def _loopback(value: str, ports: dict[str, int]) -> str:
@@ -132,7 +133,7 @@ def _finish(base: str, jid: str) -> dict[str, Any]:
 def _tasks_by_worker(name: str, before: int) -> dict[str, int]:
     info = exec_json(name, STREAM)
     counts: dict[str, int] = {}
-    for key, addr in info["tasks"][before:]:
+    for key, addr, _stop in info["tasks"][before:]:
         if key.startswith("run_batch"):
             who = info["workers"].get(addr, addr)
             counts[who] = counts.get(who, 0) + 1
@@ -173,19 +174,22 @@ def test_a_worker_killed_mid_sweep_loses_no_point(
             break
         time.sleep(0.02)
     podman("kill", names["worker-2"])
+    killed = time.time()                # the scheduler's clock is this machine's
     killed_at = job["n_done"]
     assert job["status"] == "running" and killed_at < N_POINTS, job["status"]
-    at_kill = _tasks_by_worker(server, before)
     job = _finish(base, jid)
     wall = time.monotonic() - t0
     assert job["status"] == "done" and job["n_done"] == N_POINTS and job["n_failed"] == 0
-    after = _tasks_by_worker(server, before)
+    assert sorted(job["table"], key=lambda r: r["idx"]) == local_table
     info = exec_json(server, STREAM)
     assert sorted(info["workers"].values()) == ["worker-1"]
-    # the killed worker had run batches of this sweep; the survivor ran the rest
-    assert sum(after.get(a, 0) for a in dead) >= 1, after
-    assert after.get("worker-1", 0) > at_kill.get("worker-1", 0), (at_kill, after)
-    assert sorted(job["table"], key=lambda r: r["idx"]) == local_table
+    mine = [t for t in info["tasks"][before:] if t[0].startswith("run_batch")]
+    # the killed worker had run batches of this sweep; the survivor ran the rest, after
+    # the kill
+    assert any(addr in dead for _, addr, _ in mine), mine
+    survivor = [stop for _, addr, stop in mine if addr not in dead]
+    assert survivor and max(survivor) > killed, (killed, mine)
+    after = _tasks_by_worker(server, before)
     figure(f"killed worker: worker-2 killed when {killed_at} of {N_POINTS} points were "
            f"stored; the sweep finished on worker-1 in {wall:.1f} s in all, no point lost, "
            f"table equal to the local sweep; run_batch tasks per worker: {json.dumps(after)}")

@@ -119,6 +119,10 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(_: FastAPI) -> AsyncIterator[None]:
+        if not cfg.loopback and not (cfg.api_key or cfg.api_keys):
+            log.warning("the job endpoints (/api/runs, /api/sweeps) are off: the server binds "
+                        "%s beyond loopback and neither BEAC_API_KEY nor BEAC_API_KEYS is set",
+                        cfg.host)
         jobs.resume()          # carry on with what a previous process left unfinished
         expiry = asyncio.get_running_loop().create_task(_expire(store))
         _warm_renderer()

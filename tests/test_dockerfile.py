@@ -118,7 +118,8 @@ def test_lock_is_closed_under_dependencies() -> None:
 
 
 def test_apt_step_resolves_on_debian() -> None:
-    apt = [r for r in _runs() if "apt-get install" in r]
+    """The run stage's packages (the build stage adds binutils to strip libraries)."""
+    apt = [r for r in _runs() if "apt-get install" in r and "chromium" in r]
     assert len(apt) == 1
     cmd = apt[0].split("&&")[1].split()
     pkgs = [w for w in cmd[cmd.index("install") + 1:] if not w.startswith("-")]

@@ -41,7 +41,8 @@ class Console:
         self.errors: list[str] = []
         self.hosts: set[str] = set()
         self.page.on("console", lambda m: self.errors.append(m.text) if m.type == "error" else None)
-        self.page.on("pageerror", lambda e: self.errors.append(str(e)))
+        # an uncaught error with its stack, so a failure says where in the console it arose
+        self.page.on("pageerror", lambda e: self.errors.append(f"{e}\n{e.stack or ''}"))
         self.page.on("request", lambda r: self.hosts.add(urlparse(r.url).hostname or ""))
         self.page.goto(f"http://{base}{path}")
         if wait:
@@ -418,6 +419,44 @@ def test_a_session_longer_than_the_run_cap_still_gets_its_report(browser: Browse
         assert r.status_code == 200 and "Spring" in r.text
         c.shot("long_session_report")
         c.check_clean()
+
+
+def test_a_page_that_draws_late_keeps_up_without_piling_up_samples(browser: Browser,
+                                                                  live_server: str) -> None:
+    """A page that cannot draw for a while (a slow machine, a busy projector laptop) goes on
+    receiving frames at max speed.  What arrives meanwhile must neither overflow the call
+    stack when it is finally drawn (it did, at ~100,000 samples, on a fast CI machine) nor
+    grow without bound: the strip keeps its last 5,000 samples (REC_POINTS, recorder.js),
+    and they are the newest.  With the damping pot at 0 the mass–spring of Fig. 6 is
+    ξ'' = −(K/m) ξ, ξ(0) = 1 ft, ξ'(0) = 0, so ξ = cos 2πt ft, 20 cos 2πt V at 0.05 ft/V."""
+    c = Console(browser, live_server, "/?patch=fig06_mass_spring", wait=False)
+    # animation frames, and so every draw, held back while window.holdFrames is set
+    c.page.add_init_script("""(() => { const raf = window.requestAnimationFrame.bind(window);
+        window.requestAnimationFrame = (f) => raf(function again(t) {
+            if (window.holdFrames) setTimeout(() => raf(again), 50); else f(t); }); })()""")
+    c.page.reload()
+    c.page.wait_for_function("window.beacConsole && window.beacConsole.hello && "
+                             "window.beacConsole.ws.readyState === 1")
+    c.page.fill("#knob-num", "0")
+    c.page.press("#knob-num", "Enter")
+    c.page.wait_for_function("window.beacConsole.acks.some(a => a.of === 'set')")
+    c.page.select_option("#speed", "max")
+    c.js("window.holdFrames = true")
+    c.page.click("#mode-OPERATE")
+    # (polled by timer: Playwright's default polling waits for animation frames)
+    c.page.wait_for_function("window.beacConsole.lastT >= 400", polling=100, timeout=120_000)
+    c.page.click("#mode-HOLD")
+    c.page.wait_for_function("window.beacConsole.mode === 'HOLD'", polling=100)
+    c.js("window.holdFrames = false")
+    c.page.wait_for_function("window.beacConsole.strip.t.length > 0 && "
+                             "window.beacConsole.strip.newT.length === 0", timeout=30_000)
+    t, xi = record(c, "xi")
+    t_end = c.js("window.beacConsole.lastT")
+    assert 1000 < len(t) <= 5000
+    assert t[-1] == pytest.approx(t_end, abs=0.05) and t_end >= 400.0
+    assert np.all(np.diff(t) > 0)
+    np.testing.assert_allclose(xi, 20.0 * np.cos(2 * np.pi * t), atol=0.02)
+    c.check_clean()
 
 
 def test_a_mistyped_patch_shows_the_list_with_the_closest_name(browser: Browser,

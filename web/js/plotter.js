@@ -5,7 +5,7 @@
 // With "keep paper", RESET moves the run's ink to an overlay in its own colour, labelled
 // with the settings it ran at, as the thesis's figures overlay several runs.
 
-import { $, channel, on, st } from "./state.js";
+import { $, append, channel, on, st } from "./state.js";
 import { axisTitle, factor, sign } from "./units.js";
 import { plotConfig, plotStyle } from "./layout.js";
 
@@ -119,6 +119,9 @@ function onSamples({ n, c, vals }) {
     paper.newX.push(sx * vals[i * c + ix]);
     paper.newY.push(sy * vals[i * c + iy]);
   }
+  // Ink the paper cannot keep is not worth holding while no frame is drawn (a hidden tab).
+  const extra = paper.newX.length - XY_POINTS;
+  if (extra > 0) { paper.newX.splice(0, extra); paper.newY.splice(0, extra); }
 }
 
 export function plotterDue() { return paper.newX.length > 0; }
@@ -145,10 +148,12 @@ export function redraw() {
   const s = plotStyle();
   const fx = factor(cx, paper.physical), fy = factor(cy, paper.physical);
   const scale = (a, f) => a.map((v) => v * f);
-  paper.x.push(...paper.newX);
-  paper.y.push(...paper.newY);
+  append(paper.x, paper.newX);
+  append(paper.y, paper.newY);
   paper.newX = [];
   paper.newY = [];
+  const over = paper.x.length - XY_POINTS;
+  if (over > 0) { paper.x.splice(0, over); paper.y.splice(0, over); }
   const traces = [{ x: scale(paper.x, fx), y: scale(paper.y, fy), type: "scatter",
                     mode: "lines", name: paper.overlays.length ? `${runLabel()} (now)` : "pen",
                     line: { color: PEN_COLOUR, width: s.line } }];

@@ -2,7 +2,7 @@
 // volts or in its physical unit, ten divisions of the chosen time/div across, and the
 // relay switchings marked.  RESET starts a fresh strip.
 
-import { $, channel, el, on, st } from "./state.js";
+import { $, append, channel, el, on, st } from "./state.js";
 import { factor, shortTitle, sign } from "./units.js";
 import { plotConfig, plotStyle } from "./layout.js";
 
@@ -64,6 +64,11 @@ function onSamples({ t0, dt, n, c, vals }) {
     const s = sign(ch);
     for (let i = 0; i < n; i++) dst.push(s * vals[i * c + ch.index]);
   });
+  const extra = strip.newT.length - REC_POINTS;
+  if (extra > 0) {
+    strip.newT.splice(0, extra);
+    strip.newV.forEach((a) => a.splice(0, extra));
+  }
 }
 
 export function recorderDue() { return strip.newT.length > 0 || strip.dirty; }
@@ -74,8 +79,8 @@ function span() { return 10 * Number(ui.tdiv.value); }
 export function drawRecorder() {
   if (!st.hello) return;
   const s = plotStyle();
-  strip.t.push(...strip.newT);
-  strip.newV.forEach((a, k) => strip.v[k].push(...a));
+  append(strip.t, strip.newT);
+  strip.newV.forEach((a, k) => append(strip.v[k], a));
   strip.newT = [];
   strip.newV = strip.names.map(() => []);
   strip.dirty = false;

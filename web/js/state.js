@@ -43,6 +43,14 @@ export function el(tag, props = {}, ...children) {
   return e;
 }
 
+/** Append src onto dst in place.  `dst.push(...src)` passes every element as an argument
+ *  and overflows the call stack once a long run at full speed has buffered ~100,000
+ *  samples between two drawn frames. */
+export function append(dst, src) {
+  for (let i = 0; i < src.length; i++) dst.push(src[i]);
+  return dst;
+}
+
 export function toast(text, ms = 5000) {
   const t = $("#toast");
   t.textContent = text;

@@ -302,3 +302,51 @@ def test_a_render_past_its_timeout_is_stopped_and_the_next_one_works(tmp_path: P
         asyncio.run(go())
     finally:
         svc.close()
+
+
+def test_the_wall_limit_counts_from_when_the_point_began() -> None:
+    """A point of several runs (an autoscaled one) has one wall-clock limit in all: a run
+    that starts after the point's limit has passed stops at its first slice."""
+    patch, net = P.compiled("fig06_mass_spring", None)
+    m = Machine(patch, options=options_for(patch), network=net)
+    with pytest.raises(P.PointTimeout, match="more than 10 s of wall time"):
+        P.advance_bounded(m, 100.0, wall_s=10.0, started=time.perf_counter() - 11.0)
+    assert m.t < 100.0 * P.PROBE * 1.001            # one probe slice, then the check
+
+
+def test_an_autoscaled_point_measures_and_reruns_under_its_limits() -> None:
+    """pescara at 46,000 ft·lb overloads (issue 15): every run of its rescaling, the
+    unclipped measurements and the rerun, is taken through the sweep's bounded advance, so
+    a cancel or the wall limit stops them; and a stopped measurement is not mistaken for a
+    machine that runs away."""
+    from beac.analysis import autoscale
+
+    patch, net = P.compiled("pescara", None)
+    a = {"fuel_energy": "46000 ft*lbf"}
+    until = 1200.0                                   # 12 s of the real machine
+    first = P.run_point(patch, net, a, until)
+    assert first["state"] == "overloaded"
+    autoscale._LAST.pop(id(net), None)
+    seen: list[bool] = []
+
+    def counting(m: Machine, t: float):  # noqa: ANN202
+        seen.append(bool(m.settings.unclipped))
+        return P.advance_bounded(m, t)
+    again = autoscale.rescale_point(patch, net, a, until, first,
+                                    lambda s: P.run_point(patch, net, s, until),
+                                    advance=counting)
+    assert again["state"] == "steady" and "alpha_PE" in again["scaling"]
+    assert seen and all(seen)                        # the measurements: unclipped runs
+    autoscale._LAST.pop(id(net), None)
+
+    def stopped(m: Machine, t: float):  # noqa: ANN202
+        raise P.PointCancelled
+    with pytest.raises(P.PointCancelled):
+        autoscale.rescale_point(patch, net, a, until, first,
+                                lambda s: P.run_point(patch, net, s, until), advance=stopped)
+
+    def late(m: Machine, t: float):  # noqa: ANN202
+        return P.advance_bounded(m, t, wall_s=1.0, started=time.perf_counter() - 2.0)
+    with pytest.raises(P.PointTimeout):
+        autoscale.rescale_point(patch, net, a, until, first,
+                                lambda s: P.run_point(patch, net, s, until), advance=late)

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -41,8 +42,9 @@ import numpy as np
 
 from ..engine.compile import Network, _root_factor, _roots, compile_patch, parse_assignments
 from ..engine.elements import LINEAR_RANGE_V
-from ..engine.errors import BeacError, SettingError
+from ..engine.errors import BeacError, PatchError, SettingError
 from ..engine.expressions import evaluate, float_function
+from ..engine.integrate import Chunk
 from ..engine.machine import Machine, options_for
 from ..engine.patch import Patch, load_patch
 from ..engine.units import parse_quantity, parse_unit, to_float
@@ -137,20 +139,36 @@ def _network(patch_id: str, source: str) -> Network:
     return compile_patch(load_patch(patch_id))
 
 
+class NoScaling(BeacError):
+    """No scaling can keep the machine in range: the ideal machine itself halts, or a pot
+    would leave 0..1 whatever the factors."""
+
+
+Advance = Callable[[Machine, float], tuple[Machine, Chunk]]
+"""How a measuring run is taken to its end: ``(machine, until) -> (machine, chunk)``.
+By default in one ``run_until``; a sweep passes one that keeps to the point's wall-clock
+limit and stops on cancel (``beac.jobs.points.advance_bounded``)."""
+
+
+def _in_one_call(m: Machine, until: float) -> tuple[Machine, Chunk]:
+    return m, m.run_until(until)
+
+
 def peaks(patch: Patch, net: Network, assignments: dict[str, Any], until: float, *,
-          rtol: float | None = None, sample_dt: float | None = None) -> dict[str, float]:
+          rtol: float | None = None, sample_dt: float | None = None,
+          advance: Advance = _in_one_call) -> dict[str, float]:
     """Every amplifier's peak |volts| over a run with ideal (unclipped) amplifiers."""
     settings = parse_assignments({**assignments, "unclipped": "on"}, net)
     opts = options_for(patch, rtol=rtol, atol=rtol, sample_dt=sample_dt)
     m = Machine(patch, settings, opts, network=net)
-    chunk = m.run_until(until)
+    m, chunk = advance(m, until)
     rows = [chunk.values] + [e.signals[None, :] for e in chunk.events
                              if e.signals is not None]
     allv = np.abs(np.concatenate(rows)) if any(r.size for r in rows) else None
     top = allv.max(axis=0) if allv is not None else np.zeros(net.n_signals)
     out = {amp: float(top[net.signal_index[amp]]) for amp in net.lamp_index}
     if chunk.status != "ok":
-        raise BeacError(f"the unclipped run halted ({chunk.message}): the machine itself "
+        raise NoScaling(f"the unclipped run halted ({chunk.message}): the machine itself "
                         "runs away at these settings, no scaling can help", field="patch")
     return out
 
@@ -176,10 +194,12 @@ def _value(net: Network, assignments: dict[str, Any], name: str, unit: str) -> f
 
 
 def exponents(patch: Patch, net: Network, assignments: dict[str, Any], until: float,
-              base: dict[str, float] | None = None) -> dict[str, dict[str, float]]:
+              base: dict[str, float] | None = None, *,
+              advance: Advance = _in_one_call) -> dict[str, dict[str, float]]:
     """amplifier -> {scale factor: e} with V ∝ α^-e, measured by moving each factor;
     an amplifier whose volts follow no power law is left out."""
-    base = base if base is not None else peaks(patch, net, assignments, until)
+    base = base if base is not None else peaks(patch, net, assignments, until,
+                                               advance=advance)
     out: dict[str, dict[str, float]] = {a: {} for a, v in base.items() if v > 1e-3}
     for name in scale_names(patch):
         unit = display_unit(patch, name)
@@ -188,9 +208,10 @@ def exponents(patch: Patch, net: Network, assignments: dict[str, Any], until: fl
         # follow exactly in the unclipped machine
         for f in (1.25, 0.8):
             try:
-                moved = peaks(patch, net, {**assignments, name: f"{f * v0!r} {unit}"}, until)
+                moved = peaks(patch, net, {**assignments, name: f"{f * v0!r} {unit}"}, until,
+                              advance=advance)
                 break
-            except BeacError:
+            except (NoScaling, SettingError, PatchError):   # halted, or a pot past its end
                 continue
         else:
             continue
@@ -264,7 +285,7 @@ def choose(patch: Patch | str, assignments: dict[str, Any] | None = None, *,
            until: float | None = None, until_real: float | None = None,
            headroom_v: float = DEFAULT_HEADROOM_V,
            exps: dict[str, dict[str, float]] | None = None, net: Network | None = None,
-           rtol: float | None = None) -> Scaling:
+           rtol: float | None = None, advance: Advance = _in_one_call) -> Scaling:
     """Measure a patch at ``assignments`` and choose its scale factors.
 
     ``exps`` (from an earlier call, :attr:`Scaling.exponents`) saves measuring how the
@@ -279,9 +300,9 @@ def choose(patch: Patch | str, assignments: dict[str, Any] | None = None, *,
     parse_assignments(assignments, net)             # unknown names: the usual error
     ns0 = net.namespace(parse_assignments(assignments, net))
     t_end = duration_from(p, until, until_real, ns0.alpha_t)
-    base = peaks(p, net, assignments, t_end, rtol=rtol)
+    base = peaks(p, net, assignments, t_end, rtol=rtol, advance=advance)
     if exps is None:
-        exps = exponents(p, net, assignments, t_end / 10, None)
+        exps = exponents(p, net, assignments, t_end / 10, None, advance=advance)
     names = scale_names(p)
     units = {n: display_unit(p, n) for n in names}
     old = {n: _value(net, assignments, n, units[n]) for n in names}
@@ -350,12 +371,12 @@ def choose(patch: Patch | str, assignments: dict[str, Any] | None = None, *,
                 up = n
                 break
         if up is None:
-            raise BeacError(f"pot {k} would be {x:.4g}, outside 0..1, and no scale factor or "
+            raise NoScaling(f"pot {k} would be {x:.4g}, outside 0..1, and no scale factor or "
                             "*_gain parameter brings it back", field=f"pots.{k}")
         notes.append(f"pot {k} would be {x:.4g}: {up} goes one step up instead")
         alpha[up] = series_next(alpha[up])
     else:  # pragma: no cover
-        raise BeacError("no scaling found within 200 steps", field="headroom")
+        raise NoScaling("no scaling found within 200 steps", field="headroom")
     for n in names:                           # 1440 psf/V is 10 psi/V: not a change
         if math.isclose(alpha[n], old[n], rel_tol=1e-9):
             alpha[n] = old[n]
@@ -493,7 +514,8 @@ def needs_rescaling(result: dict[str, Any]) -> bool:
 
 def rescale_point(patch: Patch, net: Network, assignments: dict[str, Any], until: float,
                   result: dict[str, Any], run: Any, *, rtol: float | None = None,
-                  headroom_v: float = DEFAULT_HEADROOM_V) -> dict[str, Any]:
+                  headroom_v: float = DEFAULT_HEADROOM_V,
+                  advance: Advance = _in_one_call) -> dict[str, Any]:
     """A sweep point's result with ``--autoscale``: rescaled and run again if it overloaded.
 
     ``run(assignments)`` runs the point as the sweep does; the result says which scaling
@@ -512,15 +534,15 @@ def rescale_point(patch: Patch, net: Network, assignments: dict[str, Any], until
         # of a grid mostly need the same one, and a rerun costs less than a measurement
         try:
             again = run({**assignments, **last.settings})
-        except BeacError:
+        except (SettingError, PatchError):   # e.g. a pot of that scaling past its end here
             again = None
         if again is not None and not needs_rescaling(again) and again.get("state") != "runaway":
             return {**again, "scaling": last.label(), "scale_settings": last.settings,
                     "unscaled": before}
     try:
         s = choose(patch, assignments, until=until, headroom_v=headroom_v,
-                   exps=_EXPONENTS.get(id(net)), net=net, rtol=rtol)
-    except BeacError as exc:
+                   exps=_EXPONENTS.get(id(net)), net=net, rtol=rtol, advance=advance)
+    except NoScaling as exc:
         # the ideal machine halts too: it is the machine that runs away, not the scaling
         return {**result, "state": "runaway", "scaling": f"none ({exc.message})",
                 "unscaled": before}

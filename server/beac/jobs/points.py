@@ -149,7 +149,8 @@ PROBE = 1 / 64
 
 def advance_bounded(m: Machine, until: float, *, wall_s: float | None = None,
                     cancelled: Callable[[], bool] | None = None,
-                    slice_wall_s: float = SLICE_WALL_S) -> tuple[Machine, Chunk]:
+                    slice_wall_s: float = SLICE_WALL_S,
+                    started: float | None = None) -> tuple[Machine, Chunk]:
     """``m.run_until(until)`` in slices of computer time, checking the clock between them.
 
     The engine gives the same steps, events and samples whatever the slices (tested
@@ -157,9 +158,11 @@ def advance_bounded(m: Machine, until: float, *, wall_s: float | None = None,
     ``beac run``.  The first slice (``PROBE`` of the run) measures the wall time per
     computer second; each next slice is sized to cost about ``slice_wall_s``.  Raises
     :class:`PointTimeout` past ``wall_s`` and :class:`PointCancelled` when
-    ``cancelled()`` says so.  Returns the machine that ran and its whole chunk.
+    ``cancelled()`` says so.  ``started`` (a ``time.perf_counter()`` reading) is when the
+    point began, for a point made of several runs (``--autoscale``); by default, now.
+    Returns the machine that ran and its whole chunk.
     """
-    t_start = time.perf_counter()
+    t_start = time.perf_counter() if started is None else started
     t0 = m.t
     span = until - t0
     dt = m.options.sample_dt
@@ -194,8 +197,10 @@ def run_point(patch: Patch, net: Network, assignments: dict[str, Any], until: fl
               *, sample_dt: float | None = None, arrays: bool = False,
               rtol: float | None = None, wall_s: float | None = DEFAULT_POINT_WALL_S,
               cancelled: Callable[[], bool] | None = None,
-              slice_wall_s: float = SLICE_WALL_S) -> dict[str, Any]:
-    """One point, as ``beac run`` computes it, stopped past ``wall_s`` or on cancel."""
+              slice_wall_s: float = SLICE_WALL_S,
+              started: float | None = None) -> dict[str, Any]:
+    """One point, as ``beac run`` computes it, stopped past ``wall_s`` (counted from
+    ``started``, by default now) or on cancel."""
     from ..analysis.runs import RunResult
 
     settings = parse_assignments(assignments, net)
@@ -211,7 +216,7 @@ def run_point(patch: Patch, net: Network, assignments: dict[str, Any], until: fl
     if not arrays:
         m.sim.event_elements = metric_elements(patch)
     m, chunk = advance_bounded(m, until, wall_s=wall_s, cancelled=cancelled,
-                               slice_wall_s=slice_wall_s)
+                               slice_wall_s=slice_wall_s, started=started)
     res = RunResult(m, chunk, until)
     out: dict[str, Any] = {"status": chunk.status, "message": chunk.message,
                            "metrics": res.metrics(),
@@ -242,12 +247,15 @@ def run_batch(task: dict[str, Any]) -> list[tuple[int, str, dict[str, Any]]]:
     for idx, params in task["points"]:
         if cancelled():
             break
+        started = time.perf_counter()
         try:
             res = run_point(patch, net, {**fixed, **params}, float(task["until"]),
                             sample_dt=task.get("sample_dt"), arrays=bool(task.get("arrays")),
-                            rtol=task.get("rtol"), wall_s=wall_s, cancelled=cancelled)
+                            rtol=task.get("rtol"), wall_s=wall_s, cancelled=cancelled,
+                            started=started)
             if task.get("autoscale"):
-                res = _autoscaled(patch, net, {**fixed, **params}, res, task)
+                res = _autoscaled(patch, net, {**fixed, **params}, res, task,
+                                  wall_s=wall_s, cancelled=cancelled, started=started)
             out.append((idx, "done", res))
         except PointCancelled:
             break
@@ -261,15 +269,24 @@ def run_batch(task: dict[str, Any]) -> list[tuple[int, str, dict[str, Any]]]:
 
 
 def _autoscaled(patch: Patch, net: Network, assignments: dict[str, Any], res: dict[str, Any],
-                task: dict[str, Any]) -> dict[str, Any]:
-    """``--autoscale``: a point that overloaded, rescaled (beac scale) and run again."""
+                task: dict[str, Any], *, wall_s: float | None,
+                cancelled: Callable[[], bool], started: float) -> dict[str, Any]:
+    """``--autoscale``: a point that overloaded, rescaled (beac scale) and run again.
+
+    The measuring runs and the rerun count against the point's own wall-clock limit and
+    stop on cancel, like its first run: the point as a whole gets ``wall_s``."""
     from ..analysis.autoscale import rescale_point
     until = float(task["until"])
 
     def again(a: dict[str, Any]) -> dict[str, Any]:
         return run_point(patch, net, a, until, sample_dt=task.get("sample_dt"),
-                         arrays=bool(task.get("arrays")), rtol=task.get("rtol"))
-    return rescale_point(patch, net, assignments, until, res, again, rtol=task.get("rtol"))
+                         arrays=bool(task.get("arrays")), rtol=task.get("rtol"),
+                         wall_s=wall_s, cancelled=cancelled, started=started)
+
+    def advance(m: Machine, t: float) -> tuple[Machine, Chunk]:
+        return advance_bounded(m, t, wall_s=wall_s, cancelled=cancelled, started=started)
+    return rescale_point(patch, net, assignments, until, res, again, rtol=task.get("rtol"),
+                         advance=advance)
 
 
 def warm() -> None:

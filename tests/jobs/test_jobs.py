@@ -7,6 +7,7 @@ Every sweep table is compared with the same points run one by one through
 from __future__ import annotations
 
 import json
+import re
 import signal
 import sqlite3
 import time
@@ -121,6 +122,26 @@ def test_run_results_in_every_format(client: TestClient, tmp_path: Path) -> None
     assert client.get(f"/api/runs/{jid}/plots/nothing.png").status_code == 404
     html = client.get(f"/api/runs/{jid}/report.html")
     assert html.status_code == 200 and "Spring" in html.text
+
+
+def test_a_run_report_from_the_api_has_the_fit_to_section_16(client: TestClient) -> None:
+    """As `beac report`: the comparison table has the fitted column, whose frequency and
+    stroke are section 16's 600 cycles/min and 17.5 in (issue 15, item 4)."""
+    r = client.post("/api/runs", json={"patch": "pescara", "until_real": 6})
+    assert r.status_code in (200, 201, 202), r.text
+    jid = r.json()["id"]
+    job = client.get(f"/api/runs/{jid}", params={"wait": 60}).json()
+    assert job.get("status") == "done", job
+    html = client.get(f"/api/runs/{jid}/report.html").text
+    table = html[html.index("<h2>Beside section 16</h2>"):]
+    table = table[:table.index("</table>")]
+    head = re.findall(r"<th>(.*?)</th>", table)
+    col = head.index("fitted to section 16")
+    rows = {cells[0]: cells for cells in (re.findall(r"<td[^>]*>(.*?)</td>", row)
+                                          for row in re.findall(r"<tr>(.*?)</tr>", table))
+            if cells}
+    assert float(rows["Frequency, cycles/min"][col]) == pytest.approx(600.0, rel=1e-3)
+    assert float(rows["Stroke, in"][col]) == pytest.approx(17.5, rel=1e-3)
 
 
 @pytest.mark.parametrize("body, status, field", [

@@ -170,7 +170,10 @@ def work_run_report(jid: str, request: dict[str, Any], fmt: str) -> tuple[Any, .
     def make() -> tuple[bytes, str]:
         from ..report import document
 
-        rep = document.build(_run_result(jid, request))
+        # beside section 16, the settings that reproduce it (beac fit, ~40 short runs,
+        # about a second): for a patch of the library, as `beac report` does
+        rep = document.build(_run_result(jid, request),
+                             fit=bool(request.get("patch")) and not request.get("patch_text"))
         if fmt == "html":
             return document.to_html(rep).encode("utf-8"), MEDIA_TYPES["html"]
         return document.to_pdf(rep), MEDIA_TYPES["pdf"]

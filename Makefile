@@ -5,6 +5,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+NODE_STAMP := node_modules/.package-lock.json
 CHROMIUM := /usr/bin/chromium
 PDFTOPPM := /usr/bin/pdftoppm
 APT_INSTALL := apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends
@@ -16,6 +17,16 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -e '.[test,dev]'
 	touch $(STAMP)
+
+# the patch board's layout engine (elkjs) comes from npm, pinned by package-lock.json and
+# served by the app from node_modules; node and npm come from Debian when missing
+$(NODE_STAMP): package.json package-lock.json
+	@if ! command -v npm >/dev/null 2>&1; then \
+	  if [ "$$(id -u)" = 0 ]; then $(APT_INSTALL) nodejs npm; \
+	  else echo "the patch board needs npm: sudo apt-get install nodejs npm" >&2; exit 1; fi; \
+	fi
+	npm ci --no-audit --no-fund --loglevel=error
+	touch $(NODE_STAMP)
 
 # the browser tests drive Debian's chromium (Playwright cannot download browsers here)
 $(CHROMIUM):
@@ -42,10 +53,10 @@ chromium-for-console:
 	else echo "note: saving PNG/SVG and reports is off until Chromium is installed:" \
 	  "sudo apt-get install chromium (the console says so too)" >&2; fi
 
-console: $(STAMP) chromium-for-console
+console: $(STAMP) $(NODE_STAMP) chromium-for-console
 	$(BIN)/beac serve
 
-test: $(STAMP) $(CHROMIUM) $(PDFTOPPM)
+test: $(STAMP) $(NODE_STAMP) $(CHROMIUM) $(PDFTOPPM)
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)
@@ -55,4 +66,4 @@ lint: $(STAMP)
 	$(BIN)/ruff check server tests bench
 
 clean:
-	rm -rf $(VENV) .pytest_cache
+	rm -rf $(VENV) .pytest_cache node_modules

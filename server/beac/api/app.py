@@ -32,7 +32,7 @@ from ..engine.errors import BeacError
 from ..jobs.service import JobService
 from ..jobs.spec import Limits
 from .guards import Buckets, EdgeGuard, HostPolicy
-from .routes import health, patches, render, runs, scale, sessions, sweeps
+from .routes import board, health, patches, render, runs, scale, sessions, sweeps
 from .sessions import SessionStore
 from .settings import ServerSettings
 from .stream import WS_EXPIRED, Doorman
@@ -141,7 +141,7 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
     app.state.doorman = Doorman(cfg)
     app.state.session_rate = Buckets(cfg.sessions_per_minute / 60.0, cfg.sessions_per_minute)
     _install_error_handlers(app)
-    for module in (health, patches, sessions, runs, sweeps, render, scale):
+    for module in (health, patches, board, sessions, runs, sweeps, render, scale):
         app.include_router(module.router)
     _install_docs(app)
     _install_features(app)

@@ -68,7 +68,8 @@ PATCH_DIR = Path(os.environ.get("BEAC_PATCH_DIR") or
 """The patches of the checkout (``BEAC_PATCH_DIR`` points elsewhere)."""
 
 _TOP_KEYS = {"patch", "parameters", "scale", "derived", "pots", "elements", "channels",
-             "include", "ports", "errors", "checks", "metrics", "plot", "watch", "run"}
+             "include", "ports", "errors", "checks", "metrics", "plot", "watch", "run",
+             "teach", "board"}  # teach, board: read by the console only
 _PATCH_KEYS = {"title", "figure", "group", "section", "description", "equations", "kind",
                "notes", "keep_parameters"}
 _RUN_KEYS = {"until", "rtol", "atol", "max_step", "sample_dt"}

@@ -70,15 +70,13 @@ export function recorderDue() { return strip.newT.length > 0 || strip.dirty; }
 
 function span() { return 10 * Number(ui.tdiv.value); }
 
-/** New samples onto the strip, the window scrolled, and one Plotly.react. */
-export function drawRecorder() {
-  if (!st.hello) return;
-  const s = plotStyle();
+/** New samples onto the strip's record and the window scrolled, without drawing: also
+ * while another view is in the recorder's place, so the record stays whole and bounded. */
+export function absorbRecorder() {
   strip.t.push(...strip.newT);
   strip.newV.forEach((a, k) => strip.v[k].push(...a));
   strip.newT = [];
   strip.newV = strip.names.map(() => []);
-  strip.dirty = false;
   const w = span();
   const t1 = strip.t.length ? strip.t[strip.t.length - 1] : 0;
   const tStart = Math.max(0, t1 - w);
@@ -90,6 +88,16 @@ export function drawRecorder() {
     strip.t.splice(0, cut);
     strip.v.forEach((a) => a.splice(0, cut));
   }
+  return { w, tStart, t1 };
+}
+
+/** New samples onto the strip, the window scrolled, and one Plotly.react. */
+export function drawRecorder() {
+  if (!st.hello) return;
+  const s = plotStyle();
+  const { w, tStart, t1 } = absorbRecorder();
+  strip.dirty = false;
+
   // what is drawn: the window's samples, at most a few per pixel column (every k-th
   // sample, exact values); the record itself keeps them all for exports and readers
   let first = 0;

@@ -6,12 +6,13 @@ import { $, on, st, toast } from "./js/state.js";
 import { connect, newSession, readHash, send, sendSeen, viewerLink } from "./js/connection.js";
 import { initLayout, registerView, relayout } from "./js/layout.js";
 import { drawPlotter, initPen, initPlotter, plotterDue, redraw } from "./js/plotter.js";
-import { drawRecorder, initRecorder, recorderDue } from "./js/recorder.js";
+import { absorbRecorder, drawRecorder, initRecorder, recorderDue } from "./js/recorder.js";
 import { initControls } from "./js/controls.js";
 import { initPots } from "./js/pots.js";
 import { initLamps } from "./js/lamps.js";
 import { initExports } from "./js/exports.js";
 import { initHelp } from "./js/help.js";
+import { applyBoard, initBoard } from "./js/board.js";
 import { loadPatches, patchName, showUnknownPatch } from "./js/patches.js";
 
 const ui = { patch: $("#patch"), figure: $("#figure"), description: $("#description"),
@@ -35,8 +36,9 @@ function frame() {
   if (st.hello) {
     const now = performance.now();
     const xyDue = plotterDue() && now - lastDrawn.xy >= MIN_GAP_MS.xy;
-    const recDue = recorderDue() && now - lastDrawn.recorder >= MIN_GAP_MS.recorder
-      && !$("#view-recorder").hidden;
+    const recHidden = $("#view-recorder").hidden;
+    const recDue = recorderDue() && now - lastDrawn.recorder >= MIN_GAP_MS.recorder && !recHidden;
+    if (recHidden) absorbRecorder();     // the record goes on behind the board
     turn ^= 1;
     if (xyDue && (turn === 0 || !recDue)) {
       drawPlotter();
@@ -50,6 +52,7 @@ function frame() {
       sendSeen();
     }
   }
+  applyBoard();            // texts and colours only: the layout was done once per patch
   requestAnimationFrame(frame);
 }
 
@@ -88,6 +91,7 @@ async function main() {
   initLayout();
   registerView("stage", { id: "recorder", title: "Time recorder", element: $("#view-recorder"),
                           help: "the strip chart: each channel against computer time" });
+  initBoard();
   for (const [id, title, help] of [
     ["pots", "Pots", "every coefficient pot of the patch"],
     ["params", "Parameters", "the physical data the pots are worked out from"],

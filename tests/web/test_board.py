@@ -1,0 +1,248 @@
+"""The patch board in real Chromium against a real ``beac serve``: the drawing is the
+patch (one symbol per element, one wire per input connection, nothing on top of
+anything), and it is live (volts, overloads, relay contacts, pots).  Screenshots go to
+artifacts/console/."""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import httpx
+import numpy as np
+import pytest
+from playwright.sync_api import Browser
+from test_console import Console, overlap, record
+
+from beac.engine.patch import GROUND, load_runnable
+
+SIGNAL_FIELDS = ("from", "x", "y", "divisor", "energized", "released")
+
+# every drawn symbol's box on the screen: elements, the pots on wires, folded sub-circuits
+BOXES_JS = """() => [...document.querySelectorAll('#board-svg g.element > rect.hit,'
+    + ' #board-svg g.pot[data-wire] > circle, #board-svg g.group.folded > rect')]
+  .map((r) => { const b = r.getBoundingClientRect(); const g = r.parentNode;
+    return [g.dataset.element || g.dataset.wire || g.dataset.group,
+            b.left, b.top, b.right, b.bottom]; })"""
+
+
+def connections(patch_id: str) -> Counter[tuple[str, str]]:
+    """(from, to) of every input connection in the patch file, ground left out (the
+    board marks a grounded input on its symbol instead of drawing a wire)."""
+    out: Counter[tuple[str, str]] = Counter()
+    for e in load_runnable(patch_id).elements.values():
+        for inp in e.fields.get("inputs", []):
+            if inp.source != GROUND:
+                out[(inp.source, e.id)] += 1
+        for key in SIGNAL_FIELDS:
+            if key in e.fields and e.fields[key] != GROUND:
+                out[(e.fields[key], e.id)] += 1
+    return out
+
+
+def on_elements(patch_id: str) -> set[str]:
+    """Pots that are elements of their own (type pot) rather than on a summing input."""
+    return {e.fields["pot"] for e in load_runnable(patch_id).elements.values() if e.type == "pot"}
+
+
+def open_board(c: Console, patch_id: str) -> None:
+    c.page.click("#tab-board")
+    c.page.wait_for_selector(f'#board-svg[data-patch="{patch_id}"]', timeout=30_000)
+
+
+def unfold(c: Console, patch_id: str) -> None:
+    c.page.click("#board-open")
+    c.page.wait_for_selector(f'#board-svg[data-patch="{patch_id}"][data-folded=""]',
+                             timeout=30_000)
+
+
+def assert_no_overlaps(boxes: list[list]) -> None:
+    for i, a in enumerate(boxes):
+        for b in boxes[i + 1:]:
+            assert not overlap(a, b), (a, b)
+
+
+def test_every_patch_draws_one_symbol_per_element_and_one_wire_per_input(
+        browser: Browser, live_server: str) -> None:
+    ids = [p["id"] for p in httpx.get(f"http://{live_server}/api/patches").json()]
+    assert len(ids) >= 16
+    c = Console(browser, live_server, "/?patch=fig06_mass_spring")
+    open_board(c, "fig06_mass_spring")
+    for pid in ids:
+        if c.js("window.beacConsole.hello.patch.id") != pid:
+            c.page.select_option("#patch", pid)
+            c.page.wait_for_function(f"window.beacConsole.hello.patch.id === '{pid}'")
+        c.page.wait_for_selector(f'#board-svg[data-patch="{pid}"]', timeout=30_000)
+        unfold(c, pid)
+        detail = httpx.get(f"http://{live_server}/api/patches/{pid}").json()
+        drawn = c.js("[...document.querySelectorAll('#board-svg g.element')]"
+                     ".map((g) => g.dataset.element)")
+        assert sorted(drawn) == sorted(e["id"] for e in detail["elements"]), pid
+        types = c.js("Object.fromEntries([...document.querySelectorAll('#board-svg g.element')]"
+                     ".map((g) => [g.dataset.element, g.dataset.type]))")
+        assert types == {e["id"]: e["type"] for e in detail["elements"]}, pid
+        wires = c.js("[...document.querySelectorAll('#board-svg g.wire')].map((g) => "
+                     "[g.dataset.from, g.dataset.to, g.querySelector('path').getAttribute('d')])")
+        assert Counter((a, b) for a, b, _ in wires) == connections(pid), pid
+        assert all(d.startswith("M") for _, _, d in wires), pid     # every wire is drawn
+        # a pot on a wire is a circle of its own, with the setting the machine uses
+        pots = c.js("[...document.querySelectorAll('#board-svg g.pot')].map((g) => "
+                    "[g.dataset.pot, g.querySelector('.setting').textContent])")
+        settings = {p["name"]: p["setting"] for p in detail["pots"]}
+        assert {name for name, _ in pots} == set(settings), pid
+        for name, text in pots:
+            assert text == f"{settings[name]:.3f}", (pid, name)
+        boxes = c.js(BOXES_JS)
+        assert len(boxes) == len(drawn) + sum(1 for p in detail["pots"]
+                                              if p["name"] not in on_elements(pid))
+        assert_no_overlaps(boxes)
+    c.check_clean()
+
+
+def test_fig06_board_marks_the_gains_and_fig27_folds_its_sub_circuits(
+        browser: Browser, live_server: str) -> None:
+    c = Console(browser, live_server, "/?patch=fig06_mass_spring")
+    open_board(c, "fig06_mass_spring")
+    # A3 (ξ) reaches A1 through P2 on a 10× input; A2 (−ξ) reaches A3 on a 1× input
+    gain = c.js("""(() => { const w = document.querySelector(
+        '#board-svg g.wire[data-from="A3"][data-to="A1"]');
+        return [w.dataset.pot, w.dataset.gain, w.querySelector('.gain').textContent]; })()""")
+    assert gain == ["P2", "10", "10"]
+    assert c.js("document.querySelector('#board-svg g.wire[data-from=\"A2\"][data-to=\"A3\"]"
+                " .gain')") is None
+    c.shot("board-fig06")
+    c.page.select_option("#patch", "pescara")
+    c.page.wait_for_selector('#board-svg[data-patch="pescara"]', timeout=30_000)
+    folded = c.js("document.querySelector('#board-svg').dataset.folded").split()
+    assert folded == ["bounce", "compressor", "engine", "friction"]
+    # the Newton loop is drawn element by element, each sub-circuit as one box
+    own = {e for e, spec in load_runnable("pescara").elements.items()
+           if spec.origin == "pescara.toml"}
+    drawn = set(c.js("[...document.querySelectorAll('#board-svg g.element')]"
+                     ".map((g) => g.dataset.element)"))
+    assert drawn == own
+    assert c.js("document.querySelectorAll('#board-svg g.group.folded').length") == 4
+    assert_no_overlaps(c.js(BOXES_JS))
+    c.page.click('#board-svg g.group[data-group="engine"]')
+    c.page.wait_for_selector('#board-svg[data-folded="bounce compressor friction"]')
+    assert c.js("document.querySelectorAll('#board-svg g.element').length") == len(own) + 17
+    assert_no_overlaps(c.js(BOXES_JS))
+    c.shot("board-pescara-engine-open")
+    c.check_clean()
+
+
+
+WATCH_JS = """([sel, name]) => { window[name] = [];
+  const g = document.querySelector(sel);
+  new MutationObserver(() => {
+    const shown = [...g.querySelectorAll('.blade')]
+      .filter((b) => getComputedStyle(b).display !== 'none')
+      .map((b) => (b.classList.contains('energized') ? 'energized' : 'released'));
+    window[name].push([g.dataset.state ?? null, shown.join(','), g.getAttribute('class'),
+                       window.beacConsole.lastT]);
+  }).observe(g, { attributes: true, attributeFilter: ['data-state', 'class'] }); }"""
+
+
+def test_fig25_contact_drawing_follows_the_relay_and_its_volts_read_as_the_meter(
+        browser: Browser, live_server: str) -> None:
+    c = Console(browser, live_server, "/?patch=fig25_relay_driver")
+    open_board(c, "fig25_relay_driver")
+    c.page.evaluate(WATCH_JS, ['#board-svg g.element[data-element="LAMP"]', "__contact"])
+    c.page.select_option("#speed", "beac")
+    c.page.click("#mode-OPERATE")
+    c.run_until(3.3)
+    c.page.click("#mode-HOLD")
+    c.page.wait_for_function("window.beacConsole.mode === 'HOLD'")
+    changes = c.js("window.__contact")
+    exact = [t for t in c.js("window.beacConsole.relayTimes") if t <= changes[-1][3] + 1.0]
+    t, xi = record(c, "xi")
+    assert len(exact) >= 6 and len(changes) == len(exact)       # one change per switching
+    for k, (state, shown, _, at) in enumerate(changes):
+        # RD is energized while ξ > 0 (the patch file): the state after the k-th switching
+        after = xi[np.searchsorted(t, exact[k] + 1e-6)]
+        assert state == ("energized" if after > 0 else "released"), (k, changes)
+        assert shown == state                                    # the blade drawn is that one
+        lo = exact[k - 1] if k else -np.inf
+        hi = exact[k + 1] if k + 1 < len(exact) else np.inf
+        assert lo < at < hi, (k, at, exact)
+    # the relay driver's volts on the board read as the meter switched to it
+    c.page.click("#tab-lamps")
+    c.page.select_option("#meter-amp", "AR")
+    c.page.click("#mode-HOLD")            # a control: the server answers with its state
+    c.page.wait_for_function("document.querySelector('#meter').textContent !== '—'")
+    c.page.wait_for_timeout(300)
+    meter = float(c.page.locator("#meter").inner_text())
+    board = c.page.locator('#board-svg g.element[data-element="AR"] .volts').text_content()
+    assert board.endswith(" V") and abs(meter) == pytest.approx(10.0, abs=1e-3)
+    assert float(board[:-2]) == pytest.approx(meter, abs=0.005)
+    c.page.click("#tab-board")
+    c.shot("board-fig25")
+    c.check_clean()
+
+
+def test_pescara_overloaded_amplifier_is_red_on_the_board_with_its_lamp(
+        browser: Browser, live_server: str) -> None:
+    """A14 (ẍ) passes 50 V on the first compression from start-up (the lamps' test)."""
+    c = Console(browser, live_server, "/?patch=pescara")
+    open_board(c, "pescara")
+    c.page.evaluate(WATCH_JS, ['#board-svg g.element[data-element="A14"]', "__board"])
+    c.page.evaluate(WATCH_JS, ['.lamp.overload[data-amp="A14"]', "__lamp"])
+    c.page.select_option("#speed", "real")
+    c.page.click("#mode-OPERATE")
+    c.run_until(30.0, timeout=60_000)
+    board = [x for x in c.js("window.__board") if "over" in x[2].split()]
+    lamp = [x for x in c.js("window.__lamp") if "on" in x[2].split()]
+    assert board and lamp and board[0][3] == lamp[0][3]       # the same moment
+    lit = set(c.js("Object.keys(window.beacConsole.lamps)"))
+    drawn = set(c.js("[...document.querySelectorAll('#board-svg g.element')]"
+                     ".map((g) => g.dataset.element)"))
+    red = set(c.js("[...document.querySelectorAll('#board-svg g.element.over')]"
+                   ".map((g) => g.dataset.element)"))
+    assert "A14" in red and red == lit & drawn
+    c.shot("board-pescara-overload")
+    c.page.click("#mode-RESET")
+    c.page.wait_for_function("document.querySelector('#t-computer').textContent === '0.000'")
+    assert c.js("document.querySelectorAll('#board-svg g.element.over').length") == 0
+    c.check_clean()
+
+
+def test_clicking_p1_on_fig06s_board_selects_it_and_the_keys_turn_it(
+        browser: Browser, live_server: str) -> None:
+    c = Console(browser, live_server, "/?patch=fig06_mass_spring")
+    open_board(c, "fig06_mass_spring")
+    c.page.select_option("#knob-name", "P2")
+    c.page.select_option("#speed", "beac")
+    c.page.click("#mode-OPERATE")
+    c.run_until(2.0)
+    c.page.click('#board-svg g.pot[data-pot="P1"]')
+    assert c.page.input_value("#knob-name") == "P1"
+    assert c.js("document.activeElement.id") == "knob-dial"
+    assert c.js("document.querySelector('#board-svg g.pot[data-pot=\"P1\"]')"
+                ".classList.contains('selected')")
+    for _ in range(3):
+        c.page.keyboard.press("Shift+ArrowRight")     # coarse: +0.01 each, 0.40 -> 0.43
+    c.page.keyboard.press("PageUp")                   # +10 % of the range: 0.53
+    c.page.wait_for_function("window.beacConsole.acks.filter(a => a.of === 'set').length >= 4")
+    t_a = c.js("window.beacConsole.acks.filter(a => a.of === 'set')")[-1]["applies_from"]
+    setting = float(c.page.input_value("#knob-num"))
+    assert setting == pytest.approx(0.53, abs=1e-9)
+    c.page.wait_for_function("document.querySelector('#board-svg g.pot[data-pot=\"P1\"]"
+                             " .setting').textContent === '0.530'")
+    c.run_until(t_a + 6.0)
+    t, xi = record(c, "xi")
+    after = t > t_a + 0.5
+    peaks = [i for i in np.nonzero(after)[0][1:-1] if xi[i] > xi[i - 1] and xi[i] >= xi[i + 1]
+             and xi[i] > 0]
+    ratio = xi[peaks[1]] / xi[peaks[0]]
+    period = t[peaks[1]] - t[peaks[0]]
+    # successive peaks shrink by exp(−(P1/2)·T_d), P1 = v/m in 1/s (the pots' test)
+    assert ratio == pytest.approx(np.exp(-setting / 2 * period), rel=0.01)
+    # hover: the element's meaning, its inputs with their gains, its volts and physical value
+    c.page.hover('#board-svg g.element[data-element="A3"]')
+    tip = c.page.locator("#board-tip").inner_text()
+    assert "A3 — summer" in tip and "inputs: A2 gain 1" in tip
+    assert "ft (ξ)" in tip
+    c.page.hover('#board-svg g.element[data-element="A1"]')
+    tip = c.page.locator("#board-tip").inner_text()
+    assert "A1 × P1 (0.530) gain 1" in tip and "A3 × P2" in tip and "gain 10" in tip
+    c.shot("board-fig06-hover")
+    c.check_clean()

@@ -5,6 +5,7 @@ artifacts/console/."""
 
 from __future__ import annotations
 
+import tomllib
 from collections import Counter
 
 import httpx
@@ -13,7 +14,7 @@ import pytest
 from playwright.sync_api import Browser
 from test_console import Console, overlap, record
 
-from beac.engine.patch import GROUND, load_runnable
+from beac.engine.patch import GROUND, PATCH_DIR, load_runnable
 
 SIGNAL_FIELDS = ("from", "x", "y", "divisor", "energized", "released")
 
@@ -91,6 +92,11 @@ def test_every_patch_draws_one_symbol_per_element_and_one_wire_per_input(
         assert {name for name, _ in pots} == set(settings), pid
         for name, text in pots:
             assert text == f"{settings[name]:.3f}", (pid, name)
+        # the teaching notes beside the board are the patch file's own [teach] table
+        teach = tomllib.loads((PATCH_DIR / f"{pid}.toml").read_text(encoding="utf-8"))["teach"]
+        shown = c.page.locator("#board-teach").inner_text()
+        for text in [teach["shows"], *teach["try"], teach["watch"]]:
+            assert text in shown, (pid, text)
         boxes = c.js(BOXES_JS)
         assert len(boxes) == len(drawn) + sum(1 for p in detail["pots"]
                                               if p["name"] not in on_elements(pid))

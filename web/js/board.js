@@ -17,7 +17,7 @@ const SVG = "http://www.w3.org/2000/svg";
 const AMPS = new Set(["summer", "integrator", "highgain", "multiplier", "divider", "funcgen"]);
 const SIZE = { summer: [60, 50], integrator: [70, 50], highgain: [60, 50], multiplier: [52, 52],
                divider: [52, 52], funcgen: [60, 44], reference: [58, 30], relay: [46, 34],
-               switch: [52, 44], pot: [34, 34], group: [150, 60] };
+               switch: [64, 50], pot: [34, 34], group: [150, 60] };
 
 const TOP = 10;                                      // room for a limiter's diodes, the IC mark
 const BOTTOM = (e) => (e.type === "relay" ? 4 : 20); // room for the volts under the symbol
@@ -59,6 +59,13 @@ export function initBoard() {
     el("div", { id: "board-tip", className: "tip", role: "tooltip", hidden: true }));
   registerView("stage", { id: "board", title: "Patch board", element: view,
                           help: "the running patch as a circuit: amplifiers, pots, relays, live volts" });
+  // shown the first time, the board takes most of the width (the plotter narrows); the
+  // "wide" button gives the plotter its half back
+  $("#tab-board").addEventListener("click", () => {
+    if (ui.widened) return;
+    ui.widened = true;
+    setWide(true);
+  });
   Object.assign(ui, { view, host: view.querySelector("#board"), tip: view.querySelector("#board-tip"),
                       teach: view.querySelector("#board-teach") });
   view.querySelector("#board-teach-on").addEventListener("change", (ev) => {
@@ -69,10 +76,8 @@ export function initBoard() {
     collapsed = new Set(board.groups.filter((g) => !g.parent).map((g) => g.id));
     redraw();
   });
-  view.querySelector("#board-wide").addEventListener("click", (ev) => {
-    const on_ = document.body.classList.toggle("board-wide");
-    ev.target.setAttribute("aria-pressed", String(on_));
-    relayout();
+  view.querySelector("#board-wide").addEventListener("click", () => {
+    setWide(!document.body.classList.contains("board-wide"));
   });
   view.querySelector("#board-fit").addEventListener("click", () => zoomTo(null));
   on("hello", load);
@@ -452,7 +457,8 @@ function drawElement(c, nodes) {
   g.append(svg("rect", { width: c.width, height: c.height, class: "hit" }), sym);
   const labelX = ["summer", "highgain"].includes(e.type) ? c.width * 0.38
     : e.type === "integrator" ? c.width * 0.45 : c.width / 2;
-  if (e.type !== "pot") sym.append(svg("text", { x: labelX, y: h / 2 + 4, class: "label" }, eid));
+  if (e.type === "switch") sym.append(svg("text", { x: c.width - 2, y: 9, class: "label small end" }, eid));
+  else if (e.type !== "pot") sym.append(svg("text", { x: labelX, y: h / 2 + 4, class: "label" }, eid));
   const entry = { g, h: c.height, w: c.width, type: e.type, last: "",
                   relay: e.type === "switch" ? relayOf(eid) : eid };
   if (AMPS.has(e.type) || e.type === "switch" || e.type === "reference") {
@@ -611,6 +617,12 @@ function click(ev) {
     if (collapsed.has(gid)) collapsed.delete(gid); else collapsed.add(gid);
     redraw();
   }
+}
+
+function setWide(on_) {
+  document.body.classList.toggle("board-wide", on_);
+  ui.view.querySelector("#board-wide").setAttribute("aria-pressed", String(on_));
+  relayout();
 }
 
 function redraw() {

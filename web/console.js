@@ -13,6 +13,7 @@ import { initLamps } from "./js/lamps.js";
 import { initExports } from "./js/exports.js";
 import { initHelp } from "./js/help.js";
 import { applyBoard, initBoard } from "./js/board.js";
+import { drawMachine, initMachine } from "./js/machine.js";
 import { loadPatches, patchName, showUnknownPatch } from "./js/patches.js";
 
 const ui = { patch: $("#patch"), figure: $("#figure"), description: $("#description"),
@@ -53,6 +54,7 @@ function frame() {
     }
   }
   applyBoard();            // texts and colours only: the layout was done once per patch
+  drawMachine(performance.now());
   requestAnimationFrame(frame);
 }
 
@@ -101,6 +103,7 @@ async function main() {
     ["guide", "How to read this", "what each part of the screen shows"]]) {
     registerView("drawer", { id, title, element: $(`#view-${id}`), help });
   }
+  initMachine();           // after the drawer's own tabs: Pots stays the first
   initHelp();
   initPlotter();
   initPen();

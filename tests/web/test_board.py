@@ -252,3 +252,72 @@ def test_clicking_p1_on_fig06s_board_selects_it_and_the_keys_turn_it(
     assert "A1 × P1 (0.530) gain 1" in tip and "A3 × P2" in tip and "gain 10" in tip
     c.shot("board-fig06-hover")
     c.check_clean()
+
+
+def test_pescara_machine_tracks_x_and_opens_its_ports_with_the_ic_relay(
+        browser: Browser, live_server: str) -> None:
+    """The drawn piston stands where x says (within a pixel) at every frame drawn, and the
+    ports are drawn open exactly while relay Rp (the IC relay, x > x_p) is energized, as
+    the patch's [machine] table declares."""
+    c = Console(browser, live_server, "/?patch=pescara")
+    c.page.click("#tab-machine")
+    c.page.wait_for_selector("#machine-svg")
+    spec = tomllib.loads((PATCH_DIR / "pescara.toml").read_text(encoding="utf-8"))["machine"]
+    assert spec["ports"] == {"relay": "Rp", "open": "energized", "at": 10.84}
+    c.page.select_option("#speed", "real")
+    c.page.click("#mode-OPERATE")
+    c.run_until(300.0, timeout=60_000)
+    c.page.click("#mode-HOLD")
+    c.page.wait_for_function("window.beacConsole.mode === 'HOLD'")
+    c.page.wait_for_timeout(300)
+    origin = float(c.js("document.querySelector('#machine-svg').dataset.origin"))
+    scale = float(c.js("document.querySelector('#machine-svg').dataset.scale"))
+    width = c.js("document.querySelector('#machine-svg').getBoundingClientRect().width")
+    lo, hi = spec["range"]
+    assert scale == pytest.approx((width / 2 - 26 - 40) / (hi - lo))   # 22 in fill the half
+    per_volt = next(ch["per_volt"] for ch in c.js("window.beacConsole.hello.channels")
+                    if ch["name"] == "x")
+    t, xv = record(c, "x")
+    x = xv * abs(per_volt)                          # inches
+    log = [e for e in c.js("window.beacConsole.machineLog") if t[0] <= e["t"] <= t[-1]]
+    assert len(log) > 20
+    expected = origin + scale * np.interp([e["t"] for e in log], t, x)
+    assert np.max(np.abs(np.array([e["px"] for e in log]) - expected)) <= 1.0
+    # the DOM agrees with the last frame: the piston's face where x puts it
+    face = c.js("""(() => {
+        const s = document.querySelector('#machine-svg').getBoundingClientRect();
+        const p = document.querySelector('#machine-svg .piston rect').getBoundingClientRect();
+        return p.left + 6 - s.left; })()""")
+    assert face == pytest.approx(log[-1]["px"], abs=1.0)
+    events = [e for e in c.js("window.beacConsole.relayEvents") if e["element"] == "Rp"]
+    assert len(events) >= 10
+
+    def rp_energized(at: float) -> bool:
+        before = [e["on"] for e in events if e["t"] <= at]
+        return before[-1] if before else not events[0]["on"]
+    ports = [(e["port"], rp_energized(e["t"])) for e in log]
+    assert all(p == want for p, want in ports)
+    assert {p for p, _ in ports} == {True, False}          # seen open and closed
+    c.shot("machine-pescara")
+    c.check_clean()
+
+
+def test_fig06_machine_draws_the_mass_at_xi(browser: Browser, live_server: str) -> None:
+    c = Console(browser, live_server, "/?patch=fig06_mass_spring")
+    c.page.click("#tab-machine")
+    c.page.wait_for_selector("#machine-svg")
+    c.page.select_option("#speed", "beac")
+    c.page.click("#mode-OPERATE")
+    c.run_until(1.6)
+    c.page.click("#mode-HOLD")
+    c.page.wait_for_function("window.beacConsole.mode === 'HOLD'")
+    c.page.wait_for_timeout(300)
+    origin = float(c.js("document.querySelector('#machine-svg').dataset.origin"))
+    scale = float(c.js("document.querySelector('#machine-svg').dataset.scale"))
+    t, xv = record(c, "xi")
+    x = xv * 0.05                                   # α_ξ = 0.05 ft/V
+    last = c.js("window.beacConsole.machineLog.at(-1)")
+    assert last["t"] == pytest.approx(t[-1], abs=1e-9)     # in HOLD: the last sample
+    assert last["px"] == pytest.approx(origin + scale * x[-1], abs=1.0)
+    c.shot("machine-fig06")
+    c.check_clean()

@@ -69,7 +69,7 @@ PATCH_DIR = Path(os.environ.get("BEAC_PATCH_DIR") or
 
 _TOP_KEYS = {"patch", "parameters", "scale", "derived", "pots", "elements", "channels",
              "include", "ports", "errors", "checks", "metrics", "plot", "watch", "run",
-             "teach", "board"}  # teach, board: read by the console only
+             "teach", "board", "machine"}  # the last three: read by the console only
 _PATCH_KEYS = {"title", "figure", "group", "section", "description", "equations", "kind",
                "notes", "keep_parameters"}
 _RUN_KEYS = {"until", "rtol", "atol", "max_step", "sample_dt"}

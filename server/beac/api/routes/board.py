@@ -5,7 +5,7 @@ lays it out with elkjs (served here from ``node_modules``: nothing comes from a 
 This route gives it what the drawing needs and the patch summary does not carry:
 every element's wiring (one wire per input connection, with its gain and pot), the
 relays' control links, the sub-circuit (include) each element came from, and the
-patch's ``[teach]`` notes and ``[board]`` layout hints.
+patch's ``[teach]`` notes, ``[board]`` layout hints and ``[machine]`` drawing.
 """
 
 from __future__ import annotations
@@ -138,6 +138,7 @@ def _board(patch_id: str) -> dict[str, Any]:
         "pots": [{"name": k, "setting": pots[k], "meaning": v.meaning}
                  for k, v in p.pots.items()],
         "teach": raw.get("teach") or {}, "hints": raw.get("board") or {},
+        "machine": raw.get("machine") or {},
     }
 
 

@@ -352,7 +352,14 @@ function potCircle(name, w) {
 let laidOut = null;
 async function draw(my) {
   const graph = buildGraph();
-  if (!elk) elk = new ELK();
+  if (!elk && typeof window.ELK === "undefined") {
+    // a deployment without elkjs (npm) still runs the console; the board says what is missing
+    ui.host.replaceChildren(el("p", { className: "warn" }, "the patch board needs its layout " +
+      "engine, elkjs, which is not installed on this server: run 'make console' (it runs " +
+      "'npm ci') and reload"));
+    return;
+  }
+  if (!elk) elk = new window.ELK();
   let out;
   try {
     out = await elk.layout(graph);

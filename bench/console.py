@@ -1,9 +1,11 @@
 """The browser console under load: ``pescara`` at the real machine's pace in
-headless Chromium (Debian's /usr/bin/chromium via Playwright).
+headless Chromium (Debian's /usr/bin/chromium via Playwright), with the patch board
+(in the recorder's place) and the machine (in the side drawer) both on the screen.
 
 Counts requestAnimationFrame callbacks (frames drawn per second), the longest
-gap between two of them, and the page's JS heap at start and end (each read
-after a forced garbage collection, so that growth means memory kept).
+gap between two of them, the page's JS heap at start and end (each read
+after a forced garbage collection, so that growth means memory kept), and the
+time to apply one update to the board (board_update_ms_p95).
 
     python bench/console.py [--seconds 60]
 """
@@ -49,6 +51,10 @@ def main() -> None:
         page = b.new_page(viewport={"width": 1920, "height": 1080})
         page.goto(f"{base}/?patch=pescara")
         page.wait_for_function("window.beacConsole && window.beacConsole.hello")
+        page.click("#tab-board")
+        page.wait_for_selector("#board-svg")
+        page.click("#tab-machine")
+        page.wait_for_selector("#machine-svg")
         page.select_option("#speed", "real")
         page.click("#mode-OPERATE")
         page.wait_for_timeout(3000)          # past the first frames and plot set-up
@@ -61,6 +67,7 @@ def main() -> None:
         heap1 = page.evaluate("(gc(), performance.memory.usedJSHeapSize)") / 2**20
         t_comp = page.evaluate("window.beacConsole.lastT")
         draws = page.evaluate("window.beacConsole.drawMs || {xy: [], recorder: []}")
+        board = page.evaluate("window.beacConsole.boardMs || []")
         page.screenshot(path=str(ART / "bench-pescara-real-1920.png"))
         b.close()
     fps = bench["frames"] / wall
@@ -73,8 +80,10 @@ def main() -> None:
     print(f"computer time reached    {t_comp:.1f} s in {wall:.1f} s of wall time")
     print(f"redraw p95               plotter {p95(draws['xy']):.1f} ms, "
           f"recorder {p95(draws['recorder']):.1f} ms")
+    print(f"board update p95         {p95(board):.2f} ms ({len(board)} updates kept)")
     result(fps=fps, long_frame_ms=bench["longest"], heap_growth_mb=heap1 - heap0,
            plotter_draw_ms_p95=p95(draws["xy"]), recorder_draw_ms_p95=p95(draws["recorder"]),
+           board_update_ms_p95=p95(board),
            heap_start_mb=heap0, heap_end_mb=heap1, seconds=wall)
 
 

@@ -264,6 +264,7 @@ def test_pescara_machine_tracks_x_and_opens_its_ports_with_the_ic_relay(
     c.page.wait_for_selector("#machine-svg")
     spec = tomllib.loads((PATCH_DIR / "pescara.toml").read_text(encoding="utf-8"))["machine"]
     assert spec["ports"] == {"relay": "Rp", "open": "energized", "at": 10.84}
+    c.page.select_option("#tdiv", "10")        # the record keeps the last 120 s
     c.page.select_option("#speed", "real")
     c.page.click("#mode-OPERATE")
     c.run_until(300.0, timeout=60_000)
@@ -295,7 +296,7 @@ def test_pescara_machine_tracks_x_and_opens_its_ports_with_the_ic_relay(
     def rp_energized(at: float) -> bool:
         before = [e["on"] for e in events if e["t"] <= at]
         return before[-1] if before else not events[0]["on"]
-    ports = [(e["port"], rp_energized(e["t"])) for e in log]
+    ports = [(e["port"], rp_energized(e["t"])) for e in c.js("window.beacConsole.machineLog")]
     assert all(p == want for p, want in ports)
     assert {p for p, _ in ports} == {True, False}          # seen open and closed
     c.shot("machine-pescara")
@@ -320,4 +321,34 @@ def test_fig06_machine_draws_the_mass_at_xi(browser: Browser, live_server: str) 
     assert last["t"] == pytest.approx(t[-1], abs=1e-9)     # in HOLD: the last sample
     assert last["px"] == pytest.approx(origin + scale * x[-1], abs=1.0)
     c.shot("machine-fig06")
+    c.check_clean()
+
+
+INSIDE_JS = """([inner, outer]) => {
+  const a = document.querySelector(inner).getBoundingClientRect();
+  const b = document.querySelector(outer).getBoundingClientRect();
+  return [a.left >= b.left - 0.5, a.top >= b.top - 0.5, a.right <= b.right + 0.5,
+          a.bottom <= b.bottom + 0.5, a.width > 200, a.height > 150]; }"""
+
+
+@pytest.mark.parametrize("size", [(1366, 768), (1920, 1080)], ids=["laptop", "projector"])
+@pytest.mark.parametrize("patch", ["fig22_gas_spring_drift", "pescara"])
+def test_the_board_and_the_machine_fit_their_panels_side_by_side(
+        browser: Browser, live_server: str, size: tuple[int, int], patch: str) -> None:
+    c = Console(browser, live_server, f"/?patch={patch}", size=size)
+    open_board(c, patch)
+    c.page.click("#tab-machine")
+    c.page.wait_for_selector("#machine-svg")
+    c.page.select_option("#speed", "real" if patch == "pescara" else "beac")
+    c.page.click("#mode-OPERATE")
+    c.run_until(60.0 if patch == "pescara" else 4.0, timeout=60_000)
+    c.page.wait_for_timeout(300)
+    assert all(c.page.evaluate(INSIDE_JS, ["#board-svg", "#stage"]))
+    assert all(c.page.evaluate(INSIDE_JS, ["#machine-svg", "#drawer"]))
+    assert c.js("document.scrollingElement.scrollHeight") <= size[1]
+    # both move: the board's numbers and the machine's frames
+    assert c.js("window.beacConsole.machineLog.length") > 5
+    assert c.js("[...document.querySelectorAll('#board-svg .volts')]"
+                ".some((v) => v.textContent.endsWith(' V') && v.textContent !== '0.00 V')")
+    c.shot(f"board-machine-{patch}-{size[0]}x{size[1]}")
     c.check_clean()

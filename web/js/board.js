@@ -208,7 +208,7 @@ function buildGraph() {
         const parent = g.parent ? (groupOf(`__`) ?? null) : null;
         const host = g.parent && !collapsed.has(g.parent) ? groupNode(g.parent) : root;
         void parent;
-        host.children.push({ id: `grp:${shown}`, width: Math.max(SIZE.group[0], 8 * g.title.length + 20),
+        host.children.push({ id: `grp:${shown}`, width: Math.max(SIZE.group[0] + 30, 8 * g.title.length + 20),
                              height: SIZE.group[1], layoutOptions: { "elk.portConstraints": "FREE" } });
       }
       continue;
@@ -483,13 +483,20 @@ function markSelected() {
 }
 
 // ---- live values -----------------------------------------------------------------------
+// Volts and pot settings are written at most ten times a second (applyBoard, from the
+// console's frame loop); a lamp or a contact changes as its event arrives (applyDiscrete).
 
 function relayState(rid) { return latest.relays[rid] ? "energized" : "released"; }
 
 /** Apply the latest values to the drawing: texts, colours and blades only. */
+let lastApplied = 0;
+const MIN_GAP_MS = 100;      // numbers a class can read: ten updates a second at most
+
 export function applyBoard() {
   if (!dirty || !live || ui.view.hidden) return;
   const t0 = performance.now();
+  if (t0 - lastApplied < MIN_GAP_MS) return;
+  lastApplied = t0;
   dirty = false;
   for (const [eid, n] of live) {
     const e = board.byId.get(eid);

@@ -49,6 +49,15 @@ export function initMachine() {
   on("state", (s) => { st.machineRelays = s.relays; });
   on("fresh-paper", () => { buf.t = []; for (const k in buf.v) buf.v[k] = []; shown = null; relayLog.length = 0; });
   on("layout", () => { if (spec) build(); });
+  // one user unit stays one pixel: the drawing is built again whenever its box changes
+  // (a note appears above, the drawer opens); between the two the SVG scales to fit
+  let seen = "";
+  new ResizeObserver(() => {
+    const key = `${ui.host.clientWidth}x${ui.host.clientHeight}`;
+    if (key === seen || !spec || ui.view.hidden) return;
+    seen = key;
+    build();
+  }).observe(ui.host);
 }
 
 async function load(h) {
@@ -97,7 +106,7 @@ function onSamples({ t0, dt, n, c, vals }) {
 
 function build() {
   const w = Math.max(300, ui.host.clientWidth), h = Math.max(200, ui.host.clientHeight);
-  const root = svg("svg", { id: "machine-svg", width: w, height: h, viewBox: `0 0 ${w} ${h}` });
+  const root = svg("svg", { id: "machine-svg", viewBox: `0 0 ${w} ${h}` });
   ui.host.replaceChildren(root);
   parts = { root, w, h };
   if (spec.drawing === "free_piston") buildFreePiston(root, w, h);
@@ -199,8 +208,7 @@ function buildCylinder(root, w, h) {
   root.append(svg("rect", { x: px(0) - 10, y: cy - H / 2 - 6, width: 10, height: H + 12, class: "metal" }),
               svg("line", { x1: px(0), y1: cy - H / 2, x2: w - 20, y2: cy - H / 2, class: "wall" }),
               svg("line", { x1: px(0), y1: cy + H / 2, x2: w - 20, y2: cy + H / 2, class: "wall" }),
-              parts.chamber, parts.piston,
-              svg("text", { x: w / 2, y: 18, class: "mtitle" }, spec.caption ?? ""));
+              parts.chamber, parts.piston);
   Object.assign(parts, { px, m, cy });
   root.dataset.origin = String(m.origin);
   root.dataset.scale = String(m.scale);

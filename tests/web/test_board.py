@@ -268,6 +268,10 @@ def test_pescara_machine_tracks_x_and_opens_its_ports_with_the_ic_relay(
     c.page.select_option("#speed", "real")
     c.page.click("#mode-OPERATE")
     c.run_until(300.0, timeout=60_000)
+    # a loaded machine draws few frames a stroke: run on until frames have shown the
+    # ports both open and closed (so that the check below cannot pass vacuously)
+    c.page.wait_for_function("""(() => { const l = window.beacConsole.machineLog || [];
+        return l.some((e) => e.port) && l.some((e) => !e.port); })()""", timeout=60_000)
     c.page.click("#mode-HOLD")
     c.page.wait_for_function("window.beacConsole.mode === 'HOLD'")
     c.page.wait_for_timeout(300)

@@ -102,7 +102,9 @@ export function initBoard() {
   on("settings", () => { dirty = true; });
   on("fresh-paper", () => { latest.lamps = {}; dirty = true; applyDiscrete(); });
   on("pot-selected", () => { dirty = true; markSelected(); });
-  on("layout", fit);
+  on("layout", () => {
+    if (pendingDraw && pendingDraw === gen && !ui.view.hidden) { pendingDraw = 0; draw(gen); }
+  });
 }
 
 // channels carry every sample: the board's numbers on those elements follow them frame by
@@ -133,8 +135,12 @@ async function load(h) {
   // a sample is the signal's own volts (docs/protocol.md), what the meter reads
   chanOf = h.channels.map((ch) => ch.element);
   showTeach();
-  await draw(my);
+  // the layout is worked out when the board is first shown, not on pages that never look
+  if (ui.view.hidden) pendingDraw = my;
+  else await draw(my);
 }
+
+let pendingDraw = 0;
 
 function showTeach() {
   const t = board.teach ?? {};
@@ -678,6 +684,3 @@ function wireZoom(svgEl, out) {
   svgEl.addEventListener("dblclick", () => zoomTo(null));
 }
 
-function fit() {
-  // the SVG keeps its viewBox and scales with its box: nothing to lay out again
-}

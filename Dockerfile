@@ -43,6 +43,15 @@ RUN /opt/venv/bin/pip install --no-deps --no-index --no-build-isolation -e . \
         distributed.cli.dask_scheduler, distributed.cli.dask_worker, dask.cli; \
         beac.api.app.create_app()"
 
+# --- assets: the patch board's layout engine, elkjs, from npm as package-lock.json pins it
+# (Debian's node and npm, in this stage only: the run stage takes the one file it serves)
+FROM ${BASE} AS assets
+RUN apt-get update && apt-get install -y --no-install-recommends nodejs npm
+WORKDIR /assets
+COPY package.json package-lock.json ./
+RUN npm ci --omit=dev --ignore-scripts --no-audit --no-fund --loglevel=error \
+    && test -s node_modules/elkjs/lib/elk.bundled.js
+
 # --- run: Debian's headless Chromium and one font (figure and report export), the
 # environment, the sources, and numba's kernel compiled once as the server's user
 FROM ${BASE}
@@ -74,6 +83,8 @@ COPY pyproject.toml README.md ./
 COPY server ./server
 COPY patches ./patches
 COPY web ./web
+COPY --from=assets /assets/node_modules/elkjs/lib/elk.bundled.js ./node_modules/elkjs/lib/
+COPY --from=assets /assets/node_modules/elkjs/LICENSE.md ./node_modules/elkjs/
 
 # numba caches the kernel beside its source when it can write there, and only then:
 # the directory is the server's user's (and group 0's, for a platform that runs the

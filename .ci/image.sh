@@ -84,9 +84,9 @@ if ! podman image exists "$BASE"; then
 fi
 
 # --- the build: the project's Dockerfile as it is; pip inside it reads this machine's
-# pip configuration and CA bundle (mounted read-only, not copied into the image)
+# pip and npm configuration and CA bundle (mounted read-only, not copied into the image)
 mounts=()
-for f in /etc/pip.conf /etc/ssl/certs/ca-certificates.crt; do
+for f in /etc/pip.conf /etc/npmrc /etc/ssl/certs/ca-certificates.crt; do
   [ -f "$f" ] && mounts+=(-v "$f:$f:ro")
 done
 # a fresh store keeps no layer cache, so committing every step would only cost time

@@ -5,7 +5,9 @@ restart, and runs the kernel that was compiled into it instead of compiling agai
 from __future__ import annotations
 
 import asyncio
+import hashlib
 import json
+import re
 import struct
 import time
 from collections.abc import Iterator
@@ -84,6 +86,25 @@ def test_health_and_patches(server: tuple[str, str]) -> None:
     assert httpx.get(f"http://{base}/healthz").status_code == 200
     listed = {p["id"] for p in httpx.get(f"http://{base}/api/patches").json()}
     assert listed == {p.stem for p in (ROOT / "patches").glob("*.toml")}
+
+
+def test_the_console_page_and_every_asset_it_loads_are_served(server: tuple[str, str]) -> None:
+    """The page's scripts and styles (plotly.js and elkjs among them) come from the image,
+    elkjs byte for byte the file npm installs from package-lock.json, and the patch board's
+    wiring is there for a patch with includes."""
+    base, _ = server
+    page = httpx.get(f"http://{base}/")
+    assert page.status_code == 200
+    assets = re.findall(r'(?:src|href)="(/?[^"#:]+\.(?:js|css))"', page.text)
+    assert "/vendor/elk.bundled.js" in assets and "/vendor/plotly.min.js" in assets
+    for a in assets:
+        r = httpx.get(f"http://{base}/{a.lstrip('/')}")
+        assert r.status_code == 200 and len(r.content) > 100, a
+    elk = httpx.get(f"http://{base}/vendor/elk.bundled.js").content
+    local = ROOT / "node_modules" / "elkjs" / "lib" / "elk.bundled.js"
+    assert hashlib.sha256(elk).hexdigest() == hashlib.sha256(local.read_bytes()).hexdigest()
+    board = httpx.get(f"http://{base}/api/board/pescara").json()
+    assert board["elements"] and board["wires"]
 
 
 def test_healthcheck_follows_beac_port(server: tuple[str, str]) -> None:

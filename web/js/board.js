@@ -441,7 +441,7 @@ function render(out) {
   markSelected();
   dirty = true;
   applyDiscrete();
-  applyBoard();
+  applyBoard(true);         // a board just drawn shows its numbers at once
 }
 
 function drawGroup(c, groups, nodes) {
@@ -505,10 +505,10 @@ function relayState(rid) { return latest.relays[rid] ? "energized" : "released";
 let lastApplied = 0;
 const MIN_GAP_MS = 100;      // numbers a class can read: ten updates a second at most
 
-export function applyBoard() {
+export function applyBoard(now = false) {
   if (!dirty || !live || ui.view.hidden) return;
   const t0 = performance.now();
-  if (t0 - lastApplied < MIN_GAP_MS) return;
+  if (!now && t0 - lastApplied < MIN_GAP_MS) return;
   lastApplied = t0;
   dirty = false;
   for (const [eid, n] of live) {

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import tomllib
 from collections import Counter
+from urllib.parse import urlparse
 
 import httpx
 import numpy as np
@@ -252,6 +253,52 @@ def test_clicking_p1_on_fig06s_board_selects_it_and_the_keys_turn_it(
     assert "A1 × P1 (0.530) gain 1" in tip and "A3 × P2" in tip and "gain 10" in tip
     c.shot("board-fig06-hover")
     c.check_clean()
+
+
+def test_a_viewer_sees_the_same_live_board_read_only(browser: Browser,
+                                                    live_server: str) -> None:
+    """The viewer link's board follows the controller's: a pot the controller turns, and
+    the volts of the last sample both pages received; the viewer's click on a pot turns
+    nothing (the dial is disabled, no setting is sent)."""
+    ctl = Console(browser, live_server, "/?patch=fig06_mass_spring")
+    share = urlparse(ctl.page.locator("#share").get_attribute("href"))
+    view = Console(browser, live_server, f"{share.path}#{share.fragment}")
+    assert view.js("window.beacConsole.hello.role") == "viewer"
+    open_board(view, "fig06_mass_spring")
+    p1 = '#board-svg g.pot[data-pot="P1"] .setting'
+    assert view.page.locator(p1).text_content() == "0.400"
+    ctl.page.fill("#knob-num", "0.25")
+    ctl.page.press("#knob-num", "Enter")
+    view.page.wait_for_function(f"document.querySelector('{p1}').textContent === '0.250'",
+                                timeout=5_000)
+    ctl.page.select_option("#speed", "beac")
+    ctl.page.click("#mode-OPERATE")
+    ctl.run_until(2.0)
+    ctl.page.click("#mode-HOLD")
+    view.page.wait_for_function("window.beacConsole.mode === 'HOLD'")
+    ctl.page.wait_for_timeout(300)
+    t_c, _ = record(ctl, "xi")
+    t_v, _ = record(view, "xi")
+    assert t_v[-1] == t_c[-1]                       # both pages got the last frame
+    # every amplifier's volts as the controller's board shows them (the held machine's, as
+    # its meter reads them), to the board's 0.01 V
+    volts = ("Object.fromEntries([...document.querySelectorAll('#board-svg g.element')]"
+             ".filter((g) => g.querySelector('.volts'))"
+             ".map((g) => [g.dataset.element, g.querySelector('.volts').textContent]))")
+    open_board(ctl, "fig06_mass_spring")
+    ctl.page.wait_for_timeout(300)
+    mine, theirs = ctl.js(volts), view.js(volts)
+    assert set(mine) == {"A1", "A2", "A3"} and theirs == mine
+    assert all(v.endswith(" V") and v != "0.00 V" for v in mine.values()), mine
+    view.page.click('#board-svg g.pot[data-pot="P1"]')
+    assert view.page.locator("#knob-dial").is_disabled()
+    view.page.keyboard.press("ArrowRight")
+    view.page.wait_for_timeout(300)
+    assert view.js("window.beacConsole.acks.length") == 0
+    assert view.page.locator(p1).text_content() == "0.250"
+    view.shot("board-viewer")
+    view.check_clean()
+    ctl.check_clean()
 
 
 def test_pescara_machine_tracks_x_and_opens_its_ports_with_the_ic_relay(

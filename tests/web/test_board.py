@@ -319,6 +319,12 @@ def test_pescara_machine_tracks_x_and_opens_its_ports_with_the_ic_relay(
     # ports both open and closed (so that the check below cannot pass vacuously)
     c.page.wait_for_function("""(() => { const l = window.beacConsole.machineLog || [];
         return l.some((e) => e.port) && l.some((e) => !e.port); })()""", timeout=60_000)
+    # the delivery valve is open for a seventh of a stroke: at the BEAC's own pace (a
+    # stroke in about 11 s) every frame is a few hundredths of a second of computer time
+    c.page.select_option("#speed", "beac")
+    c.page.wait_for_function("""(() => { const l = window.beacConsole.machineLog || [];
+        return ["intake", "delivery", null].every((v) => l.some((e) => e.valve === v)); })()""",
+                             polling=200, timeout=60_000)
     c.page.click("#mode-HOLD")
     c.page.wait_for_function("window.beacConsole.mode === 'HOLD'")
     c.page.wait_for_timeout(300)
@@ -350,6 +356,26 @@ def test_pescara_machine_tracks_x_and_opens_its_ports_with_the_ic_relay(
     ports = [(e["port"], rp_energized(e["t"])) for e in c.js("window.beacConsole.machineLog")]
     assert all(p == want for p, want in ports)
     assert {p for p, _ in ports} == {True, False}          # seen open and closed
+    # the compressor's valves (eq. 9.2: P_i <= P_c <= P_d, held by A7's two limiters): the
+    # intake drawn open while P_C sits at P_i = 14.0 psi, the delivery while at P_d
+    assert spec["valves"] == {"element": "A7", "intake": "limit_hi", "delivery": "limit_lo"}
+    limits = [e for e in c.js("window.beacConsole.limitEvents") if e["element"] == "A7"]
+    assert {e["kind"] for e in limits} == {"limit_hi", "limit_lo", "limit_release"}
+    tp, pv = record(c, "P_C")
+    p_per_volt = next(ch["per_volt"] for ch in c.js("window.beacConsole.hello.channels")
+                      if ch["name"] == "P_C")
+    frames = [e for e in c.js("window.beacConsole.machineLog") if tp[0] <= e["t"] <= tp[-1]]
+    seen = set()
+    for e in frames:
+        before = [q["kind"] for q in limits if q["t"] <= e["t"]]
+        held = before[-1] if before and before[-1] != "limit_release" else None
+        want = {"limit_hi": "intake", "limit_lo": "delivery"}.get(held)
+        assert e["valve"] == want, (e, held)
+        seen.add(e["valve"])
+        if want:
+            pc = float(np.interp(e["t"], tp, pv)) * abs(p_per_volt)
+            assert pc == pytest.approx(14.0 if want == "intake" else 67.9, abs=0.5), (e, pc)
+    assert {"intake", "delivery", None} <= seen            # each drawn at least once
     c.shot("machine-pescara")
     c.check_clean()
 

@@ -19,11 +19,14 @@ let spec = null;                 // the patch's [machine] table
 let parts = null;                // what the frame changes
 const buf = { t: [], v: {} };    // the samples of the declared channels
 let relayLog = [];               // [{t, element, on}] from the stream's events
+let limitLog = [];               // [{t, element, kind}]: a limiter engaging or letting go
 let shown = null;                // computer time on the drawing
 let lastWall = 0;
 const scales = {};               // pressure channel -> largest value seen (shading)
-st.machineLog = [];              // each frame drawn: {t, px, port, burn} (tests, bench)
+st.machineLog = [];              // each frame drawn: {t, px, port, burn, valve} (tests, bench)
 st.relayEvents = relayLog;
+st.limitEvents = limitLog;
+const LIMIT_KINDS = new Set(["limit_hi", "limit_lo", "limit_release"]);
 
 function svg(tag, attrs = {}, ...children) {
   const e = document.createElementNS(SVG, tag);
@@ -43,11 +46,15 @@ export function initMachine() {
   on("hello", (h) => { spec = null; parts = null; load(h); });
   on("samples", onSamples);
   on("events", (events) => {
-    for (const e of events) if (e.kind === "relay") relayLog.push({ t: e.t, element: e.element, on: e.value === 1 });
+    for (const e of events) {
+      if (e.kind === "relay") relayLog.push({ t: e.t, element: e.element, on: e.value === 1 });
+      else if (LIMIT_KINDS.has(e.kind)) limitLog.push({ t: e.t, element: e.element, kind: e.kind });
+    }
     if (relayLog.length > 4000) relayLog.splice(0, relayLog.length - 4000);
+    if (limitLog.length > 4000) limitLog.splice(0, limitLog.length - 4000);
   });
   on("state", (s) => { st.machineRelays = s.relays; });
-  on("fresh-paper", () => { buf.t = []; for (const k in buf.v) buf.v[k] = []; shown = null; relayLog.length = 0; });
+  on("fresh-paper", () => { buf.t = []; for (const k in buf.v) buf.v[k] = []; shown = null; relayLog.length = 0; limitLog.length = 0; });
   on("layout", () => { if (spec) build(); });
   // one user unit stays one pixel: the drawing is built again whenever its box changes
   // (a note appears above, the drawer opens); between the two the SVG scales to fit
@@ -69,6 +76,7 @@ async function load(h) {
   buf.t = [];
   buf.v = {};
   relayLog.length = 0;
+  limitLog.length = 0;
   shown = null;
   if (!spec) {
     ui.note.textContent = "This patch models no physical machine of its own: see the patch board.";
@@ -157,6 +165,18 @@ function buildFreePiston(root, w, h) {
              svg("rect", { x: yHead - 5, y: cy - compH / 2, width: 5, height: compH / 2 - engineH / 2, class: "metal" }),
              svg("rect", { x: yHead - 5, y: cy + engineH / 2, width: 5, height: compH / 2 - engineH / 2, class: "metal" }),
              svg("rect", { x: zEnd, y: cy - compH / 2, width: 6, height: compH, class: "metal" }));
+    // the compressor's valves in its head: intake above, delivery below, drawn open while
+    // the patch's pressure limiter holds P_C at the intake or the delivery pressure
+    if (spec.valves) {
+      const vh = Math.max(8, compH / 2 - engineH / 2 - 16);
+      parts_.intake = svg("rect", { x: yHead - 9, y: cy - compH / 2 + 6, width: 4, height: vh, class: "valve" });
+      parts_.delivery = svg("rect", { x: yHead - 9, y: cy + compH / 2 - 6 - vh, width: 4, height: vh, class: "valve" });
+      g.append(parts_.intake, parts_.delivery);
+      if (side > 0) {
+        g.append(svg("text", { x: yHead - 12, y: cy - compH / 2 - 6, class: "mlabel end" }, "intake"),
+                 svg("text", { x: yHead - 12, y: cy + compH / 2 + 16, class: "mlabel end" }, "delivery"));
+      }
+    }
     if (side > 0) {
       g.append(svg("text", { x: cx + 6, y: cy + engineH / 2 + 14, class: "mlabel start" }, "engine"),
                svg("text", { x: yHead + 4, y: cy - compH / 2 - 6, class: "mlabel start" }, "compressor"),
@@ -241,6 +261,18 @@ function relayAt(rid, t) {
   return !!st.machineRelays?.[rid];
 }
 
+/** A limiter's engagement at computer time t ("limit_hi", "limit_lo" or null): the last of
+ * its events before t says; before its first event it was free. */
+function limiterAt(eid, t) {
+  let kind = null;
+  for (const e of limitLog) {
+    if (e.element !== eid) continue;
+    if (e.t > t) break;
+    kind = e.kind === "limit_release" ? null : e.kind;
+  }
+  return kind;
+}
+
 function shade(key, v) {
   if (v === undefined) return "rgba(0,0,0,0.05)";
   scales[key] = Math.max(scales[key] ?? 1e-9, Math.abs(v));
@@ -261,7 +293,7 @@ export function drawMachine(now) {
   const x = at("x", t);
   if (x === undefined) return;
   const px = parts.px(x);
-  let port = null, burn = null;
+  let port = null, burn = null, valve = null;
   if (spec.drawing === "free_piston") {
     const y = at("y", t), z = at("z", t);
     const s = parts.m.scale;
@@ -283,6 +315,14 @@ export function drawMachine(now) {
         side.port.classList.toggle("open", port);
       }
     }
+    if (spec.valves) {
+      const held = limiterAt(spec.valves.element, t);
+      valve = held === spec.valves.intake ? "intake" : held === spec.valves.delivery ? "delivery" : null;
+      for (const side of [parts.right, parts.left]) {
+        side.intake.classList.toggle("open", valve === "intake");
+        side.delivery.classList.toggle("open", valve === "delivery");
+      }
+    }
     if (spec.burn) {
       burn = Object.entries(spec.burn).every(([rid, want]) => relayAt(rid, t) === (want === "energized"));
       parts.fuel.classList.toggle("on", burn);
@@ -301,6 +341,6 @@ export function drawMachine(now) {
     parts.chamber.setAttribute("width", Math.max(0, px - parts.px(0)).toFixed(2));
     parts.chamber.style.fill = shade("P", at("P", t));
   }
-  st.machineLog.push({ t, px, port, burn });
+  st.machineLog.push({ t, px, port, burn, valve });
   if (st.machineLog.length > 2000) st.machineLog.splice(0, 500);
 }

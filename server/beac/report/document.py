@@ -23,6 +23,8 @@ import plotly.io as pio
 
 from ..analysis import appendix5
 from ..analysis.freepiston import CYCLES
+from ..engine.errors import BeacError
+from . import board as boardfig
 from .figures import figure_has_data, run_figure, run_figure_names
 from .render import Renderer, RendererUnavailable, renderer
 
@@ -78,6 +80,18 @@ class Report:
     """``beac fit`` to section 16's frequency, stroke and engine clearance."""
     meanings: dict[str, str] = field(default_factory=dict)
     """What each pot and parameter is, as the patch states it."""
+    board: dict[str, Any] | None = None
+    """The patch as the board draws it (:func:`beac.report.board.describe`)."""
+    board_error: str = ""
+    _board_figures: boardfig.BoardFigures | None = None
+
+    def board_figures(self) -> boardfig.BoardFigures:
+        """The patch board figures with this run's values, drawn once (headless Chromium)."""
+        if self._board_figures is None:
+            self._board_figures = (
+                boardfig.figures(self.board, boardfig.values_of(self.run)) if self.board
+                else boardfig.BoardFigures(missing=self.board_error))
+        return self._board_figures
 
 
 FIT_TARGETS = {"frequency_cpm": 600.0, "stroke_in": 17.5, "engine_clearance_in": 1.10}
@@ -105,6 +119,10 @@ def build(run: Any, *, reference: bool = True, fit: bool = False) -> Report:
     p = run.machine.patch
     rep.meanings = {**{k: v.meaning for k, v in p.pots.items()},
                     **{k: v.meaning for k, v in p.parameters.items()}}
+    try:
+        rep.board = boardfig.describe(p)
+    except BeacError as exc:
+        rep.board_error = f"The patch board cannot be drawn for this patch: {exc.message}"
     if "free_piston" not in run.machine.patch.metrics:
         return rep
     try:
@@ -164,6 +182,11 @@ tr.differs td { background: #fff4e0; }
 .figure { page-break-inside: avoid; margin: 1em 0; } .figure svg { max-width: 100%;
           height: auto; }
 .note { color: #444; font-size: 0.9em; }
+.figure.board { overflow-x: auto; } .figure.board svg { max-width: none; }
+.caption { font-size: 0.9em; margin: 0.2em 0 0; }
+@page board { size: A4 landscape; margin: 10mm; }
+@media print { .boards { page: board; } .figure.board { overflow: visible; }
+               .figure.board svg { max-width: 100%; height: auto; } }
 @media print { body { margin: 0; max-width: none; } h2 { page-break-after: avoid; }
                table { page-break-inside: auto; } tr { page-break-inside: avoid; } }
 """
@@ -375,6 +398,39 @@ def _thesis_html(rep: Report) -> str:
                              "reason"], rows, cls, numeric={3, 4}))
 
 
+def _board_html(rep: Report) -> str:
+    """The patch board at the end of the run: the console's drawing, static."""
+    figs = rep.board_figures()
+    parts = ['<section class="boards"><h2>Patch board</h2>']
+    if not figs.figures:
+        return "".join(parts) + f"<p class='note'>{_e(figs.missing)}</p></section>"
+    run = rep.run
+    lamps = run.get("lamps") or {}
+    over = (", ".join(f"{a} (lamp lit at t = {num(t, 4)} s of computer time)"
+                      for a, t in lamps.items())
+            if lamps else "none")
+    parts.append(
+        "<p class='note'>The patch as the console's board draws it, at the end of the run "
+        f"(t = {num(run['until_computer_s'])} s of computer time): under each amplifier "
+        "its output in volts, under each pot its setting; the relays' contacts as they "
+        f"stand at the end.  Drawn red: the amplifiers that overloaded in the run: {_e(over)}."
+        "</p>")
+    n = len(figs.figures)
+    for i, f in enumerate(figs.figures):
+        letter = chr(ord("a") + i) if n > 1 else ""
+        if f.get("opened"):
+            what = f"the sub-circuit “{f.get('opened_title') or f['opened']}” drawn open"
+        elif f.get("folded"):
+            what = "the whole patch, its sub-circuits folded as the console first shows it"
+        else:
+            what = "the whole patch"
+        parts.append(f'<div class="figure board" id="board-{i}">{f["svg"]}'
+                     f"<p class='caption'>Patch board{' ' + letter if letter else ''}: "
+                     f"{_e(what)}.</p></div>")
+    parts.append("</section>")
+    return "".join(parts)
+
+
 def _figures_html(rep: Report, svgs: dict[str, str] | None) -> str:
     parts = ["<h2>Figures</h2>"]
     first = True
@@ -419,6 +475,7 @@ def _page(rep: Report, svgs: dict[str, str] | None) -> str:
     body = [f"<h1>{_e(rep.title)}</h1>",
             f"<p class='note'>BEAC console report of patch <code>{_e(rep.patch)}</code>.</p>",
             _summary_html(rep), _comparison_html(rep), _figures_html(rep, svgs),
+            _board_html(rep),
             _appendix_html(rep), _thesis_html(rep), _metrics_html(rep.run),
             _settings_html(rep.run, rep.meanings)]
     return ("<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"

@@ -24,6 +24,7 @@ from beac.report import document
 from beac.report.render import find_chromium
 
 SVG = "{http://www.w3.org/2000/svg}"
+ET.register_namespace("", SVG[1:-1])
 ARTIFACTS = Path(__file__).resolve().parents[2] / "artifacts" / "board-figure"
 
 
@@ -151,6 +152,13 @@ def test_pescara_report_board_marks_the_overloaded_amplifier(pescara: RunResult)
                     assert [b.get("class") for b in blades] == [f"blade {want}"]
     assert red == set(data["lamps"]) == {"A14"}
     assert "A14 (lamp lit at t = " in page
+    # too wide for a page at a legible size: the PDF prints it in parts (the same SVG,
+    # each part its own viewBox), the page on screen scrolls it whole
+    widest = max(svgs, key=lambda s: int(s.get("width")))
+    fid = widest.get("id")
+    assert int(widest.get("width")) * document.PRINT_SCALE > document.PRINT_PX[0]
+    assert f'id="{fid}-part1"' in page and f'id="{fid}-part2"' in page
+    assert 'id="board-fig-0-part1"' not in page          # the first fits whole
     save("pescara", svgs, page)
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 import html
 import json
 import math
+import re
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -184,9 +185,13 @@ tr.differs td { background: #fff4e0; }
 .note { color: #444; font-size: 0.9em; }
 .figure.board { overflow-x: auto; } .figure.board svg { max-width: none; }
 .caption { font-size: 0.9em; margin: 0.2em 0 0; }
-@page board { size: A4 landscape; margin: 10mm; }
+.figure.board .tile { display: none; }
+@page board { size: landscape; margin: 10mm; }
 @media print { .boards { page: board; } .figure.board { overflow: visible; }
-               .figure.board svg { max-width: 100%; height: auto; } }
+               .figure.board svg { max-width: 100%; max-height: 165mm; width: auto;
+                                   height: auto; }
+               .figure.board.tiled > svg { display: none; }
+               .figure.board .tile { display: block; page-break-inside: avoid; } }
 @media print { body { margin: 0; max-width: none; } h2 { page-break-after: avoid; }
                table { page-break-inside: auto; } tr { page-break-inside: avoid; } }
 """
@@ -424,11 +429,49 @@ def _board_html(rep: Report) -> str:
             what = "the whole patch, its sub-circuits folded as the console first shows it"
         else:
             what = "the whole patch"
-        parts.append(f'<div class="figure board" id="board-{i}">{f["svg"]}'
-                     f"<p class='caption'>Patch board{' ' + letter if letter else ''}: "
-                     f"{_e(what)}.</p></div>")
+        name = f"Patch board{' ' + letter if letter else ''}"
+        tiles = _print_tiles(f["svg"], f"board-fig-{i}", f["width"], f["height"], name)
+        parts.append(f'<div class="figure board{" tiled" if tiles else ""}" id="board-{i}">'
+                     f"{f['svg']}{tiles}<p class='caption'>{_e(name)}: {_e(what)}.</p></div>")
     parts.append("</section>")
     return "".join(parts)
+
+
+PRINT_PX = (960.0, 700.0)
+"""What a landscape page holds of a figure, in CSS px (its margins and caption left)."""
+PRINT_SCALE = 0.68
+"""The smallest a board figure is printed: its 12 px labels at 6 pt."""
+TILE_OVERLAP_PX = 40.0
+
+
+def _print_tiles(svg: str, fid: str, w: float, h: float, name: str) -> str:
+    """A board too large for a page at PRINT_SCALE, printed in parts: copies of the SVG,
+    each showing one part of it (its viewBox), with a little overlap; none if it fits."""
+    cols = math.ceil(w * PRINT_SCALE / PRINT_PX[0])
+    rows = math.ceil(h * PRINT_SCALE / PRINT_PX[1])
+    if cols * rows <= 1:
+        return ""
+    tw, th = w / cols, h / rows
+    scale = min(1.0, PRINT_PX[0] / tw, PRINT_PX[1] / th)      # each part as large as fits
+    head, body = svg.split(">", 1)
+    half = TILE_OVERLAP_PX / 2
+    out = []
+    for r in range(rows):
+        for c in range(cols):
+            x0, y0 = max(0.0, c * tw - half), max(0.0, r * th - half)
+            x1, y1 = min(w, (c + 1) * tw + half), min(h, (r + 1) * th + half)
+            tid = f"{fid}-part{r * cols + c + 1}"
+            box = f"{x0:.0f} {y0:.0f} {x1 - x0:.0f} {y1 - y0:.0f}"
+            top = re.sub(r'\bviewBox="[^"]*"', f'viewBox="{box}"', head)
+            top = re.sub(r'\bwidth="[^"]*"', f'width="{x1 - x0:.0f}"', top)
+            top = re.sub(r'\bheight="[^"]*"', f'height="{y1 - y0:.0f}"', top)
+            top += f' style="width: {(x1 - x0) * scale:.0f}px; height: auto"'
+            where = (f"{'left' if c == 0 else 'right' if c == cols - 1 else 'middle'}"
+                     if rows == 1 else f"row {r + 1} of {rows}, column {c + 1} of {cols}")
+            out.append(f'<div class="tile">{(top + ">" + body).replace(fid, tid)}'
+                       f"<p class='caption'>{_e(name)}, part {r * cols + c + 1} of "
+                       f"{rows * cols} ({where}).</p></div>")
+    return "".join(out)
 
 
 def _figures_html(rep: Report, svgs: dict[str, str] | None) -> str:

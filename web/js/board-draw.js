@@ -294,7 +294,11 @@ export function renderBoard(board, out, collapsed, { id = "board-svg" } = {}) {
   });
   for (const gr of board.grounds) {
     const n = live.get(gr.to);
-    if (n) n.g.append(svg("text", { x: 1, y: n.h - BOTTOM(gr) + 2, class: "tiny" }, "⏚"));
+    if (!n) continue;
+    // the earth mark drawn, not a character (⏚ is in few fonts: DejaVu has none)
+    const y = n.h - BOTTOM(gr) + 2;
+    n.g.append(svg("path", { d: `M1 ${y - 7} h9 M2.5 ${y - 4} h6 M4 ${y - 1} h3 M5.5 ${y - 7} v-4`,
+                             class: "glyph ground" }));
   }
   return { root, live, wirePots };
 }

@@ -73,7 +73,7 @@ function boardCss(id) {
 }
 
 // a figure on paper: nothing to click, nothing hidden left in it
-function makeStatic(svgEl, id, opened) {
+function makeStatic(svgEl, id) {
   for (const e of [...svgEl.querySelectorAll("*")]) {
     if (e.isConnected && getComputedStyle(e).display === "none") e.remove();
   }
@@ -82,7 +82,6 @@ function makeStatic(svgEl, id, opened) {
     const t = g.querySelector(".muted-t");
     if (t) t.textContent = t.textContent.replace(/^1 elements/, "1 element").replace(" (click to open)", ", drawn open below");
   }
-  void opened;
   svgEl.setAttribute("id", id);
   svgEl.setAttribute("xmlns", "http://www.w3.org/2000/svg");
   const [, , w, h] = svgEl.getAttribute("viewBox").split(" ").map(Number);
@@ -104,15 +103,15 @@ async function main() {
   const views = figureViews(board);
   for (const [i, v] of views.entries()) {
     const out = await elk.layout(buildGraph(board, v.collapsed));
-    const id = `board-svg`;
-    const drawing = renderBoard(board, out, v.collapsed, { id });
+    // drawn under the console's id, so that console.css styles it while it is made static
+    const drawing = renderBoard(board, out, v.collapsed, { id: "board-svg" });
     applyValues(board, drawing, values);
     applyDiscrete(drawing, values);
     const div = document.createElement("div");
     div.className = "figure";
     div.append(drawing.root);
-    host.append(div);                    // styled by console.css while it is made static
-    const { w, h } = makeStatic(drawing.root, `board-fig-${i}`, v.opened);
+    host.append(div);
+    const { w, h } = makeStatic(drawing.root, `board-fig-${i}`);
     figures.push({ svg: new XMLSerializer().serializeToString(drawing.root), width: w, height: h,
                    folded: [...v.collapsed].sort(), opened: v.opened,
                    opened_title: v.opened ? board.groupById.get(v.opened).title : null });

@@ -121,6 +121,10 @@ def test_run_results_in_every_format(client: TestClient, tmp_path: Path) -> None
     assert client.get(f"/api/runs/{jid}/plots/nothing.png").status_code == 404
     html = client.get(f"/api/runs/{jid}/report.html")
     assert html.status_code == 200 and "Spring" in html.text
+    # made in a render worker like the rest: the patch board with the run's values
+    board = html.text[html.text.index('<svg id="board-fig-0"'):]
+    board = board[:board.index("</svg>")]
+    assert board.count('class="element ') == 3 and ">0.400<" in board
 
 
 @pytest.mark.parametrize("body, status, field", [

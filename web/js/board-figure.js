@@ -3,8 +3,10 @@
 // (board-draw.js) and layout (elkjs), then made static and self-contained: the console's
 // board styles copied into each SVG, hidden parts (the blade not in use) removed.
 //
-// Input: ?data=URL of a module whose default export is {board, values}, or ?patch=ID (the
-// board from the server, no values); ?elk=URL of elk.bundled.js (default: the server's).
+// Input: the JSON {board, values} in <script id="board-input" type="application/json">
+// (what the report's renderer writes into a copy of board-figure.html, with elkjs as a
+// script of the page: nothing is loaded later, so a headless dump of the page waits for
+// all of it), else ?patch=ID (the board from the server, no values, elkjs from /vendor).
 // Output: the SVGs in #figures, and #out holding JSON {figures: [{svg, folded, opened,
 // width, height}]} or {error}; body[data-state] becomes "done" or "error".
 //
@@ -27,7 +29,8 @@ function loadScript(src) {
 }
 
 async function input() {
-  if (params.get("data")) return (await import(params.get("data"))).default;
+  const given = document.getElementById("board-input");
+  if (given) return JSON.parse(given.textContent);
   const id = params.get("patch");
   if (!id) throw new Error("no board given: ?data=URL or ?patch=ID");
   const r = await fetch(`/api/board/${encodeURIComponent(id)}`);
@@ -96,7 +99,7 @@ function makeStatic(svgEl, id) {
 async function main() {
   const { board: b, values = {} } = await input();
   const board = indexBoard(b);
-  if (typeof window.ELK === "undefined") await loadScript(params.get("elk") ?? "/vendor/elk.bundled.js");
+  if (typeof window.ELK === "undefined") await loadScript("/vendor/elk.bundled.js");
   const elk = new window.ELK();
   const host = document.getElementById("figures");
   const figures = [];
@@ -120,6 +123,10 @@ async function main() {
 }
 
 const out = document.getElementById("out");
+window.addEventListener("error", (ev) => {
+  out.textContent = JSON.stringify({ error: String(ev.message) });
+  document.body.dataset.state = "error";
+});
 main().then((figures) => {
   out.textContent = JSON.stringify({ figures });
   document.body.dataset.state = "done";

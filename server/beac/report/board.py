@@ -193,31 +193,37 @@ def figures(board: dict[str, Any], values: dict[str, Any], *,
         where = f"BEAC_CHROMIUM={env} is not an executable" if env else "no chromium on PATH"
         return _unavailable(f"drawing it needs Chromium ({where}): install Debian's "
                             "chromium or set BEAC_CHROMIUM")
+    # a copy of the page with its input in it: elkjs, the board and the values are part
+    # of the page as it loads, so the dump (after the page's own time has run out) never
+    # comes before they are there
+    blob = json.dumps({"board": board, "values": values}).replace("<", "\\u003c")
+    text = page.read_text(encoding="utf-8").replace(
+        "<head>", f'<head>\n<base href="{web_dir().as_uri()}/">', 1).replace(
+        "<!-- board-input -->",
+        f'<script src="{ELK_JS.as_uri()}"></script>\n'
+        f'<script id="board-input" type="application/json">{blob}</script>', 1)
+    answer = _unavailable("Chromium did not draw it")
     with tempfile.TemporaryDirectory(prefix="beac-board-") as tmp:
-        data = Path(tmp) / "board.js"
-        data.write_text("export default " + json.dumps({"board": board, "values": values})
-                        + ";\n", encoding="utf-8")
-        url = (page.as_uri() + "?data=" + _q(data.as_uri()) + "&elk=" + _q(ELK_JS.as_uri()))
-        cmd = [chromium, "--headless", "--no-sandbox", "--disable-gpu",
-               "--disable-background-networking", "--disable-extensions", "--no-first-run",
-               "--disable-component-update", "--disable-sync",
-               # the page is a file and loads its modules and data from files
-               "--allow-file-access-from-files", f"--user-data-dir={tmp}/profile",
-               f"--virtual-time-budget={VIRTUAL_TIME_MS}", "--dump-dom", url]
-        try:
-            proc = subprocess.run(cmd, capture_output=True, timeout=timeout, check=False)
-        except subprocess.TimeoutExpired:
-            return _unavailable(f"Chromium took more than {timeout:g} s to draw it")
-        except OSError as exc:
-            return _unavailable(f"Chromium would not start ({exc.strerror})")
-    return _parse(proc.stdout.decode("utf-8", errors="replace"),
-                  proc.stderr.decode(errors="replace"))
-
-
-def _q(url: str) -> str:
-    from urllib.parse import quote
-
-    return quote(url, safe="")
+        src = Path(tmp) / page.name
+        src.write_text(text, encoding="utf-8")
+        for attempt in range(2):          # once more if the page had not answered
+            cmd = [chromium, "--headless", "--no-sandbox", "--disable-gpu",
+                   "--disable-background-networking", "--disable-extensions", "--no-first-run",
+                   "--disable-component-update", "--disable-sync",
+                   # the page is a file and loads the console's modules from files
+                   "--allow-file-access-from-files", f"--user-data-dir={tmp}/profile{attempt}",
+                   f"--virtual-time-budget={VIRTUAL_TIME_MS}", "--dump-dom", src.as_uri()]
+            try:
+                proc = subprocess.run(cmd, capture_output=True, timeout=timeout, check=False)
+            except subprocess.TimeoutExpired:
+                return _unavailable(f"Chromium took more than {timeout:g} s to draw it")
+            except OSError as exc:
+                return _unavailable(f"Chromium would not start ({exc.strerror})")
+            answer = _parse(proc.stdout.decode("utf-8", errors="replace"),
+                            proc.stderr.decode(errors="replace"))
+            if answer.figures or "its page failed" in answer.missing:
+                break
+    return answer
 
 
 def _parse(dom: str, stderr: str) -> BoardFigures:

@@ -12,7 +12,7 @@ import httpx
 import numpy as np
 import pytest
 from playwright.sync_api import Browser
-from test_console import Console, overlap, record
+from test_console import ART, Console, overlap, record
 
 from beac.engine.patch import GROUND, PATCH_DIR, load_runnable
 
@@ -355,4 +355,27 @@ def test_the_board_and_the_machine_fit_their_panels_side_by_side(
     assert c.js("[...document.querySelectorAll('#board-svg .volts')]"
                 ".some((v) => v.textContent.endsWith(' V') && v.textContent !== '0.00 V')")
     c.shot(f"board-machine-{patch}-{size[0]}x{size[1]}")
+    c.check_clean()
+
+
+def test_the_board_figure_page_draws_the_consoles_board_from_the_server(
+        browser: Browser, live_server: str) -> None:
+    """web/board-figure.html (what a report's board figure is drawn with) served by
+    ``beac serve``: the patch's board as the console first folds it, then each folded
+    sub-circuit open; every element of the patch drawn, once in each figure."""
+    c = Console(browser, live_server, "/board-figure.html?patch=pescara", wait=False)
+    c.page.wait_for_selector("body[data-state='done']", timeout=30_000)
+    figs = c.js("JSON.parse(document.getElementById('out').textContent).figures")
+    board = httpx.get(f"http://{live_server}/api/board/pescara").json()
+    assert len(figs) == 1 + len([g for g in board["groups"] if not g["parent"]])
+    drawn: set[str] = set()
+    for i in range(len(figs)):
+        ids = c.js(f"[...document.querySelectorAll('#board-fig-{i} g.element')]"
+                   ".map((g) => g.dataset.element)")
+        assert len(ids) == len(set(ids))
+        drawn |= set(ids)
+    detail = httpx.get(f"http://{live_server}/api/patches/pescara").json()
+    assert drawn == {e["id"] for e in detail["elements"]}
+    c.page.set_viewport_size({"width": 1500, "height": 600})
+    c.page.locator("#board-fig-0").screenshot(path=str(ART / "board-figure-pescara.png"))
     c.check_clean()

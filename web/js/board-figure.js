@@ -6,7 +6,8 @@
 // Input: the JSON {board, values} in <script id="board-input" type="application/json">
 // (what the report's renderer writes into a copy of board-figure.html, with elkjs as a
 // script of the page: nothing is loaded later, so a headless dump of the page waits for
-// all of it), else ?patch=ID (the board from the server, no values, elkjs from /vendor).
+// all of it), else ?patch=ID (the board from the server with the patch's own pot settings,
+// no volts; elkjs from /vendor).
 // Output: the SVGs in #figures, and #out holding JSON {figures: [{svg, folded, opened,
 // width, height}]} or {error}; body[data-state] becomes "done" or "error".
 //
@@ -35,7 +36,9 @@ async function input() {
   if (!id) throw new Error("no board given: ?data=URL or ?patch=ID");
   const r = await fetch(`/api/board/${encodeURIComponent(id)}`);
   if (!r.ok) throw new Error(`no board for ${id}: ${r.status}`);
-  return { board: await r.json(), values: {} };
+  const board = await r.json();
+  // no run: the pots at the patch's own settings, no volts
+  return { board, values: { pots: Object.fromEntries(board.pots.map((p) => [p.name, p.setting])) } };
 }
 
 /** The folded sets drawn: the console's first view, then each folded group opened. */

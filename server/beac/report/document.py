@@ -183,7 +183,7 @@ tr.differs td { background: #fff4e0; }
 .figure { page-break-inside: avoid; margin: 1em 0; } .figure svg { max-width: 100%;
           height: auto; }
 .note { color: #444; font-size: 0.9em; }
-.figure.board { overflow-x: auto; } .figure.board svg { max-width: none; }
+.figure.board { overflow-x: auto; } .figure.board.wide svg { max-width: none; }
 .caption { font-size: 0.9em; margin: 0.2em 0 0; }
 .figure.board .tile { display: none; }
 @page board { size: landscape; margin: 10mm; }
@@ -431,7 +431,11 @@ def _board_html(rep: Report) -> str:
             what = "the whole patch"
         name = f"Patch board{' ' + letter if letter else ''}"
         tiles = _print_tiles(f["svg"], f"board-fig-{i}", f["width"], f["height"], name)
-        parts.append(f'<div class="figure board{" tiled" if tiles else ""}" id="board-{i}">'
+        # on screen a board fits the page's width, unless that would shrink it below what
+        # can be read: then it keeps its size and scrolls
+        cls = " wide" if f["width"] * PRINT_SCALE > PRINT_PX[0] else ""
+        cls += " tiled" if tiles else ""
+        parts.append(f'<div class="figure board{cls}" id="board-{i}">'
                      f"{f['svg']}{tiles}<p class='caption'>{_e(name)}: {_e(what)}.</p></div>")
     parts.append("</section>")
     return "".join(parts)

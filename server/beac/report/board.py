@@ -10,10 +10,13 @@ each element came from, and the patch's ``[teach]`` notes, ``[board]`` layout hi
 ``web/board-figure.html`` lays the board out with elkjs (``node_modules``, as the server
 serves it) and draws it with ``web/js/board-draw.js``, as the board panel does, with the
 values of one moment written on it (each amplifier's volts, each pot's setting, the lamps
-lit, the relays' contacts).  Debian's headless Chromium runs the page from the files
-(``--dump-dom``), so nothing is served and no node runs; the page gives back the SVGs,
-self-contained (the console's board styles inside each).  Without Chromium, elkjs or the
-page, :func:`figures` says what is missing instead of drawing.
+lit, the relays' contacts).  Debian's headless Chromium (``BEAC_CHROMIUM`` or one on
+PATH, as for the other figures) runs a copy of the page with the board, the values and
+elkjs written into it, from files (``--allow-file-access-from-files``, ``--dump-dom``
+once the page's virtual time has run out), so nothing is served and no node runs; the
+page gives back the SVGs, self-contained (the console's board styles inside each).
+Without Chromium, elkjs or the page, :func:`figures` says what is missing instead of
+drawing.
 """
 
 from __future__ import annotations

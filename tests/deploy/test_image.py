@@ -193,6 +193,21 @@ def test_plot_png_is_rendered_by_the_images_chromium(server: tuple[str, str],
     assert width >= 300 and height >= 200 and len(png) > 10_000
 
 
+def test_a_report_draws_the_patch_board_with_the_images_chromium_and_elkjs(
+        server: tuple[str, str], run_job: dict) -> None:
+    """The report's patch board figure is laid out by the image's elkjs and drawn by its
+    Chromium: every element of Fig. 6 (A1, A2, A3) on it, and its pots' settings."""
+    base, _ = server
+    r = httpx.get(f"http://{base}/api/runs/{run_job['id']}/report.html",
+                  headers={"X-API-Key": KEY}, timeout=180)
+    assert r.status_code == 200, r.text[:500]
+    boards = re.findall(r'<svg id="board-fig-\d+".*?</svg>', r.text, re.S)
+    assert boards, "no patch board figure in the image's report"
+    drawn = set(re.findall(r'data-element="([^"]+)"', boards[0]))
+    assert drawn == {"A1", "A2", "A3"}
+    assert "0.400" in boards[0]                     # P1, the patch's damping setting
+
+
 def test_job_store_survives_a_restart(server: tuple[str, str], run_job: dict) -> None:
     base, name = server
     podman("restart", "-t", "5", name)

@@ -103,12 +103,9 @@ def run_patch(patch: Patch | str, assignments: dict[str, Any] | None = None, *,
     """Run a patch from RESET; ``rtol`` (also used as atol) overrides the patch's [run]."""
     p = patch if isinstance(patch, Patch) else load_patch(patch)
     opts = options_for(p, rtol=rtol, atol=rtol, sample_dt=sample_dt)
-    # settings go in while the machine is in RESET, so that initial conditions that
-    # depend on them (P_b0, x_start, ...) are set before the run starts
-    m = Machine(p, settings, opts, mode="RESET")
-    if assignments:
-        m.assign(assignments)
-    m.set_mode("OPERATE")
+    # the machine is built with its settings, so that initial conditions that depend on
+    # them (P_b0, x_start, ...) are set before the run starts
+    m = Machine(p, settings, opts, assignments=assignments)
     t_end = duration_from(m.patch, until, until_real, m.alpha_t)
     chunk = m.run_until(t_end)
     return RunResult(m, chunk, t_end)

@@ -422,7 +422,7 @@ class Live:
                 if not isinstance(settings, dict) or len(settings) > 64:
                     raise BeacError("'settings' must be an object of at most 64 NAME: VALUE "
                                     "pairs", field="settings")
-                new = Machine.reset_with(load_runnable(msg.get("patch")), settings)
+                new = Machine(load_runnable(msg.get("patch")), assignments=settings, mode="RESET")
                 self.session.machine = new
                 self.speed = new.alpha_t
                 self._ref = None

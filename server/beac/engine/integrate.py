@@ -16,10 +16,13 @@ from __future__ import annotations
 
 import math
 import time
+from concurrent.futures import Future
 from dataclasses import dataclass, field
+from types import ModuleType
 
 import numpy as np
 
+from . import codegen
 from . import kernel as K
 from .compile import Network
 from .elements import LINEAR_RANGE_V
@@ -117,8 +120,21 @@ class Simulation:
     EVENT_CAP = 4096
 
     def __init__(self, net: Network, params: np.ndarray, options: SolverOptions | None = None,
-                 *, t0: float = 0.0) -> None:
+                 *, t0: float = 0.0, kernel: str | ModuleType | None = None) -> None:
         self.net = net
+        self.kernel: ModuleType = K
+        """The compiled code this simulation runs: the op-table interpreter
+        (:mod:`beac.engine.kernel`) or the patch's generated kernel (:mod:`beac.engine.codegen`)."""
+        self._pending: Future[ModuleType] | None = None
+        if isinstance(kernel, ModuleType):
+            self.kernel = kernel
+        elif codegen.kernel_choice(kernel) == "generated":
+            ready = codegen.loaded(net)
+            if ready is not None:
+                self.kernel = ready
+            else:
+                # built in the background; until then the interpreter runs (see advance)
+                self._pending = codegen.request(net)
         self.options = options or SolverOptions()
         self.options.validate()
         self.p = np.ascontiguousarray(params, dtype=np.float64)
@@ -150,7 +166,7 @@ class Simulation:
         net = self.net
         if not fresh and b.is_[K.I_SEG_OK] == 1 and b.fs[K.F_SEG_T0] <= t <= b.fs[K.F_SEG_END]:
             y = np.empty_like(b.y)
-            K.state_at(t, b.fs, b.seg_y0, b.seg_F, y)
+            self.kernel.state_at(float(t), b.fs, b.seg_y0, b.seg_F, y)
             b.y[:] = y
             b.modes[:] = b.seg_modes
             b.relay_state[:] = b.seg_relays
@@ -160,8 +176,9 @@ class Simulation:
         aux = np.zeros(len(net.ops))
         dy = np.zeros(net.n_states)
         dr = np.zeros(net.n_states)
-        K.init_modes(net.ops, net.args, net.seq, net.guards, net.relays, self.p, t, b.y, b.modes,
-                     b.relay_state, b.lamp_on, b.lamp_t, v, raw, aux, dy, dr)
+        self.kernel.init_modes(net.ops, net.args, net.seq, net.guards, net.relays, self.p,
+                               float(t), b.y, b.modes, b.relay_state, b.lamp_on, b.lamp_t, v,
+                               raw, aux, dy, dr)
         b.f[:] = dy
         b.fs[K.F_T] = t
         b.fs[K.F_LAST_EV] = -np.inf
@@ -172,10 +189,25 @@ class Simulation:
         b.is_[K.I_NEXT_K] = 0 if fresh and t == 0.0 else int(math.floor(t / dt + 1e-9)) + 1
         if fresh and t != 0.0:
             b.is_[K.I_NEXT_K] = int(math.ceil(t / dt - 1e-9))
-        h = K.initial_step(net.ops, net.args, net.seq, self.p, t, b.y, b.f, b.modes, b.relay_state,
-                           self.options.rtol, self.options.atol, self.options.max_step, v, raw,
-                           aux, dy.copy(), dr)
+        o = self.options
+        h = self.kernel.initial_step(net.ops, net.args, net.seq, self.p, float(t), b.y, b.f,
+                                     b.modes, b.relay_state, float(o.rtol), float(o.atol),
+                                     float(o.max_step), v, raw, aux, dy.copy(), dr)
         b.fs[K.F_H] = h if h > 0 else 1e-6
+
+    def _adopt(self) -> None:
+        """Run on the generated kernel from now on (a chunk boundary: both kernels use the
+        same buffers and give the same numbers, so the run goes on as it was)."""
+        fut, self._pending = self._pending, None
+        if fut is not None and fut.exception() is None:
+            self.kernel = fut.result()
+
+    @property
+    def kernel_name(self) -> str:
+        """``interpreter``, ``generated``, or ``compiling`` (interpreter until ready)."""
+        if self.kernel is not K:
+            return "generated"
+        return "compiling" if self._pending is not None else "interpreter"
 
     @property
     def state(self) -> np.ndarray:
@@ -183,7 +215,7 @@ class Simulation:
         b = self.b
         if b.is_[K.I_SEG_OK] == 1 and b.fs[K.F_SEG_T0] <= self.t <= b.fs[K.F_SEG_END]:
             out = np.empty_like(b.y)
-            K.state_at(self.t, b.fs, b.seg_y0, b.seg_F, out)
+            self.kernel.state_at(float(self.t), b.fs, b.seg_y0, b.seg_F, out)
             return out
         return b.y.copy()
 
@@ -194,8 +226,8 @@ class Simulation:
         modes = b.seg_modes if seg else b.modes
         relays = b.seg_relays if seg else b.relay_state
         net = self.net
-        v, _ = K.signals(net.ops, net.args, net.seq, self.p, self.state, modes, relays,
-                         net.n_signals)
+        v, _ = self.kernel.signals(net.ops, net.args, net.seq, self.p, self.state, modes,
+                                   relays, net.n_signals)
         return v
 
     @property
@@ -257,6 +289,8 @@ class Simulation:
                                field="sample_dt")
         if self.halted:
             raise IntegrationError(f"the machine halted ({self.halted}); RESET to run again")
+        if self._pending is not None and self._pending.done():
+            self._adopt()
         net = self.net
         b = self.b
         o = self.options
@@ -273,12 +307,12 @@ class Simulation:
         message = ""
         while True:
             tk = time.perf_counter()
-            n_out, n_ev, st = K.advance(
+            n_out, n_ev, st = self.kernel.advance(
                 net.ops, net.args, net.seq, net.guards, net.relays, self.p, K.DOP_A, K.DOP_B,
                 K.DOP_C, K.DOP_E3, K.DOP_E5, K.DOP_D, b.y, b.f, b.modes, b.relay_state, b.pend_t,
                 b.pend_target, b.lamp_on, b.lamp_t, b.fs, b.is_, b.seg_y0, b.seg_F, b.seg_modes,
-                b.seg_relays, b.pend_g, float(t_end), dt,
-                o.rtol, o.atol, o.max_step, out_t, out_v, ev_t, ev_i, ev_v)
+                b.seg_relays, b.pend_g, float(t_end), float(dt), float(o.rtol), float(o.atol),
+                float(o.max_step), out_t, out_v, ev_t, ev_i, ev_v)
             self.kernel_seconds += time.perf_counter() - tk
             if n_out:
                 times.append(out_t[:n_out].copy())

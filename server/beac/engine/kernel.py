@@ -1040,3 +1040,30 @@ def time_rhs(ops, args, seq, p, y, modes, relay_state, n_sig, repeat):
         evaluate(ops, args, seq, 0, FULL, p, y, modes, relay_state, v, raw, aux, dy, dr, False)
         acc += dy[0]
     return acc
+
+
+def warm():
+    """Compile (or load from numba's cache) the entry points a simulation calls, with
+    the argument types :class:`~beac.engine.integrate.Simulation` passes them.
+
+    A generated kernel (:mod:`beac.engine.codegen`) is this module with its own
+    ``evaluate``: warming it in a subprocess fills numba's cache, warming it again in
+    the server loads that cache, and no call on a session's path compiles anything.
+    """
+    from numba import typeof, types
+
+    i1 = typeof(np.zeros(1, np.int64))
+    i2 = typeof(np.zeros((1, 1), np.int64))
+    f1 = typeof(np.zeros(1))
+    f2 = typeof(np.zeros((1, 1)))
+    f = types.float64
+    i = types.int64
+    net = (i2, i2, i1)                              # ops, args, seq
+    advance.compile(net + (i2, i2, f1, typeof(DOP_A), typeof(DOP_B), typeof(DOP_C),
+                           typeof(DOP_E3), typeof(DOP_E5), typeof(DOP_D),
+                           f1, f1, i1, i1, f1, i1, i1, f1, f1, i1, f1, f2, i1, i1, i1,
+                           f, f, f, f, f, f1, f2, f1, i2, f2))
+    init_modes.compile(net + (i2, i2, f1, f, f1, i1, i1, i1, f1, f1, f1, f1, f1, f1))
+    initial_step.compile(net + (f1, f, f1, f1, i1, i1, f, f, f, f1, f1, f1, f1, f1))
+    state_at.compile((f, f1, f1, f2, f1))
+    signals.compile(net + (f1, f1, i1, i1, i))

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 import numpy as np
@@ -42,30 +43,52 @@ def options_for(patch: Patch, **overrides: Any) -> SolverOptions:
     return o
 
 
+def merged(base: Settings, change: Settings) -> Settings:
+    """``base`` with ``change`` on top (a switch of every element's errors overrides each
+    element's own switch, except the ones ``change`` gives too)."""
+    new = base.copy()
+    new.pots.update(change.pots)
+    new.params.update(change.params)
+    for eid, errs in change.errors.items():
+        new.errors.setdefault(eid, {}).update(errs)
+    if change.all_errors is not None:
+        new.all_errors = change.all_errors
+        for errs in new.errors.values():
+            errs.pop("enabled", None)
+        for eid, errs in change.errors.items():
+            if "enabled" in errs:
+                new.errors[eid]["enabled"] = errs["enabled"]
+    if change.unclipped is not None:
+        new.unclipped = change.unclipped
+    return new
+
+
 class Machine:
     """One simulated BEAC patched with one patch."""
 
     def __init__(self, patch: Patch | str | Path, settings: Settings | None = None,
                  options: SolverOptions | None = None, *, mode: str = "OPERATE",
-                 network: Network | None = None) -> None:
+                 network: Network | None = None, assignments: Mapping[str, Any] | None = None,
+                 kernel: str | ModuleType | None = None) -> None:
+        """``settings`` and then ``NAME=VALUE`` ``assignments`` (as :meth:`assign` reads
+        them) are in force from the start: the machine is built once, in ``mode``, with
+        its initial conditions under those settings.  ``kernel`` chooses the compiled code
+        (see :class:`~beac.engine.integrate.Simulation`)."""
+        if mode not in MODES:
+            raise SettingError(f"mode must be one of {', '.join(MODES)}, got {mode!r}",
+                               field="mode")
         self.patch = patch if isinstance(patch, Patch) else load_patch(patch)
         # a network compiled from this same patch may be shared (sweeps run many points)
         self.net: Network = network if network is not None else compile_patch(self.patch)
         self.settings = settings.copy() if settings else Settings()
+        if assignments:
+            self.settings = merged(self.settings, parse_assignments(assignments, self.net))
         self.options = options or options_for(self.patch)
         p = self.net.build_params(self.settings)
-        self.sim = Simulation(self.net, p, self.options)
         self._channels = self.net.channels(self.settings)
-        self.mode = "OPERATE"
-        self.set_mode(mode)
-
-    @classmethod
-    def reset_with(cls, patch: Patch, items: Mapping[str, Any] | None = None) -> Machine:
-        """A machine in RESET with ``NAME=VALUE`` settings (what a console session starts
-        from): the settings are read before the machine is built, so it is built once."""
-        net = compile_patch(patch)
-        return cls(patch, parse_assignments(dict(items or {}), net), mode="RESET",
-                   network=net)
+        # a new simulation is a machine just RESET: t = 0, states at their ICs, lamps out
+        self.sim = Simulation(self.net, p, self.options, kernel=kernel)
+        self.mode = mode
 
     # -- settings --------------------------------------------------------------
     @property
@@ -81,20 +104,7 @@ class Machine:
         return self.apply(parse_assignments(items, self.net))
 
     def apply(self, change: Settings) -> Settings:
-        new = self.settings.copy()
-        new.pots.update(change.pots)
-        new.params.update(change.params)
-        for eid, errs in change.errors.items():
-            new.errors.setdefault(eid, {}).update(errs)
-        if change.all_errors is not None:
-            new.all_errors = change.all_errors
-            for errs in new.errors.values():
-                errs.pop("enabled", None)
-            for eid, errs in change.errors.items():
-                if "enabled" in errs:
-                    new.errors[eid]["enabled"] = errs["enabled"]
-        if change.unclipped is not None:
-            new.unclipped = change.unclipped
+        new = merged(self.settings, change)
         p = self.net.build_params(new)          # validates before anything changes
         channels = self.net.channels(new)
         self.settings = new

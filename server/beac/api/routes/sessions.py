@@ -63,7 +63,8 @@ async def create_session(req: SessionRequest, sessions: SessionsDep, rate: Sessi
         return JSONResponse({"detail": "too many new sessions from this address: try again "
                              "in a minute"}, status_code=429,
                             headers={"Retry-After": str(math.ceil(bucket.retry_after()))})
-    m = await asyncio.to_thread(lambda: Machine.reset_with(runnable(req.patch), req.settings))
+    m = await asyncio.to_thread(lambda: Machine(runnable(req.patch), assignments=req.settings,
+                                                 mode="RESET"))
     s = sessions.add(m, address)
     if isinstance(s, str):
         raise HTTPException(503, s)

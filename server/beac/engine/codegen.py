@@ -1,0 +1,486 @@
+"""A kernel generated for one patch: the network's evaluation written out.
+
+The interpreter in :mod:`beac.engine.kernel` runs every patch by walking its
+operation table: each evaluation of the right-hand side loops over the ops,
+branches on their kinds and reads their rows.  This module writes, for one
+compiled :class:`~beac.engine.compile.Network`, the same evaluation as
+straight-line Python (one block per op, in the network's evaluation order,
+with the signal values in local variables) plus one block per guard's cone,
+and compiles it with numba together with the unchanged stepping, detection,
+location and resolution code of the kernel.  The generated module has the
+interpreter's entry points and argument lists, so
+:class:`~beac.engine.integrate.Simulation` runs either one with the same
+buffers, and may change from one to the other between two chunks.
+
+What is fixed in the generated code is the patch's *structure* (the op
+table's kinds, wiring, parameter slots and mode slots, the evaluation
+sequence, the guard table): parameter values stay in the vector ``p``, read
+at run time, so pot settings, sweeps and hardware errors change without
+recompiling.  Modes, relay positions and segment indices are read at run
+time too.
+
+Every block does the interpreter's floating-point operations in the
+interpreter's order (the same expressions, the same accumulation order of
+the inputs), and numba compiles both without fast-math, so the two give the
+same numbers bit for bit; ``tests/engine/test_generated_kernel.py`` checks
+this for every patch of the library.
+
+The source is written to a cache directory under a name made of a hash of
+the structure, the kernel's source and this module's version, and numba
+caches its compiled code beside it: a second process (or a second session)
+loads it instead of compiling it.  A cold compile takes seconds, so it runs
+in a subprocess started from a background thread, and a simulation runs on
+the interpreter until the generated kernel is ready (see :func:`request`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import logging
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import types
+from concurrent.futures import Future, ThreadPoolExecutor
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from . import kernel as K
+
+if TYPE_CHECKING:
+    from .compile import Network
+
+log = logging.getLogger(__name__)
+
+VERSION = "1"
+"""Part of every cache key: bump it when the generated code changes shape."""
+
+MAX_SEQUENCE = 4000
+"""Longest evaluation sequence (the network plus its cones) written out.  A larger
+network runs on the interpreter: numba's compile time grows faster than the code."""
+
+COMPILE_TIMEOUT = 600.0
+"""A compile subprocess that takes longer than this is given up (the interpreter stays)."""
+
+KERNEL_ENV = "BEAC_KERNEL"
+"""``interpreter`` (the default) runs every patch on the op-table interpreter;
+``generated`` compiles a kernel per patch in the background and switches to it."""
+CACHE_ENV = "BEAC_KERNEL_CACHE"
+"""Directory of the generated kernels and their numba caches."""
+
+KERNEL_CHOICES = ("interpreter", "generated")
+
+
+def kernel_choice(choice: str | None = None) -> str:
+    """The kernel a simulation asks for: ``choice``, else ``$BEAC_KERNEL``, else the
+    interpreter."""
+    c = choice if choice is not None else os.environ.get(KERNEL_ENV, "") or "interpreter"
+    c = c.strip().lower()
+    if c not in KERNEL_CHOICES:
+        raise ValueError(f"kernel must be one of {', '.join(KERNEL_CHOICES)}, got {c!r} "
+                         f"(from {'the argument' if choice is not None else '$' + KERNEL_ENV})")
+    return c
+
+
+# -- where ------------------------------------------------------------------------
+def _writable(d: Path) -> bool:
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=d, prefix=".probe-"):
+            pass
+        return True
+    except OSError:
+        return False
+
+
+_cache_dir: Path | None = None
+
+
+def cache_dir() -> Path:
+    """``$BEAC_KERNEL_CACHE`` if set; else beside the interpreter's own numba cache
+    (``beac/engine/__pycache__``, writable in the image); else the user's cache
+    directory; else the system's temporary directory."""
+    global _cache_dir
+    env = os.environ.get(CACHE_ENV)
+    if env:
+        d = Path(env).expanduser()
+        if not _writable(d):
+            raise OSError(f"${CACHE_ENV} = {env} is not a writable directory")
+        return d
+    if _cache_dir is not None:
+        return _cache_dir
+    xdg = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    for d in (Path(K.__file__).resolve().parent / "__pycache__" / "generated",
+              Path(xdg) / "beac" / "kernels",
+              Path(tempfile.gettempdir()) / f"beac-kernels-{os.getuid()}"):
+        if _writable(d):
+            _cache_dir = d
+            return d
+    raise OSError("no writable directory for generated kernels: set $" + CACHE_ENV)
+
+
+# -- what -------------------------------------------------------------------------
+_KERNEL_SOURCE = Path(K.__file__).read_text(encoding="utf-8")
+_EVAL_START = "@njit(cache=True)\ndef evaluate("
+
+
+def _template() -> tuple[str, str]:
+    """The kernel's source before and after its ``evaluate``."""
+    a = _KERNEL_SOURCE.index(_EVAL_START)
+    b = _KERNEL_SOURCE.index("\n\n\n@njit", a)
+    return _KERNEL_SOURCE[:a], _KERNEL_SOURCE[b:]
+
+
+def structure_key(net: Network) -> str:
+    """A hash of what the generated code fixes: the op table, argument table,
+    evaluation sequence, guard and relay tables and the buffer sizes (no parameter
+    value), with the kernel's source and this module's version."""
+    cached = getattr(net, "_kernel_key", None)
+    if cached is not None:
+        return cached
+    h = hashlib.sha256()
+    h.update(VERSION.encode())
+    h.update(hashlib.sha256(_KERNEL_SOURCE.encode()).digest())
+    for a in (net.ops, net.args, net.seq, net.guards, net.relays):
+        arr = np.ascontiguousarray(a, dtype=np.int64)
+        h.update(repr(arr.shape).encode())
+        h.update(arr.tobytes())
+    h.update(repr((net.n_signals, net.n_states, net.n_modes, net.n_lamps,
+                   net.n_params)).encode())
+    key = h.hexdigest()[:24]
+    net._kernel_key = key
+    return key
+
+
+def module_name(net: Network) -> str:
+    return f"beac_kernel_{structure_key(net)}"
+
+
+def supported(net: Network) -> bool:
+    """Whether this network is small enough to write out."""
+    return len(net.seq) <= MAX_SEQUENCE
+
+
+def _block(lines: list[str], net: Network, entries: np.ndarray, init: bool) -> None:
+    """One evaluation of ``entries`` (indices into the op table, ``-(i+1)`` for a
+    state's copy), the interpreter's arithmetic in the interpreter's order."""
+    ops, args = net.ops, net.args
+    w = lines.append
+    ind = "        "
+    for q in entries.tolist():
+        if q < 0:
+            i = -q - 1
+            o = int(ops[i, K.C_OUT])
+            st = int(ops[i, K.C_STATE])
+            w(f"{ind}s{o} = y[{st}]")
+            w(f"{ind}v[{o}] = s{o}")
+            w(f"{ind}raw[{o}] = s{o}")
+            continue
+        i = q
+        row = [int(x) for x in ops[i]]
+        k = row[K.C_KIND]
+        pb = row[K.C_PAR]
+        o = row[K.C_OUT]
+
+        def acc(row: list[int] = row) -> None:
+            w(f"{ind}acc = 0.0")
+            for a in range(row[K.C_A0], row[K.C_A1]):
+                w(f"{ind}acc += p[{int(args[a, 1])}] * s{int(args[a, 0])}")
+
+        w(f"{ind}# op {i}")
+        if k == K.OP_INT:
+            st = row[K.C_STATE]
+            m = row[K.C_MODE]
+            rr = row[K.C_X1]
+            acc()
+            w(f"{ind}d = -acc + p[{pb + 1}]")
+            w(f"{ind}draw[{st}] = d")
+            held = f"relay_state[{rr}] == {row[K.C_X2]}" if rr >= 0 else "False"
+            w(f"{ind}held = {held}")
+            if init:
+                w(f"{ind}if init and not held:")
+                w(f"{ind}    ys = y[{st}]")
+                w(f"{ind}    if ys >= p[{pb + 3}] and d > 0.0:")
+                w(f"{ind}        modes[{m}] = 1")
+                w(f"{ind}    elif ys <= p[{pb + 2}] and d < 0.0:")
+                w(f"{ind}        modes[{m}] = -1")
+                w(f"{ind}    else:")
+                w(f"{ind}        modes[{m}] = 0")
+            w(f"{ind}if held or modes[{m}] != 0:")
+            w(f"{ind}    dy[{st}] = 0.0")
+            w(f"{ind}else:")
+            w(f"{ind}    dy[{st}] = d")
+            continue
+        if k == K.OP_REF:
+            w(f"{ind}s{o} = p[{pb}]")
+            w(f"{ind}v[{o}] = s{o}")
+            w(f"{ind}raw[{o}] = s{o}")
+            continue
+        if k == K.OP_POT:
+            w(f"{ind}s{o} = p[{pb}] * s{row[K.C_X1]}")
+            w(f"{ind}v[{o}] = s{o}")
+            w(f"{ind}raw[{o}] = s{o}")
+            continue
+        if k == K.OP_SW:
+            w(f"{ind}if relay_state[{row[K.C_X1]}] == 1:")
+            w(f"{ind}    s{o} = s{row[K.C_X2]}")
+            w(f"{ind}else:")
+            w(f"{ind}    s{o} = s{row[K.C_X3]}")
+            w(f"{ind}v[{o}] = s{o}")
+            w(f"{ind}raw[{o}] = s{o}")
+            continue
+        if k == K.OP_SUM:
+            acc()
+            w(f"{ind}r = -acc + p[{pb}]")
+            lo, hi = f"p[{pb + 1}]", f"p[{pb + 2}]"
+        elif k == K.OP_HG:
+            slot = row[K.C_X1]
+            acc()
+            w(f"{ind}aux[{i}] = acc")
+            if init:
+                w(f"{ind}if init:")
+                w(f"{ind}    if acc > 0.0:")
+                w(f"{ind}        modes[{slot}] = 1")
+                w(f"{ind}    elif acc < 0.0:")
+                w(f"{ind}        modes[{slot}] = -1")
+            w(f"{ind}if modes[{slot}] > 0:")
+            w(f"{ind}    r = -p[{pb}] * acc - p[{pb + 1}] + p[{pb + 3}]")
+            w(f"{ind}else:")
+            w(f"{ind}    r = -p[{pb}] * acc + p[{pb + 2}] + p[{pb + 3}]")
+            lo, hi = f"p[{pb + 4}]", f"p[{pb + 5}]"
+        elif k == K.OP_MUL:
+            qs = row[K.C_X3]
+            w(f"{ind}xv = s{row[K.C_X1]}")
+            w(f"{ind}yv = s{row[K.C_X2]}")
+            w(f"{ind}g = 1.0")
+            if qs >= 0:
+                if init:
+                    w(f"{ind}if init:")
+                    w(f"{ind}    qd = 0")
+                    w(f"{ind}    if xv < 0.0:")
+                    w(f"{ind}        qd += 1")
+                    w(f"{ind}    if yv < 0.0:")
+                    w(f"{ind}        qd += 2")
+                    w(f"{ind}    modes[{qs}] = qd")
+                w(f"{ind}g = 1.0 + p[{pb + 2} + modes[{qs}]]")
+            w(f"{ind}r = p[{pb}] * xv * yv * g + p[{pb + 1}]")
+            lo, hi = f"p[{pb + 6}]", f"p[{pb + 7}]"
+        elif k == K.OP_DIV:
+            acc()
+            w(f"{ind}den = s{row[K.C_X1]}")
+            w(f"{ind}aux[{i}] = den")
+            w(f"{ind}if den != 0.0:")
+            w(f"{ind}    r = -p[{pb}] * acc / den + p[{pb + 1}]")
+            w(f"{ind}else:")
+            w(f"{ind}    r = p[{pb + 3}] if acc >= 0.0 else p[{pb + 2}]")
+            lo, hi = f"p[{pb + 2}]", f"p[{pb + 3}]"
+        elif k == K.OP_FG:
+            npt = row[K.C_X2]
+            slot = row[K.C_X3]
+            xs0 = pb + 2
+            ys0 = pb + 2 + npt
+            w(f"{ind}xin = s{row[K.C_X1]}")
+            if init:
+                w(f"{ind}if init:")
+                w(f"{ind}    seg = 0")
+                w(f"{ind}    while seg < {npt - 2} and xin > p[{xs0 + 1} + seg]:")
+                w(f"{ind}        seg += 1")
+                w(f"{ind}    modes[{slot}] = seg")
+            w(f"{ind}seg = modes[{slot}]")
+            w(f"{ind}x0 = p[{xs0} + seg]")
+            w(f"{ind}x1 = p[{xs0 + 1} + seg]")
+            w(f"{ind}y0 = p[{ys0} + seg]")
+            w(f"{ind}y1 = p[{ys0 + 1} + seg]")
+            w(f"{ind}r = y0 + (y1 - y0) * (xin - x0) / (x1 - x0)")
+            lo, hi = f"p[{pb}]", f"p[{pb + 1}]"
+        else:  # pragma: no cover
+            raise AssertionError(f"op kind {k}")
+        m = row[K.C_MODE]
+        w(f"{ind}raw[{o}] = r")
+        if init:
+            w(f"{ind}if init:")
+            w(f"{ind}    if r > {hi}:")
+            w(f"{ind}        modes[{m}] = 1")
+            w(f"{ind}    elif r < {lo}:")
+            w(f"{ind}        modes[{m}] = -1")
+            w(f"{ind}    else:")
+            w(f"{ind}        modes[{m}] = 0")
+        w(f"{ind}mm = modes[{m}]")
+        w(f"{ind}if mm == 1:")
+        w(f"{ind}    s{o} = {hi}")
+        w(f"{ind}elif mm == -1:")
+        w(f"{ind}    s{o} = {lo}")
+        w(f"{ind}else:")
+        w(f"{ind}    s{o} = r")
+        w(f"{ind}v[{o}] = s{o}")
+
+
+def evaluate_source(net: Network) -> str:
+    """The generated ``evaluate``, with the interpreter's signature.
+
+    Only the whole network is written out, without its ``init`` branches: a
+    restart (``init`` true) calls the interpreter's own evaluation, renamed
+    ``_interpreted``, and a guard's cone is evaluated as the whole network.  The
+    values a guard reads are the same either way (each op's value depends on its
+    inputs only), and nothing reads the other signals before the next full
+    evaluation; writing out the cones and the ``init`` branches as well made the
+    code four times longer, and numba's compile time grows faster than that.
+    """
+    n_full = net.ops.shape[0] + net.n_states
+    lines = [
+        "@njit(cache=True)",
+        "def evaluate(ops, args, seq, q0, q1, p, y, modes, relay_state, v, raw, aux, dy, "
+        "draw, init):",
+        '    """The network of one patch, written out (see beac.engine.codegen)."""',
+        "    if init:",
+        "        _interpreted(ops, args, seq, q0, q1, p, y, modes, relay_state, v, raw, aux, dy,"
+        " draw, init)",
+        "        return",
+        "    s0 = 0.0",
+        "    v[0] = 0.0",
+        "    raw[0] = 0.0",
+        "    if True:",
+    ]
+    _block(lines, net, net.seq[:n_full], False)
+    return "\n".join(lines)
+
+
+def module_source(net: Network) -> str:
+    """The whole generated module: the kernel with its ``evaluate`` replaced."""
+    head, tail = _template()
+    interp = _KERNEL_SOURCE[len(head):len(_KERNEL_SOURCE) - len(tail)].replace(
+        "def evaluate(", "def _interpreted(", 1)
+    return (f"# Generated by beac.engine.codegen (version {VERSION}) for the structure "
+            f"{structure_key(net)}\n# of patch '{net.patch.id}'; rebuilt from the patch, "
+            "never edited.\n" + head + interp + "\n\n\n" + evaluate_source(net) + tail)
+
+
+# -- compile and load -----------------------------------------------------------------
+def module_path(net: Network) -> Path:
+    """The generated module's file (written once: numba's cache is keyed on its time
+    stamp, so an existing file is never rewritten)."""
+    path = cache_dir() / f"{module_name(net)}.py"
+    if not path.exists():
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+        tmp.write_text(module_source(net), encoding="utf-8")
+        try:
+            os.link(tmp, path)      # fails if another process wrote it first: keep theirs
+        except FileExistsError:
+            pass
+        except OSError:
+            if not path.exists():
+                os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
+    return path
+
+
+def _marker(path: Path) -> Path:
+    return path.with_suffix(".ok")
+
+
+_loaded: dict[str, types.ModuleType] = {}
+_load_lock = threading.Lock()
+
+
+def _import(path: Path) -> types.ModuleType:
+    name = path.stem
+    with _load_lock:
+        mod = _loaded.get(name)
+        if mod is None:
+            spec = importlib.util.spec_from_file_location(name, path)
+            assert spec is not None and spec.loader is not None
+            mod = importlib.util.module_from_spec(spec)
+            # numba's cache finds a function's globals by its module's name
+            sys.modules[name] = mod
+            try:
+                spec.loader.exec_module(mod)
+                mod.warm()
+            except BaseException:
+                sys.modules.pop(name, None)
+                raise                  # compiles, or loads numba's cache
+            _loaded[name] = mod
+        return mod
+
+
+_SUBPROCESS = (
+    "import importlib.util, sys\n"
+    "spec = importlib.util.spec_from_file_location(sys.argv[2], sys.argv[1])\n"
+    "mod = importlib.util.module_from_spec(spec)\n"
+    "sys.modules[sys.argv[2]] = mod\n"
+    "spec.loader.exec_module(mod)\n"
+    "import time; t = time.perf_counter(); mod.warm(); print(time.perf_counter() - t)\n")
+
+
+def compile_in_subprocess(path: Path) -> float:
+    """Compile the module at ``path`` into numba's cache in a process of its own (the
+    caller's GIL and numba's compiler lock stay free); returns the wall time."""
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-c", _SUBPROCESS, str(path), path.stem],
+                          capture_output=True, text=True, timeout=COMPILE_TIMEOUT, check=False)
+    if proc.returncode != 0:
+        raise RuntimeError(f"compiling {path.name} failed: {proc.stderr.strip()[-2000:]}")
+    _marker(path).write_text("ok\n", encoding="utf-8")
+    return time.perf_counter() - t0
+
+
+def load(net: Network, *, subprocess_compile: bool = True) -> types.ModuleType:
+    """The generated kernel of ``net``, compiled if need be (this call waits).
+
+    A cold compile runs in a subprocess unless ``subprocess_compile`` is false; a
+    cached one is loaded here.
+    """
+    if not supported(net):
+        raise ValueError(f"patch '{net.patch.id}' is too large for a generated kernel "
+                         f"({len(net.seq)} evaluation entries, at most {MAX_SEQUENCE})")
+    path = module_path(net)
+    if subprocess_compile and path.stem not in _loaded and not _marker(path).exists():
+        compile_in_subprocess(path)
+    mod = _import(path)
+    if not _marker(path).exists():
+        _marker(path).write_text("ok\n", encoding="utf-8")
+    return mod
+
+
+def loaded(net: Network) -> types.ModuleType | None:
+    """The generated kernel of ``net`` if this process has it already."""
+    return _loaded.get(module_name(net))
+
+
+_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="beac-kernel")
+_futures: dict[str, Future[types.ModuleType]] = {}
+_futures_lock = threading.Lock()
+
+
+def request(net: Network) -> Future[types.ModuleType] | None:
+    """Start (once per structure and process) building ``net``'s generated kernel in the
+    background; None for a network too large to write out.  Compiles run one at a time
+    (a machine of two cores runs sessions too)."""
+    if not supported(net):
+        return None
+    key = structure_key(net)
+    with _futures_lock:
+        fut = _futures.get(key)
+        if fut is None:
+            fut = _pool.submit(_build, net)
+            _futures[key] = fut
+        return fut
+
+
+def _build(net: Network) -> types.ModuleType:
+    try:
+        return load(net)
+    except Exception:
+        log.warning("generated kernel for patch '%s' failed; it runs on the interpreter",
+                    net.patch.id, exc_info=True)
+        raise
+
+
+__all__ = ["cache_dir", "structure_key", "module_source", "load", "loaded", "request",
+           "kernel_choice", "supported"]

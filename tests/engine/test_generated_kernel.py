@@ -1,0 +1,230 @@
+"""The generated kernel against the interpreter, the reference implementation.
+
+Every patch of the library runs through both and must give the same sample
+times and values, events (time, kind, element, value and the signals carried),
+final states, lamps and solver statistics **bit for bit**: the generated code
+does the interpreter's floating-point operations in the interpreter's order
+(the same expressions, inputs accumulated in the same order, no fast-math), so
+nothing is reassociated and no tolerance is needed.
+
+The generated kernels are compiled once into the kernel cache (``$BEAC_KERNEL_CACHE``
+or the default, see :func:`beac.engine.codegen.cache_dir`) and loaded from it on
+later runs; the cache key covers the kernel's source, so a stale one is never used.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from concurrent.futures import Future
+from types import ModuleType
+
+import numpy as np
+import pytest
+
+from beac.engine import codegen
+from beac.engine import kernel as K
+from beac.engine.compile import compile_patch
+from beac.engine.errors import SettingError
+from beac.engine.integrate import Chunk, Simulation
+from beac.engine.machine import Machine
+from beac.engine.patch import list_patches
+
+PATCHES = {p.id: p for p in list_patches()}
+
+
+@pytest.fixture(scope="module")
+def kernels() -> dict[str, ModuleType]:
+    return {}
+
+
+def generated(pid: str, kernels: dict[str, ModuleType]) -> ModuleType:
+    if pid not in kernels:
+        kernels[pid] = codegen.load(compile_patch(PATCHES[pid]))
+    return kernels[pid]
+
+
+def _run(m: Machine, ends: list[float], change: dict | None = None) -> list[Chunk]:
+    out = []
+    for k, t in enumerate(ends):
+        if change and k == 1:
+            m.assign(change)            # a setting changed between chunks
+        out.append(m.run_until(t))
+    return out
+
+
+def _same(a: list[Chunk], b: list[Chunk]) -> int:
+    n_ev = 0
+    for ca, cb in zip(a, b, strict=True):
+        assert ca.status == cb.status and ca.message == cb.message
+        assert np.array_equal(ca.times, cb.times)
+        assert np.array_equal(ca.values, cb.values)
+        assert np.array_equal(ca.state, cb.state)
+        assert [(e.t, e.kind, e.element, e.value) for e in ca.events] == \
+               [(e.t, e.kind, e.element, e.value) for e in cb.events]
+        for ea, eb in zip(ca.events, cb.events, strict=True):
+            assert np.array_equal(ea.signals, eb.signals)
+        n_ev += len(ca.events)
+    return n_ev
+
+
+def _pot_change(pid: str) -> dict[str, float]:
+    m = Machine(PATCHES[pid], mode="RESET", kernel="interpreter")
+    name, val = next(iter(m.pot_values().items()))
+    return {name: round(val * 0.97, 6)}
+
+
+@pytest.mark.parametrize("pid", sorted(PATCHES))
+def test_every_patch_gives_the_interpreters_results_bit_for_bit(
+        pid: str, kernels: dict[str, ModuleType]) -> None:
+    mod = generated(pid, kernels)
+    T = float(PATCHES[pid].run.get("until", 10.0)) * 0.2
+    ends = [T * 0.137, T * 0.5, T]
+    change = _pot_change(pid)
+    ref = Machine(PATCHES[pid], kernel="interpreter")
+    gen = Machine(PATCHES[pid], kernel=mod)
+    assert ref.sim.kernel is K and gen.sim.kernel is mod
+    n_ev = _same(_run(ref, ends, change), _run(gen, ends, change))
+    assert ref.sim.stats == gen.sim.stats
+    assert ref.lamps == gen.lamps and ref.relays == gen.relays
+    assert np.array_equal(ref.sim.signals(), gen.sim.signals())
+    assert ref.sim.stats["steps"] > 10
+    if pid != "fig06_mass_spring":        # the one patch without a switching
+        assert n_ev > 0
+
+
+@pytest.mark.parametrize("pid", ["pescara", "fig16_diesel", "fix1_funcgen_gas_spring",
+                                 "fig25_relay_driver"])
+def test_hardware_errors_and_unclipped_runs_agree(pid: str,
+                                                  kernels: dict[str, ModuleType]) -> None:
+    """Hardware errors, the unclipped mode and a switch of them mid-run change only the
+    parameter vector: the same generated code runs them, with the interpreter's numbers."""
+    mod = generated(pid, kernels)
+    T = float(PATCHES[pid].run.get("until", 10.0)) * 0.1
+    ends = [T * 0.3, T]
+    for first, change in (({"errors": "on"}, {"errors": "off"}),
+                          ({"unclipped": "on"}, {"unclipped": "off"})):
+        ref = Machine(PATCHES[pid], assignments=first, kernel="interpreter")
+        gen = Machine(PATCHES[pid], assignments=first, kernel=mod)
+        _same(_run(ref, ends, change), _run(gen, ends, change))
+        assert ref.sim.stats == gen.sim.stats
+
+
+def test_one_compiled_kernel_serves_every_setting_of_a_structure(
+        kernels: dict[str, ModuleType]) -> None:
+    """The cache key is the structure: other settings give the same key and module, and
+    a patch of another structure another one."""
+    a = compile_patch(PATCHES["pescara"])
+    b = compile_patch(PATCHES["pescara"])
+    b.build_params(Machine(PATCHES["pescara"], assignments={"errors": "on"},
+                           network=b).settings)
+    assert codegen.structure_key(a) == codegen.structure_key(b)
+    assert codegen.structure_key(a) != codegen.structure_key(compile_patch(PATCHES["pescara_fix1"]))
+    mod = generated("pescara", kernels)
+    assert codegen.load(b) is mod
+    # nothing on a session's path compiles: one specialisation each, made by warm()
+    m = Machine(PATCHES["pescara"], kernel=mod)
+    m.run_for(1.0)
+    m.sim.signals()
+    m.assign({"errors": "on"})
+    m.run_for(1.0)
+    for fn in (mod.advance, mod.init_modes, mod.initial_step, mod.state_at, mod.signals):
+        assert len(fn.signatures) == 1, fn
+
+
+def test_a_session_runs_on_the_interpreter_until_its_kernel_is_ready(
+        monkeypatch: pytest.MonkeyPatch, kernels: dict[str, ModuleType]) -> None:
+    """A compile still under way never holds a run up: the chunks before it is ready run
+    on the interpreter, the ones after on the generated kernel, and the whole run is the
+    interpreter's bit for bit."""
+    pid = "fig23_friction"
+    mod = generated(pid, kernels)
+    gate = threading.Event()
+    fut: Future[ModuleType] = Future()
+
+    def slow_build() -> None:
+        gate.wait(30)
+        fut.set_result(mod)
+
+    monkeypatch.setattr(codegen, "loaded", lambda net: None)
+    monkeypatch.setattr(codegen, "request", lambda net: fut)
+    threading.Thread(target=slow_build, daemon=True).start()
+    m = Machine(PATCHES[pid], kernel="generated")
+    ref = Machine(PATCHES[pid], kernel="interpreter")
+    ends = [0.4, 0.9, 1.7, 2.5, 3.3]
+    seen = []
+    a, b = [], []
+    for k, t in enumerate(ends):
+        if k == 2:
+            gate.set()
+            deadline = time.monotonic() + 30
+            while not fut.done() and time.monotonic() < deadline:
+                time.sleep(0.01)
+        t0 = time.perf_counter()
+        a.append(m.run_until(t))
+        seen.append((m.sim.kernel_name, time.perf_counter() - t0))
+        b.append(ref.run_until(t))
+    assert [s for s, _ in seen] == ["compiling", "compiling", "generated", "generated",
+                                    "generated"]
+    assert m.sim.kernel is mod
+    _same(b, a)
+    assert ref.sim.stats == m.sim.stats
+
+
+def test_a_failed_compile_leaves_the_interpreter(monkeypatch: pytest.MonkeyPatch) -> None:
+    fut: Future[ModuleType] = Future()
+    fut.set_exception(RuntimeError("no compiler"))
+    monkeypatch.setattr(codegen, "loaded", lambda net: None)
+    monkeypatch.setattr(codegen, "request", lambda net: fut)
+    m = Machine(PATCHES["fig06_mass_spring"], kernel="generated")
+    ref = Machine(PATCHES["fig06_mass_spring"], kernel="interpreter")
+    _same([ref.run_until(1.0)], [m.run_until(1.0)])
+    assert m.sim.kernel is K and m.sim.kernel_name == "interpreter"
+
+
+def test_the_kernel_choice_is_checked(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(codegen.KERNEL_ENV, "interpreter")
+    assert Machine(PATCHES["fig06_mass_spring"]).sim.kernel is K
+    monkeypatch.setenv(codegen.KERNEL_ENV, "fast")
+    with pytest.raises(ValueError, match="BEAC_KERNEL"):
+        Machine(PATCHES["fig06_mass_spring"])
+    with pytest.raises(ValueError, match="kernel must be one of interpreter, generated"):
+        Simulation(compile_patch(PATCHES["fig06_mass_spring"]), np.zeros(0), kernel="jit")
+
+
+def test_a_network_too_large_to_write_out_stays_on_the_interpreter(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(codegen, "MAX_SEQUENCE", 3)
+    net = compile_patch(PATCHES["fig06_mass_spring"])
+    assert codegen.request(net) is None
+    with pytest.raises(ValueError, match="too large for a generated kernel"):
+        codegen.load(net)
+    m = Machine(PATCHES["fig06_mass_spring"], network=net, kernel="generated")
+    m.run_for(0.5)
+    assert m.sim.kernel_name == "interpreter"
+
+
+def test_the_cache_directory_follows_the_environment(tmp_path, monkeypatch) -> None:
+    monkeypatch.setenv(codegen.CACHE_ENV, str(tmp_path / "k"))
+    assert codegen.cache_dir() == tmp_path / "k" and (tmp_path / "k").is_dir()
+    (tmp_path / "file").write_text("")
+    monkeypatch.setenv(codegen.CACHE_ENV, str(tmp_path / "file" / "sub"))
+    with pytest.raises(OSError, match="BEAC_KERNEL_CACHE"):
+        codegen.cache_dir()
+
+
+def test_machine_with_assignments_matches_reset_then_assign() -> None:
+    """``Machine(patch, assignments=...)`` is the machine that was built in RESET and then
+    assigned (the settings reach the initial conditions), built once."""
+    items = {"fuel_energy": "40000 ft*lbf", "P1": 0.5, "errors": "on"}
+    one = Machine("pescara", assignments=items, kernel="interpreter")
+    two = Machine("pescara", mode="RESET", kernel="interpreter")
+    two.assign(items)
+    two.set_mode("OPERATE")
+    assert one.settings == two.settings
+    assert np.array_equal(one.sim.p, two.sim.p)
+    _same([two.run_for(2.0)], [one.run_for(2.0)])
+    with pytest.raises(SettingError, match="is not a pot, parameter or hardware error"):
+        Machine("pescara", assignments={"nope": 1})
+    with pytest.raises(SettingError, match="mode must be one of"):
+        Machine("pescara", mode="RUN")

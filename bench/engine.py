@@ -6,13 +6,25 @@ physical units with terminal events and restarts (the way one would write it
 without this project).  Both run at the same tolerance; each one's error is
 measured against the closed form.  Prints a table and one ``RESULT`` line.
 
+pescara runs on both kernels: ``engine_cycles_per_s`` and ``speedup`` are the
+generated kernel's (:mod:`beac.engine.codegen`), ``interpreter_cycles_per_s`` and
+``interpreter_speedup`` the op-table interpreter's (the two give the same numbers bit
+for bit, so they run at the same tolerance).  The generated kernel's compile times
+are measured in subprocesses against the interpreter's, in the same run: a cold
+compile (empty caches) of each one's ``advance``, and a cached load (the module
+imported and its compiled ``advance`` loaded from numba's cache, by a process that
+has numba imported already, as a server has).
+
     python bench/engine.py [--cycles 50]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -21,6 +33,7 @@ from scipy.integrate import solve_ivp
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import best_of, result  # noqa: E402
+from beac.engine import codegen  # noqa: E402
 from beac.engine.integrate import SolverOptions  # noqa: E402
 from beac.engine.machine import Machine  # noqa: E402
 
@@ -143,15 +156,19 @@ def bench_pescara() -> tuple[str, float, float, float, float]:
     f0, s0 = _fp(ref.metrics(data))
     T = PESCARA_REAL_S * base.alpha_t
 
+    gen = codegen.load(base.net)
+
     def engine(rtol: float):
-        m = Machine("pescara", options=SolverOptions(rtol=rtol, atol=rtol, sample_dt=T))
+        m = Machine("pescara", options=SolverOptions(rtol=rtol, atol=rtol, sample_dt=T),
+                    kernel="interpreter")
         ch = m.run_until(T)
         return m, ch, _fp(RunResult(m, ch, T).metrics())
 
-    def engine_run(rtol: float):
+    def engine_run(rtol: float, kernel=gen):
         """The run alone: the patch is loaded and compiled once, before the clock starts
         (a sweep or a console session pays that once, not per cycle)."""
-        m = Machine("pescara", options=SolverOptions(rtol=rtol, atol=rtol, sample_dt=T))
+        m = Machine("pescara", options=SolverOptions(rtol=rtol, atol=rtol, sample_dt=T),
+                    kernel=kernel)
         t0 = time.perf_counter()
         ch = m.run_until(T)
         return time.perf_counter() - t0, (m, ch, _fp(RunResult(m, ch, T).metrics()))
@@ -166,18 +183,28 @@ def bench_pescara() -> tuple[str, float, float, float, float]:
                                     .metrics(data)))) < 1e-4)
     runs = [engine_run(e_rtol) for _ in range(3)]
     t_e, (m, ch, fs) = min(runs, key=lambda r: r[0])
+    t_i, (mi, chi, fsi) = min((engine_run(e_rtol, "interpreter") for _ in range(3)),
+                              key=lambda r: r[0])
+    assert mi.sim.kernel is not m.sim.kernel
+    assert fsi == fs and [e.t for e in chi.events] == [e.t for e in ch.events], \
+        "the generated kernel and the interpreter disagree"
     t_b, (rb, _) = best_of(lambda: reference_for(base, PESCARA_REAL_S, rtol=b_rtol))
     cycles = ref.metrics(data)["cycles"] + 1
     fb = _fp(rb.metrics(data))
     # where one engine cycle goes
     y = m.sim.state
     n_rep = 200_000
-    Kn.time_rhs(m.net.ops, m.net.args, m.net.seq, m.sim.p, y, m.sim.b.modes, m.sim.b.relay_state,
-                m.net.n_signals, 10)
-    t_rhs, _ = best_of(lambda: Kn.time_rhs(m.net.ops, m.net.args, m.net.seq, m.sim.p, y,
-                                           m.sim.b.modes, m.sim.b.relay_state, m.net.n_signals,
-                                           n_rep))
-    rhs_us = t_rhs / n_rep * 1e6
+
+    def rhs_us(kern) -> float:
+        kern.time_rhs(m.net.ops, m.net.args, m.net.seq, m.sim.p, y, m.sim.b.modes,
+                      m.sim.b.relay_state, m.net.n_signals, 10)
+        t_rhs, _ = best_of(lambda: kern.time_rhs(m.net.ops, m.net.args, m.net.seq, m.sim.p, y,
+                                                 m.sim.b.modes, m.sim.b.relay_state,
+                                                 m.net.n_signals, n_rep))
+        return t_rhs / n_rep * 1e6
+
+    interp_rhs_us = rhs_us(Kn)
+    rhs_us = rhs_us(gen)
     n_rhs = m.sim.stats["rhs_evaluations"]
     run_s = m.sim.kernel_seconds
     t_run = t_e
@@ -188,8 +215,58 @@ def bench_pescara() -> tuple[str, float, float, float, float]:
         rhs_share=n_rhs * rhs_us * 1e-6 / t_run,
         kernel_other_share=max(run_s - n_rhs * rhs_us * 1e-6, 0.0) / t_run,
         python_share=max(t_run - run_s, 0.0) / t_run, rhs_us=rhs_us,
-        rhs_per_cycle=n_rhs / cycles, events_per_cycle=len(ch.events) / cycles)
+        rhs_per_cycle=n_rhs / cycles, events_per_cycle=len(ch.events) / cycles,
+        interpreter_cycles_per_s=cycles / t_i, interpreter_speedup=t_b / t_i,
+        interpreter_rhs_us=interp_rhs_us, **compile_times(base))
     return ("pescara", cycles / t_e, cycles / t_b, max(within(fs)), max(within(fb)))
+
+
+def _timed_subprocess(code: str, env: dict[str, str], *args: str) -> float:
+    """Wall time a subprocess reports for its ``code`` (it prints one number)."""
+    out = subprocess.run([sys.executable, "-c", code, *args], env=env, capture_output=True,
+                         text=True, check=True, timeout=1200)
+    return float(out.stdout.split()[-1])
+
+
+_LOAD = ("import importlib.util, sys, time\n"
+         "import numba, numpy, scipy.integrate\n"
+         "t = time.perf_counter()\n"
+         "spec = importlib.util.spec_from_file_location(sys.argv[2], sys.argv[1])\n"
+         "mod = importlib.util.module_from_spec(spec)\n"
+         "sys.modules[sys.argv[2]] = mod\n"
+         "spec.loader.exec_module(mod)\n"
+         "mod.warm(False)\n"
+         "print(time.perf_counter() - t)\n")
+_INTERP = ("import sys, time\n"
+           "import numba, numpy, scipy.integrate\n"
+           "t = time.perf_counter()\n"
+           "from beac.engine import kernel\n"
+           "kernel.warm(False)\n"
+           "print(time.perf_counter() - t)\n")
+
+
+def compile_times(base: Machine) -> dict[str, float]:
+    """pescara's generated kernel compiled cold and loaded cached, each in a fresh
+    subprocess, beside the interpreter's kernel compiled cold and loaded cached."""
+    env = dict(os.environ)
+    server = str(Path(codegen.__file__).resolve().parents[2])
+    env["PYTHONPATH"] = os.pathsep.join([server, env.get("PYTHONPATH", "")])
+    with tempfile.TemporaryDirectory(prefix="beac-bench-kernels-") as tmp:
+        old = os.environ.get(codegen.CACHE_ENV)
+        os.environ[codegen.CACHE_ENV] = tmp
+        try:
+            path = codegen.module_path(base.net)
+        finally:
+            if old is None:
+                del os.environ[codegen.CACHE_ENV]
+            else:
+                os.environ[codegen.CACHE_ENV] = old
+        cold = _timed_subprocess(_LOAD, env, str(path), path.stem)
+        cached = min(_timed_subprocess(_LOAD, env, str(path), path.stem) for _ in range(3))
+        i_cached = min(_timed_subprocess(_INTERP, env) for _ in range(3))
+        i_cold = _timed_subprocess(_INTERP, dict(env, NUMBA_CACHE_DIR=str(Path(tmp) / "nb")))
+    return {"generated_cold_compile_s": cold, "generated_cached_load_s": cached,
+            "interpreter_cold_compile_s": i_cold, "interpreter_cached_load_s": i_cached}
 
 
 def main() -> None:
@@ -242,6 +319,14 @@ def main() -> None:
           f"event location {PES['kernel_other_share']:.0%}, Python {PES['python_share']:.0%} "
           f"({PES['rhs_per_cycle']:.0f} evaluations of {PES['rhs_us']:.2f} µs, "
           f"{PES['events_per_cycle']:.1f} events a cycle)")
+    print(f"pescara kernels: generated {pe[1]:.0f} cycles/s ({pe[1] / pe[2]:.0f}x solve_ivp, "
+          f"one evaluation {PES['rhs_us']:.3f} µs), interpreter "
+          f"{PES['interpreter_cycles_per_s']:.0f} cycles/s ({PES['interpreter_speedup']:.0f}x, "
+          f"{PES['interpreter_rhs_us']:.3f} µs); generated kernel compiled cold in "
+          f"{PES['generated_cold_compile_s']:.1f} s (interpreter's "
+          f"{PES['interpreter_cold_compile_s']:.1f} s), "
+          f"loaded cached in {PES['generated_cached_load_s']:.2f} s (interpreter's "
+          f"{PES['interpreter_cached_load_s']:.2f} s)")
     result(isentropic_engine_cycles_per_s=rows[0][1], isentropic_baseline_cycles_per_s=rows[0][2],
            isentropic_speedup=rows[0][1] / rows[0][2], isentropic_engine_err=rows[0][3],
            isentropic_baseline_err=rows[0][4], friction_engine_cycles_per_s=rows[1][1],
@@ -253,7 +338,19 @@ def main() -> None:
            baseline_stroke_rel_err=PES["b_stroke_rel_err"], engine_rtol=PES["engine_rtol"],
            baseline_rtol=PES["baseline_rtol"], cycle_ms=PES["cycle_ms"],
            rhs_share=PES["rhs_share"], kernel_other_share=PES["kernel_other_share"],
-           python_share=PES["python_share"])
+           python_share=PES["python_share"], rhs_us=PES["rhs_us"],
+           interpreter_cycles_per_s=PES["interpreter_cycles_per_s"],
+           interpreter_speedup=PES["interpreter_speedup"],
+           interpreter_rhs_us=PES["interpreter_rhs_us"],
+           generated_over_interpreter=pe[1] / PES["interpreter_cycles_per_s"],
+           generated_cold_compile_s=PES["generated_cold_compile_s"],
+           generated_cached_load_s=PES["generated_cached_load_s"],
+           interpreter_cold_compile_s=PES["interpreter_cold_compile_s"],
+           interpreter_cached_load_s=PES["interpreter_cached_load_s"],
+           cold_compile_vs_interpreter=(PES["generated_cold_compile_s"]
+                                        / PES["interpreter_cold_compile_s"]),
+           cached_load_vs_interpreter=(PES["generated_cached_load_s"]
+                                       / PES["interpreter_cached_load_s"]))
 
 
 if __name__ == "__main__":

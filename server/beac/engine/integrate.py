@@ -123,8 +123,11 @@ class Simulation:
                  *, t0: float = 0.0, kernel: str | ModuleType | None = None) -> None:
         self.net = net
         self.kernel: ModuleType = K
-        """The compiled code this simulation runs: the op-table interpreter
-        (:mod:`beac.engine.kernel`) or the patch's generated kernel (:mod:`beac.engine.codegen`)."""
+        """The compiled code whose ``advance`` this simulation runs: the op-table
+        interpreter (:mod:`beac.engine.kernel`) or the patch's generated kernel
+        (:mod:`beac.engine.codegen`).  A restart (modes, first step size) and the read-outs
+        between chunks run on the interpreter either way: they are rare, the two give the
+        same numbers, and the generated module then compiles ``advance`` only."""
         self._pending: Future[ModuleType] | None = None
         if isinstance(kernel, ModuleType):
             self.kernel = kernel
@@ -166,7 +169,7 @@ class Simulation:
         net = self.net
         if not fresh and b.is_[K.I_SEG_OK] == 1 and b.fs[K.F_SEG_T0] <= t <= b.fs[K.F_SEG_END]:
             y = np.empty_like(b.y)
-            self.kernel.state_at(float(t), b.fs, b.seg_y0, b.seg_F, y)
+            K.state_at(float(t), b.fs, b.seg_y0, b.seg_F, y)
             b.y[:] = y
             b.modes[:] = b.seg_modes
             b.relay_state[:] = b.seg_relays
@@ -176,7 +179,7 @@ class Simulation:
         aux = np.zeros(len(net.ops))
         dy = np.zeros(net.n_states)
         dr = np.zeros(net.n_states)
-        self.kernel.init_modes(net.ops, net.args, net.seq, net.guards, net.relays, self.p,
+        K.init_modes(net.ops, net.args, net.seq, net.guards, net.relays, self.p,
                                float(t), b.y, b.modes, b.relay_state, b.lamp_on, b.lamp_t, v,
                                raw, aux, dy, dr)
         b.f[:] = dy
@@ -190,7 +193,7 @@ class Simulation:
         if fresh and t != 0.0:
             b.is_[K.I_NEXT_K] = int(math.ceil(t / dt - 1e-9))
         o = self.options
-        h = self.kernel.initial_step(net.ops, net.args, net.seq, self.p, float(t), b.y, b.f,
+        h = K.initial_step(net.ops, net.args, net.seq, self.p, float(t), b.y, b.f,
                                      b.modes, b.relay_state, float(o.rtol), float(o.atol),
                                      float(o.max_step), v, raw, aux, dy.copy(), dr)
         b.fs[K.F_H] = h if h > 0 else 1e-6
@@ -215,7 +218,7 @@ class Simulation:
         b = self.b
         if b.is_[K.I_SEG_OK] == 1 and b.fs[K.F_SEG_T0] <= self.t <= b.fs[K.F_SEG_END]:
             out = np.empty_like(b.y)
-            self.kernel.state_at(float(self.t), b.fs, b.seg_y0, b.seg_F, out)
+            K.state_at(float(self.t), b.fs, b.seg_y0, b.seg_F, out)
             return out
         return b.y.copy()
 
@@ -226,7 +229,7 @@ class Simulation:
         modes = b.seg_modes if seg else b.modes
         relays = b.seg_relays if seg else b.relay_state
         net = self.net
-        v, _ = self.kernel.signals(net.ops, net.args, net.seq, self.p, self.state, modes,
+        v, _ = K.signals(net.ops, net.args, net.seq, self.p, self.state, modes,
                                    relays, net.n_signals)
         return v
 

@@ -304,6 +304,11 @@ def evaluate(ops, args, seq, q0, q1, p, y, modes, relay_state, v, raw, aux, dy, 
             v[o] = r
 
 
+evaluate_init = evaluate
+"""The evaluation that (re)chooses modes (``init`` true): the interpreter's, in a generated
+kernel too (see :mod:`beac.engine.codegen`), where ``evaluate`` only follows the modes."""
+
+
 @njit(cache=True)
 def guards(j0, j1, gd, ops, p, y, v, raw, aux, draw, modes, relay_state, lamp_on, gval, gexp):
     """Values and expected signs of guards ``j0 .. j1-1`` (0: inactive).
@@ -482,7 +487,8 @@ def init_modes(ops, args, seq, gd, relays, p, t, y, modes, relay_state, lamp_on,
     """Choose every mode consistently with the present state (start or restart)."""
     n = y.shape[0]
     for _ in range(3):
-        evaluate(ops, args, seq, 0, FULL, p, y, modes, relay_state, v, raw, aux, dy, draw, True)
+        evaluate_init(ops, args, seq, 0, FULL, p, y, modes, relay_state, v, raw, aux, dy, draw,
+                      True)
         for r in range(relays.shape[0]):
             slot = ops[relays[r, 0], C_X1]
             target = 1 if modes[slot] * relays[r, 1] > 0 else 0
@@ -1042,13 +1048,15 @@ def time_rhs(ops, args, seq, p, y, modes, relay_state, n_sig, repeat):
     return acc
 
 
-def warm():
+def warm(everything=True):
     """Compile (or load from numba's cache) the entry points a simulation calls, with
     the argument types :class:`~beac.engine.integrate.Simulation` passes them.
 
     A generated kernel (:mod:`beac.engine.codegen`) is this module with its own
-    ``evaluate``: warming it in a subprocess fills numba's cache, warming it again in
-    the server loads that cache, and no call on a session's path compiles anything.
+    ``evaluate``, and a simulation calls only its ``advance`` (a restart's mode choice,
+    first step size and read-outs run here, and give the same numbers): warming it
+    (``everything`` false) in a subprocess fills numba's cache, warming it again in the
+    server loads that cache, and no call on a session's path compiles anything.
     """
     from numba import typeof, types
 
@@ -1063,6 +1071,8 @@ def warm():
                            typeof(DOP_E3), typeof(DOP_E5), typeof(DOP_D),
                            f1, f1, i1, i1, f1, i1, i1, f1, f1, i1, f1, f2, i1, i1, i1,
                            f, f, f, f, f, f1, f2, f1, i2, f2))
+    if not everything:
+        return
     init_modes.compile(net + (i2, i2, f1, f, f1, i1, i1, i1, f1, f1, f1, f1, f1, f1))
     initial_step.compile(net + (f1, f, f1, f1, i1, i1, f, f, f, f1, f1, f1, f1, f1))
     state_at.compile((f, f1, f1, f2, f1))

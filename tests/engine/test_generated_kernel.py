@@ -239,3 +239,17 @@ def test_machine_with_assignments_matches_reset_then_assign() -> None:
         Machine("pescara", assignments={"nope": 1})
     with pytest.raises(SettingError, match="mode must be one of"):
         Machine("pescara", mode="RUN")
+
+
+def test_a_request_builds_the_kernel_in_the_background(kernels: dict[str, ModuleType]) -> None:
+    """The real path: ``request`` compiles (or loads) on a worker thread, once per
+    structure, and a machine made afterwards starts on the generated kernel."""
+    net = compile_patch(PATCHES["fig09_isentropic"])
+    fut = codegen.request(net)
+    assert fut is not None and codegen.request(compile_patch(PATCHES["fig09_isentropic"])) is fut
+    mod = fut.result(timeout=900)
+    assert mod is generated("fig09_isentropic", kernels)
+    m = Machine(PATCHES["fig09_isentropic"], kernel="generated")
+    assert m.sim.kernel is mod and m.sim.kernel_name == "generated"
+    ref = Machine(PATCHES["fig09_isentropic"], kernel="interpreter")
+    _same([ref.run_for(2.0)], [m.run_for(2.0)])

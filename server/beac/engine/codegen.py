@@ -41,13 +41,14 @@ import hashlib
 import importlib.util
 import logging
 import os
+import queue
 import subprocess
 import sys
 import tempfile
 import threading
 import time
 import types
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -63,8 +64,8 @@ log = logging.getLogger(__name__)
 VERSION = "2"
 """Part of every cache key: bump it when the generated code changes shape."""
 
-MAX_SEQUENCE = 4000
-"""Longest evaluation sequence (the network plus its cones) written out.  A larger
+MAX_SEQUENCE = 600
+"""Longest whole-network evaluation sequence (states and ops) written out.  A larger
 network runs on the interpreter: numba's compile time grows faster than the code."""
 
 COMPILE_TIMEOUT = 600.0
@@ -143,7 +144,7 @@ def structure_key(net: Network) -> str:
     """A hash of what the generated code fixes: the op table, argument table,
     evaluation sequence, guard and relay tables and the buffer sizes (no parameter
     value), with the kernel's source and this module's version."""
-    cached = getattr(net, "_kernel_key", None)
+    cached = net._kernel_key
     if cached is not None:
         return cached
     h = hashlib.sha256()
@@ -166,7 +167,7 @@ def module_name(net: Network) -> str:
 
 def supported(net: Network) -> bool:
     """Whether this network is small enough to write out."""
-    return len(net.seq) <= MAX_SEQUENCE
+    return net.ops.shape[0] + net.n_states <= MAX_SEQUENCE
 
 
 def _block(lines: list[str], net: Network, entries: np.ndarray, init: bool) -> None:
@@ -439,7 +440,8 @@ def load(net: Network, *, subprocess_compile: bool = True) -> types.ModuleType:
     """
     if not supported(net):
         raise ValueError(f"patch '{net.patch.id}' is too large for a generated kernel "
-                         f"({len(net.seq)} evaluation entries, at most {MAX_SEQUENCE})")
+                         f"({net.ops.shape[0] + net.n_states} evaluation entries, at most "
+                         f"{MAX_SEQUENCE})")
     path = module_path(net)
     if subprocess_compile and path.stem not in _loaded and not _marker(path).exists():
         compile_in_subprocess(path)
@@ -454,7 +456,8 @@ def loaded(net: Network) -> types.ModuleType | None:
     return _loaded.get(module_name(net)) if supported(net) else None
 
 
-_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="beac-kernel")
+_queue: queue.SimpleQueue[tuple[Network, Future[types.ModuleType]]] = queue.SimpleQueue()
+_worker: threading.Thread | None = None
 _futures: dict[str, Future[types.ModuleType]] = {}
 _futures_lock = threading.Lock()
 
@@ -462,16 +465,31 @@ _futures_lock = threading.Lock()
 def request(net: Network) -> Future[types.ModuleType] | None:
     """Start (once per structure and process) building ``net``'s generated kernel in the
     background; None for a network too large to write out.  Compiles run one at a time
-    (a machine of two cores runs sessions too)."""
+    on one daemon thread (a machine of two cores runs sessions too), so a process that
+    ends does not wait for one."""
+    global _worker
     if not supported(net):
         return None
     key = structure_key(net)
     with _futures_lock:
         fut = _futures.get(key)
         if fut is None:
-            fut = _pool.submit(_build, net)
+            fut = Future()
             _futures[key] = fut
+            _queue.put((net, fut))
+            if _worker is None:
+                _worker = threading.Thread(target=_work, name="beac-kernel", daemon=True)
+                _worker.start()
         return fut
+
+
+def _work() -> None:
+    while True:
+        net, fut = _queue.get()
+        try:
+            fut.set_result(_build(net))
+        except Exception as exc:   # the simulation stays on the interpreter
+            fut.set_exception(exc)
 
 
 def _build(net: Network) -> types.ModuleType:

@@ -129,6 +129,8 @@ class Network:
     _pint_checked: bool = field(repr=False, default=False)
     _chan_kinds: dict[str, str] | None = field(repr=False, default=None)
     _ns_cache: tuple[tuple, Namespace] | None = field(repr=False, default=None)
+    _kernel_key: str | None = field(repr=False, default=None)
+    """The hash of the structure a generated kernel fixes (:func:`codegen.structure_key`)."""
 
     @property
     def n_signals(self) -> int:

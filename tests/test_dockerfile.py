@@ -64,7 +64,10 @@ def test_hadolint_finds_no_errors() -> None:
 def test_dockerfile_basics() -> None:
     text = DOCKERFILE.read_text()
     assert re.search(r"^ARG BASE=python:3\.11-slim-bookworm$", text, re.M)
-    assert len(re.findall(r"^FROM \$\{BASE\}", text, re.M)) == 2     # build and run stages
+    # the build, the front-end assets (elkjs from npm, by its lock) and the run stages
+    assert re.findall(r"^FROM \$\{BASE\}(?: AS (\w+))?$", text, re.M) == ["build", "assets", ""]
+    assert "npm ci --omit=dev" in text and "COPY package.json package-lock.json" in text
+    assert re.search(r"^COPY --from=assets \S+/elk\.bundled\.js ", text, re.M)
     assert re.search(r"^USER (?!root|0\b)\S+", text, re.M)
     assert "EXPOSE 8000" in text and "/healthz" in text
     health = text.split("HEALTHCHECK", 1)[1].split("\nCMD [\"beac\"", 1)[0]

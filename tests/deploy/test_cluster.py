@@ -168,12 +168,15 @@ def test_a_worker_killed_mid_sweep_loses_no_point(
     dead = {a for a, n in exec_json(server, STREAM)["workers"].items() if n == "worker-2"}
     t0 = time.monotonic()
     jid = _post_sweep(base)
-    for _ in range(3000):
-        job = _sweep(base, jid, wait=0)
-        if job["n_done"] >= 1:          # the first batch is in: kill at once
-            break
-        time.sleep(0.02)
+    # kill worker-2 as soon as the scheduler has seen it finish a batch of this sweep, so
+    # that it is a worker of the sweep that dies, whichever worker finished first
+    deadline = time.monotonic() + 120
+    while not any(t[0].startswith("run_batch") and t[1] in dead
+                  for t in exec_json(server, STREAM)["tasks"][before:]):
+        assert time.monotonic() < deadline, "worker-2 ran no batch of the sweep"
+        time.sleep(0.2)
     podman("kill", names["worker-2"])
+    job = _sweep(base, jid, wait=0)
     killed = time.time()                # the scheduler's clock is this machine's
     killed_at = job["n_done"]
     assert job["status"] == "running" and killed_at < N_POINTS, job["status"]

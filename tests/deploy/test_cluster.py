@@ -6,6 +6,7 @@ equals a local sweep; a worker killed mid-sweep loses no point."""
 from __future__ import annotations
 
 import json
+import subprocess
 import time
 from collections.abc import Iterator
 from typing import Any
@@ -42,6 +43,21 @@ STREAM = (
     "    (str(r['key']), r['worker'], max(s['stop'] for s in r['startstops']))\n"
     "    for r in dask_scheduler.get_task_stream()])\n"
     "print(json.dumps({'workers': names, 'tasks': recs}))\n")
+
+
+WATCH = (
+    "import sys, time, os; from distributed import Client\n"
+    "c = Client(os.environ['BEAC_DASK_ADDRESS'], timeout=20)\n"
+    "before, dead = int(sys.argv[1]), set(sys.argv[2:])\n"
+    "def batch_by(dask_scheduler, before, dead):\n"
+    "    return any(str(r['key']).startswith('run_batch') and r['worker'] in dead\n"
+    "               for r in list(dask_scheduler.get_task_stream())[before:])\n"
+    "print('ready')\n"
+    "end = time.monotonic() + 120\n"
+    "while not c.run_on_scheduler(batch_by, before=before, dead=dead):\n"
+    "    if time.monotonic() > end: print('timeout'); sys.exit(1)\n"
+    "    time.sleep(0.02)\n"
+    "print('seen')\n")
 
 
 def _loopback(value: str, ports: dict[str, int]) -> str:
@@ -167,15 +183,22 @@ def test_a_worker_killed_mid_sweep_loses_no_point(
     before = _stream_len(server)
     dead = {a for a, n in exec_json(server, STREAM)["workers"].items() if n == "worker-2"}
     t0 = time.monotonic()
-    jid = _post_sweep(base)
-    # kill worker-2 as soon as the scheduler has seen it finish a batch of this sweep, so
-    # that it is a worker of the sweep that dies, whichever worker finished first
-    deadline = time.monotonic() + 120
-    while not any(t[0].startswith("run_batch") and t[1] in dead
-                  for t in exec_json(server, STREAM)["tasks"][before:]):
-        assert time.monotonic() < deadline, "worker-2 ran no batch of the sweep"
-        time.sleep(0.2)
-    podman("kill", names["worker-2"])
+    # worker-2 is killed the moment the scheduler has seen it finish a batch of this sweep
+    # (so the worker that dies is one of the sweep's, whichever finished first): a watcher
+    # inside the server's container polls the scheduler every 20 ms (a podman exec per
+    # poll would take longer than the sweep)
+    watcher = subprocess.Popen(
+        ["podman", "exec", server, "python", "-u", "-c", WATCH, str(before), *dead],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert watcher.stdout is not None and watcher.stdout.readline().strip() == "ready"
+        jid = _post_sweep(base)
+        seen = watcher.stdout.readline().strip()
+        podman("kill", names["worker-2"])
+        assert seen == "seen", (seen, watcher.stderr.read() if watcher.stderr else "")
+    finally:
+        watcher.kill()
+        watcher.wait(timeout=30)
     job = _sweep(base, jid, wait=0)
     killed = time.time()                # the scheduler's clock is this machine's
     killed_at = job["n_done"]

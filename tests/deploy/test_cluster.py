@@ -187,18 +187,19 @@ def test_a_worker_killed_mid_sweep_loses_no_point(
     # (so the worker that dies is one of the sweep's, whichever finished first): a watcher
     # inside the server's container polls the scheduler every 20 ms (a podman exec per
     # poll would take longer than the sweep)
-    watcher = subprocess.Popen(
-        ["podman", "exec", server, "python", "-u", "-c", WATCH, str(before), *dead],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        assert watcher.stdout is not None and watcher.stdout.readline().strip() == "ready"
-        jid = _post_sweep(base)
-        seen = watcher.stdout.readline().strip()
-        podman("kill", names["worker-2"])
-        assert seen == "seen", (seen, watcher.stderr.read() if watcher.stderr else "")
-    finally:
-        watcher.kill()
-        watcher.wait(timeout=30)
+    with subprocess.Popen(
+            ["podman", "exec", server, "python", "-u", "-c", WATCH, str(before), *dead],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) as watcher:
+        assert watcher.stdout is not None
+        try:
+            ready = watcher.stdout.readline().strip()
+            assert ready == "ready", ready
+            jid = _post_sweep(base)
+            seen = watcher.stdout.readline().strip()
+            podman("kill", names["worker-2"])
+            assert seen == "seen", seen
+        finally:
+            watcher.kill()                  # the streams are closed by the with block
     job = _sweep(base, jid, wait=0)
     killed = time.time()                # the scheduler's clock is this machine's
     killed_at = job["n_done"]

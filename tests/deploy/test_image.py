@@ -102,6 +102,7 @@ def test_the_console_page_and_every_asset_it_loads_are_served(server: tuple[str,
         assert r.status_code == 200 and len(r.content) > 100, a
     elk = httpx.get(f"http://{base}/vendor/elk.bundled.js").content
     local = ROOT / "node_modules" / "elkjs" / "lib" / "elk.bundled.js"
+    assert local.exists(), "run 'make test' (npm ci) first: the file npm installs is the reference"
     assert hashlib.sha256(elk).hexdigest() == hashlib.sha256(local.read_bytes()).hexdigest()
     board = httpx.get(f"http://{base}/api/board/pescara").json()
     assert board["elements"] and board["wires"]

@@ -366,16 +366,23 @@ def test_pescara_machine_tracks_x_and_opens_its_ports_with_the_ic_relay(
                       if ch["name"] == "P_C")
     frames = [e for e in c.js("window.beacConsole.machineLog") if tp[0] <= e["t"] <= tp[-1]]
     seen = set()
+    def held(at: float) -> str | None:
+        before = [q["kind"] for q in limits if q["t"] <= at]
+        return before[-1] if before and before[-1] != "limit_release" else None
     for e in frames:
-        before = [q["kind"] for q in limits if q["t"] <= e["t"]]
-        held = before[-1] if before and before[-1] != "limit_release" else None
-        want = {"limit_hi": "intake", "limit_lo": "delivery"}.get(held)
-        assert e["valve"] == want, (e, held)
+        want = {"limit_hi": "intake", "limit_lo": "delivery"}.get(held(e["t"]))
+        assert e["valve"] == want, e
         seen.add(e["valve"])
-        if want:
-            pc = float(np.interp(e["t"], tp, pv)) * abs(p_per_volt)
-            assert pc == pytest.approx(14.0 if want == "intake" else 67.9, abs=0.5), (e, pc)
     assert {"intake", "delivery", None} <= seen            # each drawn at least once
+    # and the limiter's engagements are the pressures' (the recorder's own samples, not
+    # interpolated across an engagement)
+    at = {"limit_hi": [], "limit_lo": []}
+    for ts, v in zip(tp, pv, strict=True):
+        if (h := held(float(ts))) is not None:
+            at[h].append(float(v) * abs(p_per_volt))
+    assert at["limit_hi"] and at["limit_lo"]
+    assert np.allclose(at["limit_hi"], 14.0, atol=0.05)
+    assert np.allclose(at["limit_lo"], 67.9, atol=0.05)
     c.shot("machine-pescara")
     c.check_clean()
 

@@ -13,7 +13,7 @@ import httpx
 import numpy as np
 import pytest
 from playwright.sync_api import Browser
-from test_console import ART, Console, overlap, record
+from test_console import ART, Console, assert_decay_follows_p1, overlap, record
 
 from beac.engine.patch import GROUND, PATCH_DIR, load_runnable
 
@@ -235,14 +235,7 @@ def test_clicking_p1_on_fig06s_board_selects_it_and_the_keys_turn_it(
     c.page.wait_for_function("document.querySelector('#board-svg g.pot[data-pot=\"P1\"]"
                              " .setting').textContent === '0.530'")
     c.run_until(t_a + 6.0)
-    t, xi = record(c, "xi")
-    after = t > t_a + 0.5
-    peaks = [i for i in np.nonzero(after)[0][1:-1] if xi[i] > xi[i - 1] and xi[i] >= xi[i + 1]
-             and xi[i] > 0]
-    ratio = xi[peaks[1]] / xi[peaks[0]]
-    period = t[peaks[1]] - t[peaks[0]]
-    # successive peaks shrink by exp(−(P1/2)·T_d), P1 = v/m in 1/s (the pots' test)
-    assert ratio == pytest.approx(np.exp(-setting / 2 * period), rel=0.01)
+    assert_decay_follows_p1(c, t_a, setting)             # as in the pots' test
     # hover: the element's meaning, its inputs with their gains, its volts and physical value
     c.page.hover('#board-svg g.element[data-element="A3"]')
     tip = c.page.locator("#board-tip").inner_text()

@@ -53,6 +53,18 @@ class Console:
         self.page.close()
 
 
+def assert_decay_follows_p1(c: Console, t_a: float, setting: float) -> None:
+    """Fig. 6 after P1 was set at t_a: ξ'' + (v/m) ξ' + ... = 0, so successive peaks of ξ
+    shrink by exp(−(P1/2)·T_d), P1 = v/m in 1/s."""
+    t, xi = record(c, "xi")
+    after = t > t_a + 0.5
+    peaks = [i for i in np.nonzero(after)[0][1:-1] if xi[i] > xi[i - 1] and xi[i] >= xi[i + 1]
+             and xi[i] > 0]
+    ratio = xi[peaks[1]] / xi[peaks[0]]
+    period = t[peaks[1]] - t[peaks[0]]
+    assert ratio == pytest.approx(np.exp(-setting / 2 * period), rel=0.01)
+
+
 def trace(c: Console, plot: str, i: int) -> tuple[np.ndarray, np.ndarray]:
     x, y = c.js(f"[Array.from(document.getElementById('{plot}').data[{i}].x),"
                 f" Array.from(document.getElementById('{plot}').data[{i}].y)]")
@@ -148,14 +160,7 @@ def test_a_pot_turned_with_the_keyboard_is_acked_and_the_damping_changes(
     setting = float(c.page.locator("#pot-P1").input_value())
     assert setting == pytest.approx(0.53, abs=1e-9)
     c.run_until(t_a + 6.0)
-    t, xi = record(c, "xi")
-    after = t > t_a + 0.5
-    peaks = [i for i in np.nonzero(after)[0][1:-1] if xi[i] > xi[i - 1] and xi[i] >= xi[i + 1]
-             and xi[i] > 0]
-    ratio = xi[peaks[1]] / xi[peaks[0]]
-    period = t[peaks[1]] - t[peaks[0]]
-    # ξ'' + (v/m) ξ' + ...: successive peaks shrink by exp(−(P1/2)·T_d), P1 = v/m in 1/s
-    assert ratio == pytest.approx(np.exp(-setting / 2 * period), rel=0.01)
+    assert_decay_follows_p1(c, t_a, setting)
     assert c.page.locator(".knob .status.acked").count() >= 1
     c.shot("pot_keyboard")
     c.check_clean()

@@ -43,6 +43,16 @@ class Console:
     def run_until(self, t: float, timeout: float = 60_000) -> None:
         self.page.wait_for_function(f"window.beacConsole.lastT >= {t}", timeout=timeout)
 
+    def run_held(self, t: float, speed: str = "beac") -> None:
+        """OPERATE at ``speed`` until computer time ``t``, then HOLD, and let the last
+        frames and the state message arrive."""
+        self.page.select_option("#speed", speed)
+        self.page.click("#mode-OPERATE")
+        self.run_until(t)
+        self.page.click("#mode-HOLD")
+        self.page.wait_for_function("window.beacConsole.mode === 'HOLD'")
+        self.page.wait_for_timeout(300)
+
     def shot(self, name: str) -> None:
         ART.mkdir(parents=True, exist_ok=True)
         self.page.screenshot(path=str(ART / f"{name}.png"))
@@ -329,12 +339,7 @@ def test_reset_starts_fresh_paper_and_keep_paper_overlays_each_run(
     c.page.click("#mode-RESET")
     c.page.wait_for_function("window.beacConsole.mode === 'RESET' && "
                              "document.getElementById('xy').data[0].x.length === 0")
-    c.page.select_option("#speed", "beac")
-    c.page.click("#mode-OPERATE")
-    c.run_until(1.5)
-    c.page.click("#mode-HOLD")
-    c.page.wait_for_function("window.beacConsole.mode === 'HOLD'")
-    c.page.wait_for_timeout(300)
+    c.run_held(1.5)
     t_end = c.js("window.beacConsole.lastT")
     names = c.js("window.beacConsole.recorder")
     t_drawn, _ = trace(c, "recorder", names.index("xi"))

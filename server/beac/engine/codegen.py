@@ -130,7 +130,7 @@ def cache_dir() -> Path:
 
 # -- what -------------------------------------------------------------------------
 _KERNEL_SOURCE = Path(K.__file__).read_text(encoding="utf-8")
-_EVAL_START = "@njit(cache=True)\ndef evaluate("
+_EVAL_START = "@njit(cache=True, _nrt=False)\ndef evaluate("
 
 
 def _template() -> tuple[str, str]:
@@ -338,7 +338,7 @@ def evaluate_source(net: Network) -> str:
     """
     n_full = net.ops.shape[0] + net.n_states
     lines = [
-        "@njit(cache=True)",
+        "@njit(cache=True, _nrt=False)",
         "def evaluate(ops, args, seq, q0, q1, p, y, modes, relay_state, v, raw, aux, dy, "
         "draw, init):",
         '    """The network of one patch, written out (see beac.engine.codegen)."""',

@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import time
 from concurrent.futures import Future
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from types import ModuleType
 
@@ -62,6 +63,112 @@ class Event:
         return {"t": self.t, "kind": self.kind, "element": self.element, "value": self.value}
 
 
+class EventLog(Sequence[Event]):
+    """The events of a chunk as the kernel logged them: arrays, in time order.
+
+    An :class:`Event` object is made only for what a caller reads (indexing or
+    iterating builds them once and keeps them); lengths, times and selections by kind or
+    element are answered from the arrays.  A chunk of a long run logs thousands of
+    switchings, and building an object for each one cost about a quarter of a run's time.
+    """
+
+    __slots__ = ("times", "_kinds", "_names", "_code", "_elem", "values", "signals",
+                 "_built")
+
+    def __init__(self, times: np.ndarray, code: np.ndarray, elem: np.ndarray,
+                 values: np.ndarray, signals: np.ndarray, kinds: tuple[str, ...],
+                 names: tuple[str, ...]) -> None:
+        self.times = times
+        """(n,) computer seconds of the events."""
+        self._code = code            # (n,) index into ``kinds``
+        self._elem = elem            # (n,) index into ``names``
+        self.values = values
+        """(n,) each event's value (a mode, a relay's contact, +-1 for an overload)."""
+        self.signals = signals
+        """(n, n_signals) every signal just before each event."""
+        self._kinds = kinds
+        self._names = names
+        self._built: list[Event] | None = None
+
+    @classmethod
+    def empty(cls, n_signals: int) -> EventLog:
+        z = np.empty(0, np.int64)
+        return cls(np.empty(0), z, z, z, np.empty((0, n_signals)), (), ())
+
+    @classmethod
+    def join(cls, logs: Sequence[EventLog]) -> EventLog:
+        """One log of several chunks' logs, in order."""
+        logs = [lg for lg in logs if len(lg)] or list(logs[:1])
+        if len(logs) == 1:
+            return logs[0]
+        kinds, names = logs[0]._kinds, logs[0]._names
+        if all(lg._kinds == kinds and lg._names == names for lg in logs):
+            code = [lg._code for lg in logs]
+            elem = [lg._elem for lg in logs]
+        else:
+            kinds = tuple(dict.fromkeys(k for lg in logs for k in lg._kinds))
+            names = tuple(dict.fromkeys(n for lg in logs for n in lg._names))
+            ki = {k: i for i, k in enumerate(kinds)}
+            ni = {n: i for i, n in enumerate(names)}
+            code = [np.array([ki[k] for k in lg._kinds], np.int64)[lg._code] for lg in logs]
+            elem = [np.array([ni[n] for n in lg._names], np.int64)[lg._elem] for lg in logs]
+        return cls(np.concatenate([lg.times for lg in logs]), np.concatenate(code),
+                   np.concatenate(elem), np.concatenate([lg.values for lg in logs]),
+                   np.concatenate([lg.signals for lg in logs]), kinds, names)
+
+    def __len__(self) -> int:
+        return int(self.times.shape[0])
+
+    def _events(self) -> list[Event]:
+        if self._built is None:
+            kinds, names = self._kinds, self._names
+            self._built = [Event(t, kinds[c], names[e], v, self.signals[k])
+                           for k, (t, c, e, v) in enumerate(zip(
+                               self.times.tolist(), self._code.tolist(), self._elem.tolist(),
+                               self.values.tolist(), strict=True))]
+        return self._built
+
+    def __getitem__(self, k):  # type: ignore[override]
+        if isinstance(k, slice):
+            return self._subset(np.arange(len(self))[k])
+        return self._events()[k]
+
+    def __iter__(self) -> Iterator[Event]:
+        return iter(self._events())
+
+    def __eq__(self, other: object) -> bool:
+        if isinstance(other, Sequence) and not isinstance(other, str):
+            return list(self) == list(other)
+        return NotImplemented
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        return f"EventLog({len(self)} events)"
+
+    def _subset(self, idx: np.ndarray) -> EventLog:
+        return EventLog(self.times[idx], self._code[idx], self._elem[idx], self.values[idx],
+                        self.signals[idx], self._kinds, self._names)
+
+    def mask(self, *, kind: str | Iterable[str] | None = None,
+             element: str | Iterable[str] | None = None) -> np.ndarray:
+        """Which events are of these kinds and elements (either may be left out)."""
+        keep = np.ones(len(self), bool)
+        for want, table, col in ((kind, self._kinds, self._code),
+                                 (element, self._names, self._elem)):
+            if want is None:
+                continue
+            wanted = {want} if isinstance(want, str) else set(want)
+            hit = np.array([x in wanted for x in table], bool)
+            keep &= hit[col] if hit.size else False
+        return keep
+
+    def select(self, *, kind: str | Iterable[str] | None = None,
+               element: str | Iterable[str] | None = None) -> EventLog:
+        """The events of these kinds and elements."""
+        return self._subset(np.flatnonzero(self.mask(kind=kind, element=element)))
+
+
 @dataclass
 class Chunk:
     """What one ``advance`` produced."""
@@ -70,7 +177,7 @@ class Chunk:
     t1: float
     times: np.ndarray                 # (n,) sample times, computer seconds
     values: np.ndarray                # (n, n_signals) volts
-    events: list[Event]
+    events: Sequence[Event]          # an EventLog from the engine
     state: np.ndarray                 # states at t1
     status: str = "ok"
     message: str = ""
@@ -160,7 +267,7 @@ class Simulation:
         and glow-tube clip): a sweep point keeps what its metrics read.  Every event
         still happens."""
         self._op_names = {i: eid for eid, i in net.op_index.items()}
-        self._relay_names = {i: rid for rid, i in net.relay_index.items()}
+        self._event_tables()
         self._restart(self.t, fresh=True)
 
     # -- state -------------------------------------------------------------------
@@ -305,7 +412,7 @@ class Simulation:
         ev_v = np.empty((self.EVENT_CAP, net.n_signals))
         times: list[np.ndarray] = []
         values: list[np.ndarray] = []
-        events: list[Event] = []
+        parts: list[tuple[np.ndarray, ...]] = []
         status = "ok"
         message = ""
         while True:
@@ -320,7 +427,7 @@ class Simulation:
             if n_out:
                 times.append(out_t[:n_out].copy())
                 values.append(out_v[:n_out].copy())
-            events.extend(self._events(ev_t, ev_i, ev_v, min(n_ev, self.EVENT_CAP)))
+            self._log(ev_t, ev_i, ev_v, min(n_ev, self.EVENT_CAP), parts)
             if st == K.ST_DONE:
                 break
             if st == K.ST_EVENTS_FULL:
@@ -335,33 +442,70 @@ class Simulation:
             self.t = float(b.fs[K.F_T])
         tt = np.concatenate(times) if times else np.empty(0)
         vv = np.concatenate(values) if values else np.empty((0, net.n_signals))
-        events.sort(key=lambda e: e.t)
-        return Chunk(t0, self.t, tt, vv, [e for e in events if e.t <= self.t], self.state,
-                     status, message)
+        return Chunk(t0, self.t, tt, vv, self._event_log(parts), self.state, status, message)
 
-    def _events(self, ev_t: np.ndarray, ev_i: np.ndarray, ev_v: np.ndarray,
-                n: int) -> list[Event]:
-        out = []
-        snaps = ev_v[:n].copy()          # one block; each event keeps a row of it
+    def _event_tables(self) -> None:
+        """Name tables of the event log: kernel codes to kinds, indices to elements."""
+        net = self.net
+        self._kinds = tuple(dict.fromkeys(EVENT_NAMES.values()))
+        ki = {k: i for i, k in enumerate(self._kinds)}
+        self._kind_of = np.full(max(EVENT_NAMES) + 1, -1, np.int64)
+        for code, kind in EVENT_NAMES.items():
+            self._kind_of[code] = ki[kind]
+        names = list(dict.fromkeys([*net.op_index, *net.relay_index, *net.watch_index]))
+        self._names = tuple(names)
+        ni = {n: i for i, n in enumerate(names)}
+
+        def table(index: dict[str, int]) -> np.ndarray:
+            out = np.full(max(index.values(), default=-1) + 1, -1, np.int64)
+            for name, i in index.items():
+                out[i] = ni[name]
+            return out
+
+        self._op_name = table(net.op_index)
+        self._relay_name = table(net.relay_index)
+        self._watch_name = table(net.watch_index)
+        self._name_signal = np.array([net.signal_index.get(n, -1) for n in names], np.int64)
+        self._kind_limit = np.array([k.startswith("limit") for k in self._kinds], bool)
+        self._kind_overload = np.array([k in ("overload", "overload_end") for k in self._kinds],
+                                       bool)
+        self._keep_for: tuple[frozenset[str] | None, np.ndarray] | None = None
+
+    def _log(self, ev_t: np.ndarray, ev_i: np.ndarray, ev_v: np.ndarray, n: int,
+             out: list[tuple[np.ndarray, ...]]) -> None:
+        """Keep the ``n`` events the kernel logged (arrays; see :class:`EventLog`)."""
+        if n == 0:
+            return
+        code, idx, value = ev_i[:n, 0], ev_i[:n, 1], ev_i[:n, 2]
+        relay, watch = code == K.G_RELAY, code == K.G_WATCH
+        elem = self._op_name[np.where(relay | watch, 0, idx)]
+        elem[relay] = self._relay_name[idx[relay]]
+        elem[watch] = self._watch_name[idx[watch]]
+        kind = self._kind_of[code]
+        snaps = ev_v[:n]
         keep = self.event_elements
-        for k, (t, (code, idx, value)) in enumerate(zip(ev_t[:n].tolist(),
-                                                        ev_i[:n, :3].tolist(), strict=True)):
-            if code == K.G_RELAY:
-                name = self._relay_names[idx]
-            elif code == K.G_WATCH:
-                name = next(w for w, j in self.net.watch_index.items() if j == idx)
-            else:
-                name = self._op_names[idx]
-            kind = EVENT_NAMES.get(code, str(code))
-            if keep is not None and name not in keep and kind not in ("overload",
-                                                                      "overload_end"):
-                # a glow-tube clip (a limit at 51 V, not a diode limiter) is kept too
-                sig = self.net.signal_index.get(name)
-                if not (kind.startswith("limit") and sig is not None
-                        and abs(snaps[k][sig]) >= LINEAR_RANGE_V):
-                    continue
-            out.append(Event(t, kind, name, value, snaps[k]))
-        return out
+        if keep is not None:
+            if self._keep_for is None or self._keep_for[0] is not keep:
+                self._keep_for = (keep, np.array([nm in keep for nm in self._names], bool))
+            wanted = self._keep_for[1][elem] | self._kind_overload[kind]
+            # a glow-tube clip (a limit at 51 V, not a diode limiter) is kept too
+            sig = self._name_signal[elem]
+            glow = (self._kind_limit[kind] & (sig >= 0)
+                    & (np.abs(snaps[np.arange(n), np.maximum(sig, 0)]) >= LINEAR_RANGE_V))
+            sel = np.flatnonzero(wanted | glow)
+            out.append((ev_t[sel], kind[sel], elem[sel], value[sel], snaps[sel]))
+        else:
+            out.append((ev_t[:n].copy(), kind, elem, value.copy(), snaps.copy()))
+
+    def _event_log(self, parts: list[tuple[np.ndarray, ...]]) -> EventLog:
+        if not parts:
+            return EventLog.empty(self.net.n_signals)
+        t, kind, elem, value, snaps = (np.concatenate(c) if len(parts) > 1 else c[0]
+                                       for c in zip(*parts, strict=True))
+        order = np.argsort(t, kind="stable")
+        order = order[t[order] <= self.t]
+        return EventLog(t[order], kind[order], elem[order], value[order], snaps[order],
+                        self._kinds, self._names)
 
     def _halt_message(self, st: int) -> str:
         t = float(self.b.fs[K.F_T])

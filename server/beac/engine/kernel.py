@@ -140,7 +140,7 @@ N_STAGES_EXT = int(_dop.N_STAGES_EXTENDED)  # 16
 FULL = -1  # ``q1`` of evaluate: the whole network's sequence
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def evaluate(ops, args, seq, q0, q1, p, y, modes, relay_state, v, raw, aux, dy, draw, init):
     """Fill signal values ``v`` (and raw pre-clip values) from states ``y``.
 
@@ -309,7 +309,7 @@ evaluate_init = evaluate
 kernel too (see :mod:`beac.engine.codegen`), where ``evaluate`` only follows the modes."""
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def guards(j0, j1, gd, ops, p, y, v, raw, aux, draw, modes, relay_state, lamp_on, gval, gexp):
     """Values and expected signs of guards ``j0 .. j1-1`` (0: inactive).
 
@@ -392,7 +392,7 @@ def guards(j0, j1, gd, ops, p, y, v, raw, aux, draw, modes, relay_state, lamp_on
         gexp[j] = e
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _set_relay(ops, p, relays, r, target, y, modes, relay_state):
     relay_state[r] = target
     for i in range(ops.shape[0]):
@@ -401,7 +401,7 @@ def _set_relay(ops, p, relays, r, target, y, modes, relay_state):
             modes[ops[i, C_MODE]] = 0
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _log(ev_t, ev_i, n_ev, t, code, index, value):
     if n_ev < ev_t.shape[0]:
         ev_t[n_ev] = t
@@ -411,7 +411,7 @@ def _log(ev_t, ev_i, n_ev, t, code, index, value):
     return n_ev + 1
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def fire(gd, j, t, ops, p, relays, y, modes, relay_state, pend_t, pend_target, lamp_on, lamp_t,
          ev_t, ev_i, n_ev):
     """Resolve guard ``j``'s crossing at time ``t``; returns (n_ev, halt)."""
@@ -540,7 +540,7 @@ def init_modes(ops, args, seq, gd, relays, p, t, y, modes, relay_state, lamp_on,
             lamp_on[la] = LAMP_INSIDE
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _rms_norm(x, scale):
     acc = 0.0
     for i in range(x.shape[0]):
@@ -578,7 +578,7 @@ def initial_step(ops, args, seq, p, t, y, f, modes, relay_state, rtol, atol, max
     return min(100.0 * h0, h1, max_step)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _stages(s0, s1, y0, h, A, K, ytmp, ops, args, seq, p, modes, relay_state, v, raw, aux, dyt,
             dr):
     """Runge–Kutta stages ``s0 .. s1-1``: K[s] = f(y0 + h * sum_j A[s, j] K[j]).
@@ -599,12 +599,11 @@ def _stages(s0, s1, y0, h, A, K, ytmp, ops, args, seq, p, modes, relay_state, v,
             K[s, i] = dyt[i]
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _dense(ops, args, seq, p, modes, relay_state, t0, h, y0, y1, f0, f1, K, F, v, raw, aux, dyt, dr,
-           A, C, D):
+           A, C, D, yt):
     """Build the 7th-order interpolant of the step (three extra stages)."""
     n = y0.shape[0]
-    yt = np.empty(n)
     _stages(N_STAGES + 1, N_STAGES_EXT, y0, h, A, K, yt, ops, args, seq, p, modes, relay_state,
             v, raw, aux, dyt, dr)
     for i in range(n):
@@ -619,7 +618,7 @@ def _dense(ops, args, seq, p, modes, relay_state, t0, h, y0, y1, f0, f1, K, F, v
             F[3 + r, i] = h * acc
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def interp(t, t0, h, y0, F, out):
     x = (t - t0) / h
     n = y0.shape[0]
@@ -634,7 +633,7 @@ def interp(t, t0, h, y0, F, out):
         out[i] = y0[i] + acc * x
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _guard_at(tq, j, gd, ops, args, seq, p, t0, h, y0, F, modes, relay_state, lamp_on, yq, v,
               raw, aux, dyt, dr, gv, ge):
     """Guard ``j``'s value at ``tq`` on the dense segment (its cone evaluated only)."""
@@ -645,7 +644,7 @@ def _guard_at(tq, j, gd, ops, args, seq, p, t0, h, y0, F, modes, relay_state, la
     return gv[j]
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def locate(j, expect, ta, tb, gb, gd, ops, args, seq, p, t0, h, y0, F, modes, relay_state,
            lamp_on, yq, v, raw, aux, dyt, dr, gv, ge):
     """Illinois root finding; returns the first time on the crossed side.
@@ -700,7 +699,7 @@ def locate(j, expect, ta, tb, gb, gd, ops, args, seq, p, t0, h, y0, F, modes, re
     return tb
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _samples(lim, k_next, sample_dt, t0, h, y0, F, ops, args, seq, p, modes, relay_state, v, raw,
              aux, yq, ytmp, dr, out_t, out_v, n_out):
     """Samples at ``k * sample_dt`` up to ``lim`` from one dense segment, with the modes
@@ -950,7 +949,7 @@ def advance(ops, args, seq, gd, relays, p, A, B, C, E3, E5, D,
         t_cut = t_new
         if need_dense:
             _dense(ops, args, seq, p, modes, relay_state, t, h, y, ynew, f, dyt, K, seg_F, v, raw,
-                   aux, yq, dr, A, C, D)
+                   aux, yq, dr, A, C, D, ytmp)
             is_[I_NRHS] += 3
         if any_cross:
             # locate: the earliest crossing ends the segment

@@ -23,7 +23,7 @@ import numpy as np
 
 from ..engine.compile import Network, compile_patch, parse_assignments
 from ..engine.errors import BeacError, SettingError
-from ..engine.integrate import MAX_SAMPLES, Chunk
+from ..engine.integrate import MAX_SAMPLES, Chunk, EventLog
 from ..engine.machine import Machine, options_for
 from ..engine.patch import Patch, load_runnable, loads_patch
 
@@ -140,7 +140,7 @@ def _join(chunks: list[Chunk], n_signals: int) -> Chunk:
     return Chunk(chunks[0].t0, last.t1,
                  np.concatenate(times) if times else np.empty(0),
                  np.concatenate(values) if values else np.empty((0, n_signals)),
-                 [e for c in chunks for e in c.events], last.state, last.status, last.message)
+                 EventLog.join([c.events for c in chunks]), last.state, last.status, last.message)
 
 
 PROBE = 1 / 64

@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Iterable, Iterator, Sequence
 from concurrent.futures import Future
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from types import ModuleType
 
@@ -413,16 +413,18 @@ class Simulation:
         times: list[np.ndarray] = []
         values: list[np.ndarray] = []
         parts: list[tuple[np.ndarray, ...]] = []
+        net_b = (net.ops, net.args, net.seq, net.guards, net.relays, self.p)
+        tab = (K.DOP_A, K.DOP_B, K.DOP_C, K.DOP_E3, K.DOP_E5, K.DOP_D)
+        state = (b.y, b.f, b.modes, b.relay_state, b.pend_t, b.pend_target, b.lamp_on, b.lamp_t,
+                 b.fs, b.is_, b.seg_y0, b.seg_F, b.seg_modes, b.seg_relays, b.pend_g)
+        out = (out_t, out_v, ev_t, ev_i, ev_v)
         status = "ok"
         message = ""
         while True:
             tk = time.perf_counter()
-            n_out, n_ev, st = self.kernel.advance(
-                net.ops, net.args, net.seq, net.guards, net.relays, self.p, K.DOP_A, K.DOP_B,
-                K.DOP_C, K.DOP_E3, K.DOP_E5, K.DOP_D, b.y, b.f, b.modes, b.relay_state, b.pend_t,
-                b.pend_target, b.lamp_on, b.lamp_t, b.fs, b.is_, b.seg_y0, b.seg_F, b.seg_modes,
-                b.seg_relays, b.pend_g, float(t_end), float(dt), float(o.rtol), float(o.atol),
-                float(o.max_step), out_t, out_v, ev_t, ev_i, ev_v)
+            n_out, n_ev, st = self.kernel.advance(net_b, tab, state, out, float(t_end),
+                                                  float(dt), float(o.rtol), float(o.atol),
+                                                  float(o.max_step))
             self.kernel_seconds += time.perf_counter() - tk
             if n_out:
                 times.append(out_t[:n_out].copy())
@@ -430,7 +432,7 @@ class Simulation:
             self._log(ev_t, ev_i, ev_v, min(n_ev, self.EVENT_CAP), parts)
             if st == K.ST_DONE:
                 break
-            if st == K.ST_EVENTS_FULL:
+            if st in (K.ST_EVENTS_FULL, K.ST_SAMPLES_FULL):
                 continue
             status = "halted"
             message = self._halt_message(st)

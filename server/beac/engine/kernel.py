@@ -21,7 +21,16 @@ Design, following PathSim's three event phases and SciPy's ``OdeSolver``:
   the step is truncated there.
 * **resolve**: the guard's element changes mode (state jumps: a limiter holds
   its bound exactly, an IC relay puts its integrator at its IC); every guard is
-  then re-checked at that instant so cascades settle before the next step.
+  then re-checked at that instant so cascades settle before the next step.  The
+  step goes on with the size it had, not grown across the switching.
+
+``advance`` runs these as named phases (``_resolve``, ``_try_step``, ``_detect``,
+``_keep_segment``, ``_locate``, ``_sample``, ``_advance_point``), each taking the arrays
+in a few bundles (the network, the tableau, the solver state, the outputs, the
+scratch) instead of three dozen arguments.  The phases and everything they call
+allocate nothing and are compiled without numba's reference counting (``_nrt=False``):
+with it, every call passing a dozen arrays made two atomic operations per array, and
+that was a third of the kernel's time.
 
 Chunking never changes the step sequence: ``t_end`` only decides where the
 kernel stops and where samples are interpolated, so N chunks give the same
@@ -98,6 +107,9 @@ ST_HALT_DIVISOR = 2
 ST_HALT_STEP = 3
 ST_HALT_NONFINITE = 4
 ST_HALT_CHATTER = 5
+ST_SAMPLES_FULL = 6
+ST_GO = -1        # inside a call: the phase is done, go on
+ST_RELAY_NOW = -2  # inside a call: a delayed relay switches at the present time
 
 # float state vector (``fs``) slots
 F_T = 0        # time of the integrator's current point
@@ -118,7 +130,9 @@ I_NREJ = 4
 I_NRHS = 5
 I_CHATTER = 6
 I_HALT_EL = 7  # op index that halted the run
-N_IS = 8
+I_NOUT = 8     # samples written by the present call
+I_NEV = 9      # events logged by the present call
+N_IS = 10
 
 LINEAR = 50.0
 SAFETY = 0.9
@@ -717,273 +731,384 @@ def _samples(lim, k_next, sample_dt, t0, h, y0, F, ops, args, seq, p, modes, rel
     return n_out, k_next
 
 
+# --- advance, in phases --------------------------------------------------------
+# The phases take their arrays in bundles (tuples), in this order:
+#   net = (ops, args, seq, gd, relays, p)                 the compiled network and settings
+#   tab = (A, B, C, E3, E5, D)                            the Dormand–Prince tableau
+#   st  = (y, f, modes, relay_state, pend_t, pend_target, lamp_on, lamp_t, fs, is_,
+#          seg_y0, seg_F, seg_modes, seg_relays, pend_g)  the machine's solver state
+#   out = (out_t, out_v, ev_t, ev_i, ev_v)                what one call returns
+#   wk  = (v, raw, aux, dyt, dr, yq, K, ytmp, ynew, gnew, gexp, gv1, ge1, snap)  scratch
+# The counts of samples and events a call has written are ``is_[I_NOUT]`` and
+# ``is_[I_NEV]``.  None of the phases allocates, and they compile without reference
+# counting, so a bundle costs nothing to pass.
+
 @njit(cache=True)
-def advance(ops, args, seq, gd, relays, p, A, B, C, E3, E5, D,
-            y, f, modes, relay_state, pend_t, pend_target, lamp_on, lamp_t,
-            fs, is_, seg_y0, seg_F, seg_modes, seg_relays, pend_g,
-            t_end, sample_dt, rtol, atol, max_step, out_t, out_v, ev_t, ev_i, ev_v):
-    """Advance the machine until its solution covers ``t_end``.
+def scratch(n, n_sig, n_ops, n_g):
+    """The scratch bundle ``wk`` of one call (see above)."""
+    return (np.zeros(n_sig), np.zeros(n_sig), np.zeros(n_ops), np.zeros(n), np.zeros(n),
+            np.zeros(n), np.zeros((N_STAGES_EXT, n)), np.zeros(n), np.zeros(n),
+            np.zeros(n_g), np.zeros(n_g, np.int64), np.zeros(n_g), np.zeros(n_g, np.int64),
+            np.zeros(n_sig))
 
-    Returns ``(n_samples, n_events, status)``.  Samples are taken at the
-    absolute times ``k * sample_dt``; events are logged with their exact time.
-    """
-    n = y.shape[0]
-    n_sig = out_v.shape[1]
-    n_ops = ops.shape[0]
+
+@njit(cache=True, _nrt=False)
+def _sample(lim, modes, relay_state, net, st, wk, out, sample_dt):
+    """Samples on the grid ``k * sample_dt`` up to ``lim`` from the dense segment, with
+    the modes given; False when the sample buffer is full."""
+    ops, args, seq, gd, relays, p = net
+    fs, is_, seg_y0, seg_F = st[8], st[9], st[10], st[11]
+    v, raw, aux, dr, yq, ytmp = wk[0], wk[1], wk[2], wk[4], wk[5], wk[7]
+    out_t, out_v = out[0], out[1]
+    n_out, is_[I_NEXT_K] = _samples(lim, is_[I_NEXT_K], sample_dt, fs[F_SEG_T0], fs[F_SEG_H],
+                                    seg_y0, seg_F, ops, args, seq, p, modes, relay_state, v,
+                                    raw, aux, yq, ytmp, dr, out_t, out_v, is_[I_NOUT])
+    is_[I_NOUT] = n_out
+    return n_out < out_t.shape[0]
+
+
+@njit(cache=True, _nrt=False)
+def _snapshot(first, n_ev, snap, ev_v):
+    for q in range(first, min(n_ev, ev_v.shape[0])):
+        for sidx in range(snap.shape[0]):
+            ev_v[q, sidx] = snap[sidx]
+
+
+@njit(cache=True, _nrt=False)
+def _resolve(net, st, wk, out, sample_dt):
+    """Fire the guards and relays pending at ``fs[F_PEND_T]``, settle what they set off
+    at that instant, and take the derivatives after them.  Returns ``ST_GO`` or why the
+    call must stop."""
+    ops, args, seq, gd, relays, p = net
+    (y, f, modes, relay_state, pend_t, pend_target, lamp_on, lamp_t, fs, is_, seg_y0, seg_F,
+     seg_modes, seg_relays, pend_g) = st
+    v, raw, aux, dyt, dr, yq, K, ytmp, ynew, gnew, gexp, gv1, ge1, snap = wk
+    ev_t, ev_i, ev_v = out[2], out[3], out[4]
     n_g = gd.shape[0]
-    v = np.zeros(n_sig)
-    raw = np.zeros(n_sig)
-    aux = np.zeros(n_ops)
-    dyt = np.zeros(n)
-    dr = np.zeros(n)
-    yq = np.zeros(n)
-    K = np.zeros((N_STAGES_EXT, n))
-    ytmp = np.zeros(n)
-    ynew = np.zeros(n)
-    gnew = np.zeros(n_g)
-    gexp = np.zeros(n_g, np.int64)
-    gv1 = np.zeros(n_g)
-    ge1 = np.zeros(n_g, np.int64)
-    n_out = 0
-    n_ev = 0
-    cap_out = out_t.shape[0]
-    cap_ev = ev_t.shape[0]
-
-    # 0. the previous call's last segment may reach past its t_end: the samples it owes
-    #    come from that segment, with its modes, exactly as one long call takes them
+    te = fs[F_PEND_T]
+    # samples up to the event come from the segment that found it, with the modes in
+    # force before it (a call that ended between them left them unsampled)
     if sample_dt > 0.0 and is_[I_SEG_OK] == 1:
-        n_out, is_[I_NEXT_K] = _samples(min(fs[F_SEG_END], t_end), is_[I_NEXT_K], sample_dt,
-                                        fs[F_SEG_T0], fs[F_SEG_H], seg_y0, seg_F, ops, args,
-                                        seq, p, seg_modes, seg_relays, v, raw, aux, yq, ytmp,
-                                        dr, out_t, out_v, n_out)
-        if n_out >= cap_out:
-            return n_out, n_ev, ST_EVENTS_FULL
-
-    while True:
-        # 1. resolve an event located by the previous step (or call); one past
-        #    t_end waits for the next call, since a setting may change first
-        if is_[I_NPEND] > 0 and fs[F_PEND_T] <= t_end:
-            te = fs[F_PEND_T]
-            # samples up to the event come from the segment that found it, with the modes
-            # in force before it (a call that ended between them left them unsampled)
-            if sample_dt > 0.0 and is_[I_SEG_OK] == 1:
-                n_out, is_[I_NEXT_K] = _samples(te, is_[I_NEXT_K], sample_dt, fs[F_SEG_T0],
-                                                fs[F_SEG_H], seg_y0, seg_F, ops, args, seq, p,
-                                                modes, relay_state, v, raw, aux, yq, ytmp, dr,
-                                                out_t, out_v, n_out)
-                if n_out >= cap_out:
-                    return n_out, n_ev, ST_EVENTS_FULL
-            if te - fs[F_LAST_EV] <= 1e-12 * max(1.0, abs(te)):
-                is_[I_CHATTER] += 1
-            else:
-                is_[I_CHATTER] = 0
-            fs[F_LAST_EV] = te
-            if is_[I_CHATTER] > CHATTER_LIMIT:
-                return n_out, n_ev, ST_HALT_CHATTER
-            # every event of this instant carries the signals just before it
-            evaluate(ops, args, seq, 0, FULL, p, y, modes, relay_state, v, raw, aux, dyt, dr, False)
-            snap = v.copy()
-            n_ev0 = n_ev
-            for q in range(is_[I_NPEND]):
-                j = pend_g[q]
-                if j < 0:
-                    r = -j - 1
-                    if pend_t[r] <= te:
-                        pend_t[r] = np.inf
-                        _set_relay(ops, p, relays, r, pend_target[r], y, modes, relay_state)
-                        n_ev = _log(ev_t, ev_i, n_ev, te, G_RELAY, r, pend_target[r])
-                    continue
+        if not _sample(te, modes, relay_state, net, st, wk, out, sample_dt):
+            return ST_SAMPLES_FULL
+    if te - fs[F_LAST_EV] <= 1e-12 * max(1.0, abs(te)):
+        is_[I_CHATTER] += 1
+    else:
+        is_[I_CHATTER] = 0
+    fs[F_LAST_EV] = te
+    if is_[I_CHATTER] > CHATTER_LIMIT:
+        return ST_HALT_CHATTER
+    # every event of this instant carries the signals just before it
+    evaluate(ops, args, seq, 0, FULL, p, y, modes, relay_state, v, raw, aux, dyt, dr, False)
+    for sidx in range(snap.shape[0]):
+        snap[sidx] = v[sidx]
+    n_ev = is_[I_NEV]
+    n_ev0 = n_ev
+    for q in range(is_[I_NPEND]):
+        j = pend_g[q]
+        if j < 0:
+            r = -j - 1
+            if pend_t[r] <= te:
+                pend_t[r] = np.inf
+                _set_relay(ops, p, relays, r, pend_target[r], y, modes, relay_state)
+                n_ev = _log(ev_t, ev_i, n_ev, te, G_RELAY, r, pend_target[r])
+            continue
+        n_ev, halt = fire(gd, j, te, ops, p, relays, y, modes, relay_state, pend_t,
+                          pend_target, lamp_on, lamp_t, ev_t, ev_i, n_ev)
+        if halt:
+            is_[I_HALT_EL] = gd[j, 1]
+            is_[I_NPEND] = 0
+            is_[I_NEV] = n_ev
+            return ST_HALT_DIVISOR
+    is_[I_NPEND] = 0
+    _snapshot(n_ev0, n_ev, snap, ev_v)
+    n_ev0 = n_ev
+    # cascades: anything now on the wrong side fires at the same instant
+    for _ in range(MAX_CASCADE):
+        evaluate(ops, args, seq, 0, FULL, p, y, modes, relay_state, v, raw, aux, dyt, dr, False)
+        guards(0, n_g, gd, ops, p, y, v, raw, aux, dr, modes, relay_state, lamp_on, gv1, ge1)
+        fired = False
+        for j in range(n_g):
+            if gv1[j] * ge1[j] < 0.0:
                 n_ev, halt = fire(gd, j, te, ops, p, relays, y, modes, relay_state, pend_t,
                                   pend_target, lamp_on, lamp_t, ev_t, ev_i, n_ev)
                 if halt:
                     is_[I_HALT_EL] = gd[j, 1]
-                    is_[I_NPEND] = 0
-                    return n_out, n_ev, ST_HALT_DIVISOR
-            is_[I_NPEND] = 0
-            for q in range(n_ev0, min(n_ev, cap_ev)):
-                for sidx in range(n_sig):
-                    ev_v[q, sidx] = snap[sidx]
-            n_ev0 = n_ev
-            # cascades: anything now on the wrong side fires at the same instant
-            for _ in range(MAX_CASCADE):
-                evaluate(ops, args, seq, 0, FULL, p, y, modes, relay_state, v, raw, aux, dyt, dr,
-                         False)
-                guards(0, n_g, gd, ops, p, y, v, raw, aux, dr, modes, relay_state, lamp_on, gv1,
-                       ge1)
-                fired = False
-                for j in range(n_g):
-                    if gv1[j] * ge1[j] < 0.0:
-                        n_ev, halt = fire(gd, j, te, ops, p, relays, y, modes, relay_state,
-                                          pend_t, pend_target, lamp_on, lamp_t, ev_t, ev_i, n_ev)
-                        if halt:
-                            is_[I_HALT_EL] = gd[j, 1]
-                            return n_out, n_ev, ST_HALT_DIVISOR
-                        fired = True
-                        break
-                if not fired:
-                    break
-            for q in range(n_ev0, min(n_ev, cap_ev)):
-                for sidx in range(n_sig):
-                    ev_v[q, sidx] = snap[sidx]
-            evaluate(ops, args, seq, 0, FULL, p, y, modes, relay_state, v, raw, aux, f, dr, False)
-            is_[I_NRHS] += 1
-            # the derivatives jumped: a fresh step-size estimate avoids rejected steps
-            h0 = initial_step(ops, args, seq, p, te, y, f, modes, relay_state, rtol, atol, max_step,
-                              v, raw, aux, dyt, dr)
-            is_[I_NRHS] += 1
-            if h0 < fs[F_H]:
-                fs[F_H] = h0
-            if n_ev >= cap_ev:
-                return n_out, n_ev, ST_EVENTS_FULL
+                    is_[I_NEV] = n_ev
+                    return ST_HALT_DIVISOR
+                fired = True
+                break
+        if not fired:
+            break
+    _snapshot(n_ev0, n_ev, snap, ev_v)
+    is_[I_NEV] = n_ev
+    # the derivatives after the switching; the step goes on with the size it had (it
+    # was not grown across the switching: see _advance_point)
+    evaluate(ops, args, seq, 0, FULL, p, y, modes, relay_state, v, raw, aux, f, dr, False)
+    is_[I_NRHS] += 1
+    if n_ev >= ev_t.shape[0]:
+        return ST_EVENTS_FULL
+    return ST_GO
 
-        # 2. the segment already covers t_end: report and stop
-        if is_[I_SEG_OK] == 1 and fs[F_SEG_END] >= t_end:
-            return n_out, n_ev, ST_DONE
-        if n_ev >= cap_ev - 64 or n_out >= cap_out:
-            return n_out, n_ev, ST_EVENTS_FULL
 
-        # 3. one accepted step
-        t = fs[F_T]
-        h = min(fs[F_H], max_step)
-        # a delayed relay switching is a time event: end the step on it
-        t_relay = np.inf
-        for r in range(relays.shape[0]):
-            if pend_t[r] < t_relay:
-                t_relay = pend_t[r]
-        relay_cut = False
-        if t_relay < t + h:
-            h = t_relay - t
-            relay_cut = True
-        accepted = False
-        rejected = False
-        err_norm = 0.0
-        while not accepted:
-            if h <= 1e-14 * max(1.0, abs(t)):
-                if relay_cut and h >= 0.0:
-                    # the relay time is (numerically) now
-                    break
-                return n_out, n_ev, ST_HALT_STEP
-            for i in range(n):
-                K[0, i] = f[i]
-            _stages(1, N_STAGES, y, h, A, K, ytmp, ops, args, seq, p, modes, relay_state, v, raw,
-                    aux, dyt, dr)
-            finite = True
-            for i in range(n):
-                acc = 0.0
-                for jj in range(N_STAGES):
-                    acc += B[jj] * K[jj, i]
-                ynew[i] = y[i] + h * acc
-                if not np.isfinite(ynew[i]):
-                    finite = False
-            is_[I_NRHS] += N_STAGES - 1
-            if not finite:
-                h *= MIN_FACTOR
-                relay_cut = False
-                is_[I_NREJ] += 1
-                continue
-            evaluate(ops, args, seq, 0, FULL, p, ynew, modes, relay_state, v, raw, aux, dyt, dr,
-                     False)
-            is_[I_NRHS] += 1
-            for i in range(n):
-                K[N_STAGES, i] = dyt[i]
-            e5 = 0.0
-            e3 = 0.0
-            for i in range(n):
-                sc = atol + max(abs(y[i]), abs(ynew[i])) * rtol
-                a5 = 0.0
-                a3 = 0.0
-                for jj in range(N_STAGES + 1):
-                    a5 += E5[jj] * K[jj, i]
-                    a3 += E3[jj] * K[jj, i]
-                e5 += (a5 / sc) ** 2
-                e3 += (a3 / sc) ** 2
-            if e5 == 0.0 and e3 == 0.0:
-                err_norm = 0.0
-            else:
-                den = e5 + 0.01 * e3
-                err_norm = abs(h) * e5 / np.sqrt(den * max(n, 1))
-            if err_norm < 1.0:
-                accepted = True
-            else:
-                h *= max(MIN_FACTOR, SAFETY * err_norm ** (-1.0 / 8.0))
-                relay_cut = False
-                rejected = True
-                is_[I_NREJ] += 1
-        if not accepted:
-            # zero-length step onto a relay time: resolve it now
-            is_[I_NPEND] = 0
-            for r in range(relays.shape[0]):
-                if pend_t[r] <= t_relay:
-                    pend_g[is_[I_NPEND]] = -r - 1
-                    is_[I_NPEND] += 1
-            fs[F_PEND_T] = t
-            continue
-        is_[I_NSTEP] += 1
-        if err_norm == 0.0:
-            factor = MAX_FACTOR
-        else:
-            factor = min(MAX_FACTOR, SAFETY * err_norm ** (-1.0 / 8.0))
-        if rejected:
-            # do not grow right after a rejection (as SciPy's RK solvers do)
-            factor = min(1.0, factor)
-        t_new = t + h
-        # detect: guards at the end of the step (v, raw, aux, dyt hold t_new values)
-        any_cross = False
-        guards(0, n_g, gd, ops, p, ynew, v, raw, aux, dr, modes, relay_state, lamp_on, gnew, gexp)
-        for j in range(n_g):
-            if gnew[j] * gexp[j] < 0.0:
-                any_cross = True
-        need_dense = any_cross or t_new >= t_end
-        k_next = is_[I_NEXT_K]
-        if sample_dt > 0.0 and k_next * sample_dt <= t_new:
-            need_dense = True
-        # the segment keeps the step's endpoints and modes for interpolation
+@njit(cache=True, _nrt=False)
+def _try_step(net, tab, st, wk, rtol, atol, max_step):
+    """One accepted Dormand–Prince step from ``fs[F_T]`` (its end point in ``ynew``, the
+    stages in ``K``, the end's derivatives in ``dyt``), or a zero-length step onto a
+    delayed relay's time (``ST_RELAY_NOW``: its switching is made pending).
+
+    Returns ``(status, h, factor, relay_cut, t_relay)``: the step's length, the factor of
+    the next step's size, and whether the step was cut to end on a relay's time."""
+    ops, args, seq, gd, relays, p = net
+    A, B, C, E3, E5, D = tab
+    (y, f, modes, relay_state, pend_t, pend_target, lamp_on, lamp_t, fs, is_, seg_y0, seg_F,
+     seg_modes, seg_relays, pend_g) = st
+    v, raw, aux, dyt, dr, yq, K, ytmp, ynew, gnew, gexp, gv1, ge1, snap = wk
+    n = y.shape[0]
+    t = fs[F_T]
+    h = min(fs[F_H], max_step)
+    # a delayed relay switching is a time event: end the step on it
+    t_relay = np.inf
+    for r in range(relays.shape[0]):
+        if pend_t[r] < t_relay:
+            t_relay = pend_t[r]
+    relay_cut = False
+    if t_relay < t + h:
+        h = t_relay - t
+        relay_cut = True
+    accepted = False
+    rejected = False
+    err_norm = 0.0
+    while not accepted:
+        if h <= 1e-14 * max(1.0, abs(t)):
+            if relay_cut and h >= 0.0:
+                # the relay time is (numerically) now
+                break
+            return ST_HALT_STEP, h, 1.0, relay_cut, t_relay
         for i in range(n):
-            seg_y0[i] = y[i]
-        for m in range(modes.shape[0]):
-            seg_modes[m] = modes[m]
-        for r in range(relay_state.shape[0]):
-            seg_relays[r] = relay_state[r]
-        fs[F_SEG_T0] = t
-        fs[F_SEG_H] = h
-        t_cut = t_new
-        if need_dense:
-            _dense(ops, args, seq, p, modes, relay_state, t, h, y, ynew, f, dyt, K, seg_F, v, raw,
-                   aux, yq, dr, A, C, D, ytmp)
-            is_[I_NRHS] += 3
-        if any_cross:
-            # locate: the earliest crossing ends the segment
-            t_first = np.inf
-            for j in range(n_g):
-                e = gexp[j]
-                if gnew[j] * e < 0.0:
-                    t_hi = t_new
-                    g_hi = gnew[j]
-                    if t_first < np.inf:
-                        # a crossing already found: this guard matters only if it has
-                        # crossed by then, and then its root lies in [t, t_first]
-                        g_hi = _guard_at(t_first, j, gd, ops, args, seq, p, t, h, y, seg_F, modes,
-                                         relay_state, lamp_on, yq, v, raw, aux, ytmp, dr, gv1,
-                                         ge1)
-                        if g_hi * e >= 0.0:
-                            gnew[j] = np.inf
-                            continue
-                        t_hi = t_first
-                    tj = locate(j, e, t, t_hi, g_hi, gd, ops, args, seq, p, t, h, y, seg_F,
-                                modes, relay_state, lamp_on, yq, v, raw, aux, ytmp, dr, gv1,
-                                ge1)
-                    gnew[j] = tj  # reuse the buffer: crossing time of guard j
-                    if tj < t_first:
-                        t_first = tj
-                else:
+            K[0, i] = f[i]
+        _stages(1, N_STAGES, y, h, A, K, ytmp, ops, args, seq, p, modes, relay_state, v, raw,
+                aux, dyt, dr)
+        finite = True
+        for i in range(n):
+            acc = 0.0
+            for jj in range(N_STAGES):
+                acc += B[jj] * K[jj, i]
+            ynew[i] = y[i] + h * acc
+            if not np.isfinite(ynew[i]):
+                finite = False
+        is_[I_NRHS] += N_STAGES - 1
+        if not finite:
+            h *= MIN_FACTOR
+            relay_cut = False
+            is_[I_NREJ] += 1
+            continue
+        evaluate(ops, args, seq, 0, FULL, p, ynew, modes, relay_state, v, raw, aux, dyt, dr,
+                 False)
+        is_[I_NRHS] += 1
+        for i in range(n):
+            K[N_STAGES, i] = dyt[i]
+        e5 = 0.0
+        e3 = 0.0
+        for i in range(n):
+            sc = atol + max(abs(y[i]), abs(ynew[i])) * rtol
+            a5 = 0.0
+            a3 = 0.0
+            for jj in range(N_STAGES + 1):
+                a5 += E5[jj] * K[jj, i]
+                a3 += E3[jj] * K[jj, i]
+            e5 += (a5 / sc) ** 2
+            e3 += (a3 / sc) ** 2
+        if e5 == 0.0 and e3 == 0.0:
+            err_norm = 0.0
+        else:
+            den = e5 + 0.01 * e3
+            err_norm = abs(h) * e5 / np.sqrt(den * max(n, 1))
+        if err_norm < 1.0:
+            accepted = True
+        else:
+            h *= max(MIN_FACTOR, SAFETY * err_norm ** (-1.0 / 8.0))
+            relay_cut = False
+            rejected = True
+            is_[I_NREJ] += 1
+    if not accepted:
+        # zero-length step onto a relay time: resolve it now
+        is_[I_NPEND] = 0
+        for r in range(relays.shape[0]):
+            if pend_t[r] <= t_relay:
+                pend_g[is_[I_NPEND]] = -r - 1
+                is_[I_NPEND] += 1
+        fs[F_PEND_T] = t
+        return ST_RELAY_NOW, h, 1.0, relay_cut, t_relay
+    is_[I_NSTEP] += 1
+    if err_norm == 0.0:
+        factor = MAX_FACTOR
+    else:
+        factor = min(MAX_FACTOR, SAFETY * err_norm ** (-1.0 / 8.0))
+    if rejected:
+        # do not grow right after a rejection (as SciPy's RK solvers do)
+        factor = min(1.0, factor)
+    return ST_GO, h, factor, relay_cut, t_relay
+
+
+@njit(cache=True, _nrt=False)
+def _detect(net, st, wk):
+    """The guards at the end of the step (``v``, ``raw``, ``aux``, ``dyt`` hold its
+    values): True if any has left the side its mode expects."""
+    ops, args, seq, gd, relays, p = net
+    modes, relay_state, lamp_on = st[2], st[3], st[6]
+    v, raw, aux, dr, ynew, gnew, gexp = wk[0], wk[1], wk[2], wk[4], wk[8], wk[9], wk[10]
+    guards(0, gd.shape[0], gd, ops, p, ynew, v, raw, aux, dr, modes, relay_state, lamp_on,
+           gnew, gexp)
+    for j in range(gd.shape[0]):
+        if gnew[j] * gexp[j] < 0.0:
+            return True
+    return False
+
+
+@njit(cache=True, _nrt=False)
+def _keep_segment(net, tab, st, wk, t, h, dense):
+    """The step becomes the dense segment: its start, modes and (when something will be
+    read inside it) its 7th-order interpolant."""
+    ops, args, seq, gd, relays, p = net
+    A, C, D = tab[0], tab[2], tab[5]
+    (y, f, modes, relay_state, pend_t, pend_target, lamp_on, lamp_t, fs, is_, seg_y0, seg_F,
+     seg_modes, seg_relays, pend_g) = st
+    v, raw, aux, dyt, dr, yq, K, ytmp, ynew = wk[:9]
+    for i in range(y.shape[0]):
+        seg_y0[i] = y[i]
+    for m in range(modes.shape[0]):
+        seg_modes[m] = modes[m]
+    for r in range(relay_state.shape[0]):
+        seg_relays[r] = relay_state[r]
+    fs[F_SEG_T0] = t
+    fs[F_SEG_H] = h
+    if dense:
+        _dense(ops, args, seq, p, modes, relay_state, t, h, y, ynew, f, dyt, K, seg_F, v, raw,
+               aux, yq, dr, A, C, D, ytmp)
+        is_[I_NRHS] += 3
+
+
+@njit(cache=True, _nrt=False)
+def _locate(net, st, wk, t, h, t_new):
+    """The earliest crossing inside the step (each crossed guard located on the
+    interpolant); the guards that cross then become pending.  Returns its time."""
+    ops, args, seq, gd, relays, p = net
+    y, modes, relay_state, lamp_on, is_, seg_F, pend_g = st[0], st[2], st[3], st[6], st[9], \
+        st[11], st[14]
+    v, raw, aux, dr, yq, ytmp, gnew, gexp, gv1, ge1 = (wk[0], wk[1], wk[2], wk[4], wk[5],
+                                                       wk[7], wk[9], wk[10], wk[11], wk[12])
+    n_g = gd.shape[0]
+    t_first = np.inf
+    for j in range(n_g):
+        e = gexp[j]
+        if gnew[j] * e < 0.0:
+            t_hi = t_new
+            g_hi = gnew[j]
+            if t_first < np.inf:
+                # a crossing already found: this guard matters only if it has crossed by
+                # then, and then its root lies in [t, t_first]
+                g_hi = _guard_at(t_first, j, gd, ops, args, seq, p, t, h, y, seg_F, modes,
+                                 relay_state, lamp_on, yq, v, raw, aux, ytmp, dr, gv1, ge1)
+                if g_hi * e >= 0.0:
                     gnew[j] = np.inf
-            tol = 1e-12 * max(1.0, abs(t_first))
-            is_[I_NPEND] = 0
-            for j in range(n_g):
-                if gnew[j] <= t_first + tol:
-                    pend_g[is_[I_NPEND]] = j
-                    is_[I_NPEND] += 1
-            t_cut = t_first
+                    continue
+                t_hi = t_first
+            tj = locate(j, e, t, t_hi, g_hi, gd, ops, args, seq, p, t, h, y, seg_F, modes,
+                        relay_state, lamp_on, yq, v, raw, aux, ytmp, dr, gv1, ge1)
+            gnew[j] = tj  # reuse the buffer: crossing time of guard j
+            if tj < t_first:
+                t_first = tj
+        else:
+            gnew[j] = np.inf
+    tol = 1e-12 * max(1.0, abs(t_first))
+    is_[I_NPEND] = 0
+    for j in range(n_g):
+        if gnew[j] <= t_first + tol:
+            pend_g[is_[I_NPEND]] = j
+            is_[I_NPEND] += 1
+    return t_first
+
+
+@njit(cache=True, _nrt=False)
+def _advance_point(st, wk, t, h, t_cut, t_new, factor, relay_cut):
+    """Move the integrator's point to the end of the segment, and size the next step."""
+    y, f, fs, is_, seg_F = st[0], st[1], st[8], st[9], st[11]
+    dyt, yq, ynew = wk[3], wk[5], wk[8]
+    if t_cut < t_new:
+        interp(t_cut, t, h, y, seg_F, yq)
+        for i in range(y.shape[0]):
+            y[i] = yq[i]
+    else:
+        for i in range(y.shape[0]):
+            y[i] = ynew[i]
+            f[i] = dyt[i]
+    fs[F_T] = t_cut
+    fs[F_H] = h * factor if not relay_cut else max(fs[F_H], h)
+    if is_[I_NPEND] > 0:
+        fs[F_PEND_T] = t_cut
+        # the derivatives jump at a switching: the step does not grow across it (a fresh
+        # initial-step estimate there cost more evaluations than the rejections it saved)
+        if fs[F_H] > h:
+            fs[F_H] = h
+
+
+@njit(cache=True)
+def advance(net, tab, st, out, t_end, sample_dt, rtol, atol, max_step):
+    """Advance the machine until its solution covers ``t_end``.
+
+    Returns ``(n_samples, n_events, status)``.  Samples are taken at the absolute
+    times ``k * sample_dt``; events are logged with their exact time.  Each pass
+    resolves a pending switching (:func:`_resolve`), then takes one accepted step
+    (:func:`_try_step`), checks the guards at its end (:func:`_detect`), keeps it as the
+    dense segment (:func:`_keep_segment`), locates the earliest crossing in it
+    (:func:`_locate`), samples it (:func:`_sample`) and moves on to its end or to the
+    crossing (:func:`_advance_point`).
+    """
+    ops, gd, relays = net[0], net[3], net[4]
+    (y, f, modes, relay_state, pend_t, pend_target, lamp_on, lamp_t, fs, is_, seg_y0, seg_F,
+     seg_modes, seg_relays, pend_g) = st
+    out_t, ev_t = out[0], out[2]
+    wk = scratch(y.shape[0], out[1].shape[1], ops.shape[0], gd.shape[0])
+    is_[I_NOUT] = 0
+    is_[I_NEV] = 0
+    cap_out = out_t.shape[0]
+    cap_ev = ev_t.shape[0]
+
+    # the previous call's last segment may reach past its t_end: the samples it owes
+    # come from that segment, with its modes, exactly as one long call takes them
+    if sample_dt > 0.0 and is_[I_SEG_OK] == 1:
+        if not _sample(min(fs[F_SEG_END], t_end), seg_modes, seg_relays, net, st, wk, out,
+                       sample_dt):
+            return is_[I_NOUT], is_[I_NEV], ST_SAMPLES_FULL
+
+    while True:
+        # an event located by the previous step (or call); one past t_end waits for the
+        # next call, since a setting may change first
+        if is_[I_NPEND] > 0 and fs[F_PEND_T] <= t_end:
+            status = _resolve(net, st, wk, out, sample_dt)
+            if status != ST_GO:
+                return is_[I_NOUT], is_[I_NEV], status
+        # the segment already covers t_end: report and stop
+        if is_[I_SEG_OK] == 1 and fs[F_SEG_END] >= t_end:
+            return is_[I_NOUT], is_[I_NEV], ST_DONE
+        if is_[I_NEV] >= cap_ev - 64:
+            return is_[I_NOUT], is_[I_NEV], ST_EVENTS_FULL
+        if is_[I_NOUT] >= cap_out:
+            return is_[I_NOUT], is_[I_NEV], ST_SAMPLES_FULL
+        t = fs[F_T]
+        status, h, factor, relay_cut, t_relay = _try_step(net, tab, st, wk, rtol, atol,
+                                                          max_step)
+        if status == ST_RELAY_NOW:
+            continue
+        if status != ST_GO:
+            return is_[I_NOUT], is_[I_NEV], status
+        t_new = t + h
+        any_cross = _detect(net, st, wk)
+        dense = (any_cross or t_new >= t_end
+                 or (sample_dt > 0.0 and is_[I_NEXT_K] * sample_dt <= t_new))
+        _keep_segment(net, tab, st, wk, t, h, dense)
+        t_cut = _locate(net, st, wk, t, h, t_new) if any_cross else t_new
         if relay_cut and t_cut >= t_relay:
             if not any_cross:
                 is_[I_NPEND] = 0
@@ -994,25 +1119,9 @@ def advance(ops, args, seq, gd, relays, p, A, B, C, E3, E5, D,
                     is_[I_NPEND] += 1
         fs[F_SEG_END] = t_cut
         is_[I_SEG_OK] = 1
-        # samples on the absolute grid inside (.., min(t_cut, t_end)]
         if sample_dt > 0.0:
-            n_out, is_[I_NEXT_K] = _samples(min(t_cut, t_end), k_next, sample_dt, t, h, y,
-                                            seg_F, ops, args, seq, p, modes, relay_state, v, raw,
-                                            aux, yq, ytmp, dr, out_t, out_v, n_out)
-        # move the integrator's point to the end of the segment
-        if t_cut < t_new:
-            interp(t_cut, t, h, y, seg_F, yq)
-            for i in range(n):
-                y[i] = yq[i]
-        else:
-            for i in range(n):
-                y[i] = ynew[i]
-            for i in range(n):
-                f[i] = dyt[i]
-        fs[F_T] = t_cut
-        fs[F_H] = h * factor if not relay_cut else max(fs[F_H], h)
-        if is_[I_NPEND] > 0:
-            fs[F_PEND_T] = t_cut
+            _sample(min(t_cut, t_end), modes, relay_state, net, st, wk, out, sample_dt)
+        _advance_point(st, wk, t, h, t_cut, t_new, factor, relay_cut)
 
 
 @njit(cache=True)
@@ -1066,10 +1175,14 @@ def warm(everything=True):
     f = types.float64
     i = types.int64
     net = (i2, i2, i1)                              # ops, args, seq
-    advance.compile(net + (i2, i2, f1, typeof(DOP_A), typeof(DOP_B), typeof(DOP_C),
-                           typeof(DOP_E3), typeof(DOP_E5), typeof(DOP_D),
-                           f1, f1, i1, i1, f1, i1, i1, f1, f1, i1, f1, f2, i1, i1, i1,
-                           f, f, f, f, f, f1, f2, f1, i2, f2))
+    z1, zi1 = np.zeros(1), np.zeros(1, np.int64)
+    z2, zi2 = np.zeros((1, 1)), np.zeros((1, 1), np.int64)
+    bundles = (typeof((zi2, zi2, zi1, zi2, zi2, z1)),                       # net
+               typeof((DOP_A, DOP_B, DOP_C, DOP_E3, DOP_E5, DOP_D)),         # tab
+               typeof((z1, z1, zi1, zi1, z1, zi1, zi1, z1, z1, zi1, z1, z2, zi1, zi1,
+                       zi1)),                                                # st
+               typeof((z1, z2, z1, zi2, z2)))                               # out
+    advance.compile(bundles + (f, f, f, f, f))
     if not everything:
         return
     init_modes.compile(net + (i2, i2, f1, f, f1, i1, i1, i1, f1, f1, f1, f1, f1, f1))

@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import math
 import time
-from concurrent.futures import Future
 from collections.abc import Iterable, Iterator, Sequence
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 from types import ModuleType
 

@@ -788,9 +788,9 @@ def _resolve(net, st, wk, out, sample_dt):
     te = fs[F_PEND_T]
     # samples up to the event come from the segment that found it, with the modes in
     # force before it (a call that ended between them left them unsampled)
-    if sample_dt > 0.0 and is_[I_SEG_OK] == 1:
-        if not _sample(te, modes, relay_state, net, st, wk, out, sample_dt):
-            return ST_SAMPLES_FULL
+    if (sample_dt > 0.0 and is_[I_SEG_OK] == 1
+            and not _sample(te, modes, relay_state, net, st, wk, out, sample_dt)):
+        return ST_SAMPLES_FULL
     if te - fs[F_LAST_EV] <= 1e-12 * max(1.0, abs(te)):
         is_[I_CHATTER] += 1
     else:
@@ -960,7 +960,7 @@ def _detect(net, st, wk):
     v, raw, aux, dr, ynew, gnew, gexp = wk[0], wk[1], wk[2], wk[4], wk[8], wk[9], wk[10]
     guards(0, gd.shape[0], gd, ops, p, ynew, v, raw, aux, dr, modes, relay_state, lamp_on,
            gnew, gexp)
-    for j in range(gd.shape[0]):
+    for j in range(gd.shape[0]):  # noqa: SIM110 (a loop numba compiles tightly)
         if gnew[j] * gexp[j] < 0.0:
             return True
     return False
@@ -1077,10 +1077,10 @@ def advance(net, tab, st, out, t_end, sample_dt, rtol, atol, max_step):
 
     # the previous call's last segment may reach past its t_end: the samples it owes
     # come from that segment, with its modes, exactly as one long call takes them
-    if sample_dt > 0.0 and is_[I_SEG_OK] == 1:
-        if not _sample(min(fs[F_SEG_END], t_end), seg_modes, seg_relays, net, st, wk, out,
-                       sample_dt):
-            return is_[I_NOUT], is_[I_NEV], ST_SAMPLES_FULL
+    if (sample_dt > 0.0 and is_[I_SEG_OK] == 1
+            and not _sample(min(fs[F_SEG_END], t_end), seg_modes, seg_relays, net, st, wk,
+                            out, sample_dt)):
+        return is_[I_NOUT], is_[I_NEV], ST_SAMPLES_FULL
 
     while True:
         # an event located by the previous step (or call); one past t_end waits for the

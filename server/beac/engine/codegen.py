@@ -202,16 +202,16 @@ def _block(lines: list[str], net: Network, entries: np.ndarray, init: bool) -> N
             m = row[K.C_MODE]
             rr = row[K.C_X1]
             acc()
-            w(f"{ind}d = -acc + p[{pb + 1}]")
+            w(f"{ind}d = -acc + p[{pb + K.INT_DRIFT}]")
             w(f"{ind}draw[{st}] = d")
             held = f"relay_state[{rr}] == {row[K.C_X2]}" if rr >= 0 else "False"
             w(f"{ind}held = {held}")
             if init:
                 w(f"{ind}if init and not held:")
                 w(f"{ind}    ys = y[{st}]")
-                w(f"{ind}    if ys >= p[{pb + 3}] and d > 0.0:")
+                w(f"{ind}    if ys >= p[{pb + K.INT_HI}] and d > 0.0:")
                 w(f"{ind}        modes[{m}] = 1")
-                w(f"{ind}    elif ys <= p[{pb + 2}] and d < 0.0:")
+                w(f"{ind}    elif ys <= p[{pb + K.INT_LO}] and d < 0.0:")
                 w(f"{ind}        modes[{m}] = -1")
                 w(f"{ind}    else:")
                 w(f"{ind}        modes[{m}] = 0")
@@ -221,12 +221,12 @@ def _block(lines: list[str], net: Network, entries: np.ndarray, init: bool) -> N
             w(f"{ind}    dy[{st}] = d")
             continue
         if k == K.OP_REF:
-            w(f"{ind}s{o} = p[{pb}]")
+            w(f"{ind}s{o} = p[{pb + K.REF_VOLTS}]")
             w(f"{ind}v[{o}] = s{o}")
             w(f"{ind}raw[{o}] = s{o}")
             continue
         if k == K.OP_POT:
-            w(f"{ind}s{o} = p[{pb}] * s{row[K.C_X1]}")
+            w(f"{ind}s{o} = p[{pb + K.POT_SETTING}] * s{row[K.C_X1]}")
             w(f"{ind}v[{o}] = s{o}")
             w(f"{ind}raw[{o}] = s{o}")
             continue
@@ -240,8 +240,8 @@ def _block(lines: list[str], net: Network, entries: np.ndarray, init: bool) -> N
             continue
         if k == K.OP_SUM:
             acc()
-            w(f"{ind}r = -acc + p[{pb}]")
-            lo, hi = f"p[{pb + 1}]", f"p[{pb + 2}]"
+            w(f"{ind}r = -acc + p[{pb + K.SUM_OFFSET}]")
+            lo, hi = f"p[{pb + K.SUM_LO}]", f"p[{pb + K.SUM_HI}]"
         elif k == K.OP_HG:
             slot = row[K.C_X1]
             acc()
@@ -253,10 +253,12 @@ def _block(lines: list[str], net: Network, entries: np.ndarray, init: bool) -> N
                 w(f"{ind}    elif acc < 0.0:")
                 w(f"{ind}        modes[{slot}] = -1")
             w(f"{ind}if modes[{slot}] > 0:")
-            w(f"{ind}    r = -p[{pb}] * acc - p[{pb + 1}] + p[{pb + 3}]")
+            w(f"{ind}    r = -p[{pb + K.HG_LINEAR}] * acc - p[{pb + K.HG_A}]"
+              f" + p[{pb + K.HG_OFFSET}]")
             w(f"{ind}else:")
-            w(f"{ind}    r = -p[{pb}] * acc + p[{pb + 2}] + p[{pb + 3}]")
-            lo, hi = f"p[{pb + 4}]", f"p[{pb + 5}]"
+            w(f"{ind}    r = -p[{pb + K.HG_LINEAR}] * acc + p[{pb + K.HG_B}]"
+              f" + p[{pb + K.HG_OFFSET}]")
+            lo, hi = f"p[{pb + K.HG_LO}]", f"p[{pb + K.HG_HI}]"
         elif k == K.OP_MUL:
             qs = row[K.C_X3]
             w(f"{ind}xv = s{row[K.C_X1]}")
@@ -271,23 +273,23 @@ def _block(lines: list[str], net: Network, entries: np.ndarray, init: bool) -> N
                     w(f"{ind}    if yv < 0.0:")
                     w(f"{ind}        qd += 2")
                     w(f"{ind}    modes[{qs}] = qd")
-                w(f"{ind}g = 1.0 + p[{pb + 2} + modes[{qs}]]")
-            w(f"{ind}r = p[{pb}] * xv * yv * g + p[{pb + 1}]")
-            lo, hi = f"p[{pb + 6}]", f"p[{pb + 7}]"
+                w(f"{ind}g = 1.0 + p[{pb + K.MUL_GAIN} + modes[{qs}]]")
+            w(f"{ind}r = p[{pb + K.MUL_COEF}] * xv * yv * g + p[{pb + K.MUL_OFFSET}]")
+            lo, hi = f"p[{pb + K.MUL_LO}]", f"p[{pb + K.MUL_HI}]"
         elif k == K.OP_DIV:
             acc()
             w(f"{ind}den = s{row[K.C_X1]}")
             w(f"{ind}aux[{i}] = den")
             w(f"{ind}if den != 0.0:")
-            w(f"{ind}    r = -p[{pb}] * acc / den + p[{pb + 1}]")
+            w(f"{ind}    r = -p[{pb + K.DIV_SCALE}] * acc / den + p[{pb + K.DIV_OFFSET}]")
             w(f"{ind}else:")
-            w(f"{ind}    r = p[{pb + 3}] if acc >= 0.0 else p[{pb + 2}]")
-            lo, hi = f"p[{pb + 2}]", f"p[{pb + 3}]"
+            w(f"{ind}    r = p[{pb + K.DIV_HI}] if acc >= 0.0 else p[{pb + K.DIV_LO}]")
+            lo, hi = f"p[{pb + K.DIV_LO}]", f"p[{pb + K.DIV_HI}]"
         elif k == K.OP_FG:
             npt = row[K.C_X2]
             slot = row[K.C_X3]
-            xs0 = pb + 2
-            ys0 = pb + 2 + npt
+            xs0 = pb + K.FG_POINTS
+            ys0 = pb + K.FG_POINTS + npt
             w(f"{ind}xin = s{row[K.C_X1]}")
             if init:
                 w(f"{ind}if init:")
@@ -301,7 +303,7 @@ def _block(lines: list[str], net: Network, entries: np.ndarray, init: bool) -> N
             w(f"{ind}y0 = p[{ys0} + seg]")
             w(f"{ind}y1 = p[{ys0 + 1} + seg]")
             w(f"{ind}r = y0 + (y1 - y0) * (xin - x0) / (x1 - x0)")
-            lo, hi = f"p[{pb}]", f"p[{pb + 1}]"
+            lo, hi = f"p[{pb + K.FG_LO}]", f"p[{pb + K.FG_HI}]"
         else:  # pragma: no cover
             raise AssertionError(f"op kind {k}")
         m = row[K.C_MODE]

@@ -45,6 +45,37 @@ OP_DIV = 7
 OP_SW = 8
 OP_FG = 9
 
+# parameter slots: op ``i`` reads its parameters at ``p[ops[i, C_PAR] + SLOT]``.  The
+# compiler fills them by these names (each element type's lowering in
+# :mod:`beac.engine.elements` says what goes in each slot), so the two cannot disagree.
+REF_VOLTS = 0      # reference: its voltage
+POT_SETTING = 0    # pot: its setting a, 0 <= a <= 1
+SUM_OFFSET = 0     # summer: amplifier offset, then the limiter's (or glow tube's) bounds
+SUM_LO = 1
+SUM_HI = 2
+INT_IC = 0         # integrator: initial condition, drift, limiter bounds
+INT_DRIFT = 1
+INT_LO = 2
+INT_HI = 3
+HG_LINEAR = 0      # high-gain amplifier: linear part, diode voltages a and b, offset, clip
+HG_A = 1
+HG_B = 2
+HG_OFFSET = 3
+HG_LO = 4
+HG_HI = 5
+MUL_COEF = 0       # multiplier: +1/50 or -1/100, offset, four quadrant gain errors, clip
+MUL_OFFSET = 1
+MUL_GAIN = 2       # MUL_GAIN + quadrant (bit 0 set when x < 0, bit 1 when y < 0)
+MUL_LO = 6
+MUL_HI = 7
+DIV_SCALE = 0      # divider: scale, offset, clip
+DIV_OFFSET = 1
+DIV_LO = 2
+DIV_HI = 3
+FG_LO = 0          # function generator: clip, then the breakpoints' x, then their y
+FG_HI = 1
+FG_POINTS = 2
+
 # op table columns
 C_KIND = 0
 C_OUT = 1
@@ -177,16 +208,16 @@ def evaluate(ops, args, seq, q0, q1, p, y, modes, relay_state, v, raw, aux, dy, 
             acc = 0.0
             for a in range(ops[i, C_A0], ops[i, C_A1]):
                 acc += p[args[a, 1]] * v[args[a, 0]]
-            d = -acc + p[pb + 1]
+            d = -acc + p[pb + INT_DRIFT]
             draw[st] = d
             m = ops[i, C_MODE]
             rr = ops[i, C_X1]
             held = rr >= 0 and relay_state[rr] == ops[i, C_X2]
             if init and not held:
                 ys = y[st]
-                if ys >= p[pb + 3] and d > 0.0:
+                if ys >= p[pb + INT_HI] and d > 0.0:
                     modes[m] = 1
-                elif ys <= p[pb + 2] and d < 0.0:
+                elif ys <= p[pb + INT_LO] and d < 0.0:
                     modes[m] = -1
                 else:
                     modes[m] = 0
@@ -197,11 +228,11 @@ def evaluate(ops, args, seq, q0, q1, p, y, modes, relay_state, v, raw, aux, dy, 
             continue
         o = ops[i, C_OUT]
         if k == OP_REF:
-            v[o] = p[pb]
+            v[o] = p[pb + REF_VOLTS]
             raw[o] = v[o]
             continue
         if k == OP_POT:
-            v[o] = p[pb] * v[ops[i, C_X1]]
+            v[o] = p[pb + POT_SETTING] * v[ops[i, C_X1]]
             raw[o] = v[o]
             continue
         if k == OP_SW:
@@ -218,9 +249,9 @@ def evaluate(ops, args, seq, q0, q1, p, y, modes, relay_state, v, raw, aux, dy, 
             acc = 0.0
             for a in range(ops[i, C_A0], ops[i, C_A1]):
                 acc += p[args[a, 1]] * v[args[a, 0]]
-            r = -acc + p[pb]
-            lo = p[pb + 1]
-            hi = p[pb + 2]
+            r = -acc + p[pb + SUM_OFFSET]
+            lo = p[pb + SUM_LO]
+            hi = p[pb + SUM_HI]
         elif k == OP_HG:
             acc = 0.0
             for a in range(ops[i, C_A0], ops[i, C_A1]):
@@ -233,11 +264,11 @@ def evaluate(ops, args, seq, q0, q1, p, y, modes, relay_state, v, raw, aux, dy, 
                 elif acc < 0.0:
                     modes[slot] = -1
             if modes[slot] > 0:
-                r = -p[pb] * acc - p[pb + 1] + p[pb + 3]
+                r = -p[pb + HG_LINEAR] * acc - p[pb + HG_A] + p[pb + HG_OFFSET]
             else:
-                r = -p[pb] * acc + p[pb + 2] + p[pb + 3]
-            lo = p[pb + 4]
-            hi = p[pb + 5]
+                r = -p[pb + HG_LINEAR] * acc + p[pb + HG_B] + p[pb + HG_OFFSET]
+            lo = p[pb + HG_LO]
+            hi = p[pb + HG_HI]
         elif k == OP_MUL:
             xv = v[ops[i, C_X1]]
             yv = v[ops[i, C_X2]]
@@ -251,10 +282,10 @@ def evaluate(ops, args, seq, q0, q1, p, y, modes, relay_state, v, raw, aux, dy, 
                     if yv < 0.0:
                         qd += 2
                     modes[qs] = qd
-                g = 1.0 + p[pb + 2 + modes[qs]]
-            r = p[pb] * xv * yv * g + p[pb + 1]
-            lo = p[pb + 6]
-            hi = p[pb + 7]
+                g = 1.0 + p[pb + MUL_GAIN + modes[qs]]
+            r = p[pb + MUL_COEF] * xv * yv * g + p[pb + MUL_OFFSET]
+            lo = p[pb + MUL_LO]
+            hi = p[pb + MUL_HI]
         elif k == OP_DIV:
             acc = 0.0
             for a in range(ops[i, C_A0], ops[i, C_A1]):
@@ -262,17 +293,17 @@ def evaluate(ops, args, seq, q0, q1, p, y, modes, relay_state, v, raw, aux, dy, 
             den = v[ops[i, C_X1]]
             aux[i] = den
             if den != 0.0:
-                r = -p[pb] * acc / den + p[pb + 1]
+                r = -p[pb + DIV_SCALE] * acc / den + p[pb + DIV_OFFSET]
             else:
-                r = p[pb + 3] if acc >= 0.0 else p[pb + 2]
-            lo = p[pb + 2]
-            hi = p[pb + 3]
+                r = p[pb + DIV_HI] if acc >= 0.0 else p[pb + DIV_LO]
+            lo = p[pb + DIV_LO]
+            hi = p[pb + DIV_HI]
         elif k == OP_FG:
             xin = v[ops[i, C_X1]]
             npt = ops[i, C_X2]
             slot = ops[i, C_X3]
-            xs0 = pb + 2
-            ys0 = pb + 2 + npt
+            xs0 = pb + FG_POINTS
+            ys0 = pb + FG_POINTS + npt
             if init:
                 seg = 0
                 while seg < npt - 2 and xin > p[xs0 + seg + 1]:
@@ -284,8 +315,8 @@ def evaluate(ops, args, seq, q0, q1, p, y, modes, relay_state, v, raw, aux, dy, 
             y0 = p[ys0 + seg]
             y1 = p[ys0 + seg + 1]
             r = y0 + (y1 - y0) * (xin - x0) / (x1 - x0)
-            lo = p[pb]
-            hi = p[pb + 1]
+            lo = p[pb + FG_LO]
+            hi = p[pb + FG_HI]
         raw[o] = r
         m = ops[i, C_MODE]
         if init:
@@ -352,18 +383,19 @@ def guards(j0, j1, gd, ops, p, y, v, raw, aux, draw, modes, relay_state, lamp_on
                 elif m == 0:
                     if kind == G_INT_HI:
                         e = -1
-                        val = y[st] - p[pb + 3]
+                        val = y[st] - p[pb + INT_HI]
                     else:
                         e = 1
-                        val = y[st] - p[pb + 2]
+                        val = y[st] - p[pb + INT_LO]
         elif kind == G_CMP:
             e = modes[ops[i, C_X1]]
             val = aux[i]
         elif kind == G_QX or kind == G_QY:
             # quadrants matter only while the multiplier's quadrant gains differ
             pb = ops[i, C_PAR]
-            g0 = p[pb + 2]
-            if not (p[pb + 3] == g0 and p[pb + 4] == g0 and p[pb + 5] == g0):
+            g0 = p[pb + MUL_GAIN]
+            if not (p[pb + MUL_GAIN + 1] == g0 and p[pb + MUL_GAIN + 2] == g0
+                    and p[pb + MUL_GAIN + 3] == g0):
                 q = modes[ops[i, C_X3]]
                 if kind == G_QX:
                     e = -1 if (q & 1) else 1
@@ -378,10 +410,10 @@ def guards(j0, j1, gd, ops, p, y, v, raw, aux, draw, modes, relay_state, lamp_on
             if kind == G_FG_LO:
                 if seg > 0:
                     e = 1
-                    val = xin - p[pb + 2 + seg]
+                    val = xin - p[pb + FG_POINTS + seg]
             elif seg < ops[i, C_X2] - 2:
                 e = -1
-                val = xin - p[pb + 2 + seg + 1]
+                val = xin - p[pb + FG_POINTS + seg + 1]
         elif kind == G_DIV:
             e = -1
             val = aux[i]
@@ -397,7 +429,7 @@ def _set_relay(ops, p, relays, r, target, y, modes, relay_state):
     relay_state[r] = target
     for i in range(ops.shape[0]):
         if ops[i, C_KIND] == OP_INT and ops[i, C_X1] == r and ops[i, C_X2] == target:
-            y[ops[i, C_STATE]] = p[ops[i, C_PAR]]
+            y[ops[i, C_STATE]] = p[ops[i, C_PAR] + INT_IC]
             modes[ops[i, C_MODE]] = 0
 
 
@@ -440,11 +472,11 @@ def fire(gd, j, t, ops, p, relays, y, modes, relay_state, pend_t, pend_target, l
             n_ev = _log(ev_t, ev_i, n_ev, t, kind, i, out)
     elif kind == G_INT_HI:
         modes[ops[i, C_MODE]] = 1
-        y[ops[i, C_STATE]] = p[ops[i, C_PAR] + 3]
+        y[ops[i, C_STATE]] = p[ops[i, C_PAR] + INT_HI]
         n_ev = _log(ev_t, ev_i, n_ev, t, kind, i, 1)
     elif kind == G_INT_LO:
         modes[ops[i, C_MODE]] = -1
-        y[ops[i, C_STATE]] = p[ops[i, C_PAR] + 2]
+        y[ops[i, C_STATE]] = p[ops[i, C_PAR] + INT_LO]
         n_ev = _log(ev_t, ev_i, n_ev, t, kind, i, -1)
     elif kind == G_INT_REL:
         modes[ops[i, C_MODE]] = 0
@@ -497,7 +529,7 @@ def init_modes(ops, args, seq, gd, relays, p, t, y, modes, relay_state, lamp_on,
             for i in range(ops.shape[0]):
                 if (ops[i, C_KIND] == OP_INT and ops[i, C_X1] == r
                         and ops[i, C_X2] == relay_state[r]):
-                    y[ops[i, C_STATE]] = p[ops[i, C_PAR]]
+                    y[ops[i, C_STATE]] = p[ops[i, C_PAR] + INT_IC]
     # comparators sitting exactly at zero take the side their input is heading to
     evaluate(ops, args, seq, 0, FULL, p, y, modes, relay_state, v, raw, aux, dy, draw, False)
     ytry = y.copy()

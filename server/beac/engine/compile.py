@@ -25,10 +25,19 @@ from typing import Any
 import numpy as np
 
 from . import kernel as K
-from .elements import GLOW_TUBE_V, TYPES, error_fields
+from .elements import (
+    GLOW_TUBE_V,
+    GUARDS,
+    TYPES,
+    DeclarationError,
+    ElementType,
+    Fill,
+    check_errors,
+    error_fields,
+)
 from .errors import BeacError, CompileError, PatchError, SettingError, finite_float, listing, shown
 from .expressions import evaluate, float_function
-from .patch import GROUND, Patch
+from .patch import GROUND, ElementSpec, Patch
 from .scaling import Namespace, channel_factor, namespace, number
 from .units import Q_, parse_unit, to_float
 
@@ -62,10 +71,6 @@ def _roots(ns: Namespace) -> dict[str, float] | None:
 UNCLIPPED_V = 1e12
 """The glow tube's place in the unclipped mode: a bound no signal reaches."""
 
-MULT_COEF = {"boeing": 1.0 / 50.0, "donner": -1.0 / 100.0}
-"""Appendix II items 5 and 6."""
-DIV_SCALE = {"donner": 100.0, "boeing": 100.0}
-"""Appendix II item 8: the Donner divider gives -100 (a1 R1/R2) e1/e2."""
 
 
 @dataclass
@@ -125,7 +130,7 @@ class Network:
     lamp_index: dict[str, int]
     relay_index: dict[str, int]
     watch_index: dict[str, int]
-    _fillers: list[tuple[int, str, str, str | None]] = field(repr=False, default_factory=list)
+    _fillers: list[tuple[int, Fill, str]] = field(repr=False, default_factory=list)
     _pint_checked: bool = field(repr=False, default=False)
     _chan_kinds: dict[str, str] | None = field(repr=False, default=None)
     _ns_cache: tuple[tuple, Namespace] | None = field(repr=False, default=None)
@@ -197,22 +202,7 @@ class Network:
             if eid not in els:
                 raise SettingError(f"no element {shown(eid)} in patch '{self.patch.id}'",
                                    field=eid)
-            known = error_fields(els[eid].type)
-            for k, v in errs.items():
-                if k == "enabled":
-                    if not isinstance(v, bool):
-                        raise SettingError("must be on/off (true/false)", element=eid,
-                                           field=f"{eid}.enabled")
-                    continue
-                if k not in known:
-                    raise SettingError(
-                        f"a {els[eid].type} has no hardware error {shown(k)} (it has: "
-                        f"{', '.join(known) or 'none'})", element=eid, field=f"{eid}.{k}")
-                v = finite_float(v, error=SettingError, what="a finite number", element=eid,
-                                 field=f"{eid}.{k}")
-                if k == "delay" and v < 0:
-                    raise SettingError("a relay delay cannot be negative", element=eid,
-                                       field=f"{eid}.{k}")
+            check_errors(els[eid].type, errs, error=SettingError, element=eid, field_prefix=eid)
         out: dict[str, dict[str, float]] = {}
         for eid, el in els.items():
             known = error_fields(el.type)
@@ -284,13 +274,14 @@ class Network:
         p = np.zeros(self.n_params)
         src = self.patch.source
         clip = UNCLIPPED_V if settings.unclipped else GLOW_TUBE_V
-        for idx, kind, eid, fld in self._fillers:
+        for idx, fill, eid in self._fillers:
             el = self.patch.elements.get(eid)
+            kind, fld = fill.kind, fill.field
             if kind == "gain":
                 i = int(fld or 0)
                 inp = el.fields["inputs"][i] if el else None
                 assert inp is not None
-                unit = "1/s" if el is not None and el.type == "integrator" else ""
+                unit = "1/s" if el is not None and TYPES[el.type].integrator else ""
                 g = num(inp.gain, unit, eid, f"inputs[{i}].gain", "")
                 p[idx] = g * (pots[inp.pot] if inp.pot else 1.0)
             elif kind == "pot":
@@ -301,20 +292,21 @@ class Network:
             elif kind == "number":
                 p[idx] = num(el.fields[fld], "", eid, str(fld), None) \
                     if el and fld in el.fields else 0.0
-            elif kind == "lo" or kind == "hi":
+            elif kind == "limit_lo" or kind == "limit_hi":
+                side = kind[6:]
                 lim = el.fields.get("limit", {}) if el else {}
-                bound = -clip if kind == "lo" else clip
-                if kind in lim:
-                    b = num(lim[kind], "V", eid, f"limit.{kind}", "V")
-                    bound = max(b, -clip) if kind == "lo" else min(b, clip)
+                bound = -clip if side == "lo" else clip
+                if side in lim:
+                    b = num(lim[side], "V", eid, f"limit.{side}", "V")
+                    bound = max(b, -clip) if side == "lo" else min(b, clip)
                 p[idx] = bound
             elif kind == "error":
                 p[idx] = errs[eid][str(fld)]
             elif kind == "clip_lo" or kind == "clip_hi":
                 p[idx] = -clip if kind == "clip_lo" else clip
-            elif kind.startswith("const:"):
-                p[idx] = float(kind[6:])
-            elif kind == "fg":
+            elif kind == "const":
+                p[idx] = fill.value
+            elif kind == "point":
                 pts = el.fields["points"] if el else []
                 j = int(fld or 0)
                 n = len(pts)
@@ -328,26 +320,19 @@ class Network:
         return p
 
     def _check_limits(self, p: np.ndarray, src: str) -> None:
+        """Each element type's own checks of its values (an integrator's IC inside its
+        limiter, a limiter's lo below its hi)."""
+        els = self.patch.elements
         for eid, i in self.op_index.items():
-            row = self.ops[i]
-            kind = row[K.C_KIND]
-            pb = row[K.C_PAR]
-            if kind == K.OP_INT:
-                lo, hi, ic = p[pb + 2], p[pb + 3], p[pb]
-                if lo >= hi:
-                    raise PatchError(f"limit lo ({lo:g} V) must be below hi ({hi:g} V)",
-                                     source=src, element=eid, field="limit")
-                if not lo <= ic <= hi:
-                    raise PatchError(f"initial condition {ic:g} V lies outside the limiter "
-                                     f"[{lo:g}, {hi:g}] V", source=src, element=eid, field="ic")
-            elif kind == K.OP_SUM and p[pb + 1] >= p[pb + 2]:
-                raise PatchError("limit lo must be below hi", source=src, element=eid,
-                                 field="limit")
+            check = TYPES[els[eid].type].check
+            if check is not None:
+                pb = int(self.ops[i, K.C_PAR])
+                check(eid, lambda slot, pb=pb: float(p[pb + slot]), src)
 
     def initial_state(self, p: np.ndarray) -> np.ndarray:
         y = np.zeros(self.n_states)
         for eid, s in self.state_index.items():
-            y[s] = p[self.ops[self.op_index[eid], K.C_PAR]]
+            y[s] = p[self.ops[self.op_index[eid], K.C_PAR] + K.INT_IC]
         return y
 
     def channels(self, settings: Settings | None = None) -> dict[str, Channel]:
@@ -492,18 +477,19 @@ def evaluation_sequence(ops: np.ndarray, reads: list[list[int]],
     placed: dict[tuple[tuple[int, ...], tuple[int, ...]], tuple[int, int]] = {}
     for j, (kind, i, f2, _) in enumerate(guards):
         derivs: list[int] = []
-        if kind in (K.G_AMP_HI, K.G_AMP_LO, K.G_LAMP_HI, K.G_LAMP_LO, K.G_CMP, K.G_DIV):
+        reads_ = GUARDS[int(kind)].reads
+        if reads_ == "out":
             sigs = [int(ops[i, K.C_OUT])]
-        elif kind == K.G_INT_REL:
+        elif reads_ == "inputs":
             sigs = list(reads[i])
             derivs = [int(i)]
-        elif kind in (K.G_QX, K.G_FG_LO, K.G_FG_HI):
+        elif reads_ == "x1":
             sigs = [int(ops[i, K.C_X1])]
-        elif kind == K.G_QY:
+        elif reads_ == "x2":
             sigs = [int(ops[i, K.C_X2])]
-        elif kind == K.G_WATCH:
+        elif reads_ == "watched":
             sigs = [int(f2)]
-        else:       # G_INT_HI, G_INT_LO read the state only
+        else:       # "state": the op's state only
             sigs = []
         key = (tuple(sigs), tuple(derivs))
         if key not in placed:
@@ -518,14 +504,119 @@ def evaluation_sequence(ops: np.ndarray, reads: list[list[int]],
     return np.array(seq, dtype=np.int64), gd
 
 
+class Lowering:
+    """What an element type's ``lower`` fills for one element: its op row (or relay row).
+
+    An element type's declaration (:mod:`beac.engine.elements`) calls these: ``op``
+    sets the op kind and fills the op's named parameter slots, ``set`` writes a
+    column of the op row, ``signal``, ``relay``, ``mode`` and ``state`` give the
+    indices to put there, ``guard`` adds a guard of the op, and ``relay_row`` is a
+    relay's row of the relay table.
+    """
+
+    def __init__(self, build: _Build, etype: ElementType, el: ElementSpec, i: int) -> None:
+        self._b = build
+        self._t = etype
+        self.element = el
+        self.index = i
+        self.row = build.ops[i] if i >= 0 else None
+
+    def _bad(self, msg: str) -> DeclarationError:
+        return DeclarationError(f"element type {self._t.name!r} lowering {self.element.id}: "
+                                f"{msg}")
+
+    def op(self, kind: int, slots: Mapping[int, Fill] | None) -> None:
+        """Make the row an op of ``kind`` whose parameters are ``slots`` (slot -> fill):
+        the slots must be 0, 1, ... with none missing, as the kernel reads them."""
+        if self.row is None:
+            raise self._bad("a relay has no op row (use relay_row)")
+        self.row[K.C_KIND] = kind
+        if slots:
+            if sorted(slots) != list(range(len(slots))):
+                raise self._bad(f"parameter slots {sorted(slots)} must be 0..{len(slots) - 1} "
+                                "with none missing")
+            first = -1
+            for slot in range(len(slots)):
+                idx = self._b.par(slots[slot], self.element.id)
+                first = idx if slot == 0 else first
+            self.row[K.C_PAR] = first
+
+    def set(self, column: int, value: int) -> None:
+        """Write ``value`` in column ``column`` (``kernel.C_X1``, ...) of the op row."""
+        if self.row is None:
+            raise self._bad("a relay has no op row")
+        self.row[column] = value
+
+    def signal(self, name: str) -> int:
+        """The index of signal ``name`` (ground is 0)."""
+        return 0 if name == GROUND else self._b.signal_index[name]
+
+    def relay(self, rid: str) -> int:
+        """The index of relay ``rid`` in the relay table."""
+        return self._b.relay_index[rid]
+
+    def mode(self) -> int:
+        """A new mode slot (a comparator's side, a quadrant, a segment)."""
+        return self._b.mode()
+
+    def state(self) -> int:
+        """A new state of the integration (an integrator's output)."""
+        s = len(self._b.state_index)
+        self._b.state_index[self.element.id] = s
+        return s
+
+    def guard(self, kind: int, field: int = 0) -> None:
+        """A guard of kind ``kind`` (``kernel.G_*``) on this op; ``field`` is the guard's
+        kind-specific field (an amplifier guard's parameter slot, ``SUM_HI``...)."""
+        if kind not in GUARDS:
+            raise self._bad(f"unknown guard kind {kind}")
+        self._b.guards.append((kind, self.index, field, 0))
+
+    def relay_row(self, driver: str, sign: int, delay: Fill) -> None:
+        """A relay driven by the high-gain amplifier ``driver``: energized while its input
+        sum times ``sign`` is positive, ``delay`` seconds after it changes."""
+        self._b.relays.append((self._b.op_index[driver], sign, self._b.par(delay,
+                                                                         self.element.id)))
+
+
+@dataclass
+class _Build:
+    """The tables of a network being compiled."""
+
+    ops: np.ndarray
+    signal_index: dict[str, int]
+    relay_index: dict[str, int]
+    op_index: dict[str, int] = field(default_factory=dict)
+    state_index: dict[str, int] = field(default_factory=dict)
+    fillers: list[tuple[int, Fill, str]] = field(default_factory=list)
+    guards: list[tuple[int, int, int, int]] = field(default_factory=list)
+    relays: list[tuple[int, int, int]] = field(default_factory=list)
+    n_modes: int = 0
+
+    def par(self, fill: Fill, eid: str) -> int:
+        self.fillers.append((len(self.fillers), fill, eid))
+        return len(self.fillers) - 1
+
+    def mode(self) -> int:
+        self.n_modes += 1
+        return self.n_modes - 1
+
+
 def compile_patch(patch: Patch, *, validate_with: Settings | None = None) -> Network:
-    """Compile ``patch``; the default settings are evaluated once to validate it."""
+    """Compile ``patch``; the default settings are evaluated once to validate it.
+
+    Each element is lowered by its type's declaration (:mod:`beac.engine.elements`):
+    the compiler gives it its input rows, and an amplifier its clip mode, overload
+    lamp and lamp guards.
+    """
     if patch.kind != "patch":
         raise CompileError(f"'{patch.id}' is a part (a sub-circuit with ports "
                            f"{', '.join(patch.ports)}); include it in a patch to run it",
                            source=patch.source)
     els = patch.elements
     for el in els.values():
+        if el.type not in TYPES or TYPES[el.type].lower is None:
+            raise CompileError(f"cannot compile element type {el.type}", element=el.id)
         for fld, ref in el.signal_refs():
             if ref != GROUND and ref.startswith("$"):
                 raise CompileError(f"input reads unbound port '{ref}'", source=patch.source,
@@ -533,164 +624,67 @@ def compile_patch(patch: Patch, *, validate_with: Settings | None = None) -> Net
     signal_names = ["0"]
     signal_index = {"0": 0}
     for eid, el in els.items():
-        if el.type != "relay":
+        if not TYPES[el.type].relay:
             signal_index[eid] = len(signal_names)
             signal_names.append(eid)
-    integrators = [e for e, el in els.items() if el.type == "integrator"]
-    algebraic = [e for e, el in els.items() if el.type not in ("integrator", "relay")]
+    integrators = [e for e, el in els.items() if TYPES[el.type].integrator]
+    algebraic = [e for e, el in els.items()
+                 if not (TYPES[el.type].integrator or TYPES[el.type].relay)]
     order = integrators + _topo_order(patch, algebraic)
 
-    relay_ids = [e for e, el in els.items() if el.type == "relay"]
-    relay_index = {r: i for i, r in enumerate(relay_ids)}
-    fillers: list[tuple[int, str, str, str | None]] = []
-    n_par = 0
-
-    def par(kind: str, eid: str, fld: str | None = None) -> int:
-        nonlocal n_par
-        fillers.append((n_par, kind, eid, fld))
-        n_par += 1
-        return n_par - 1
-
-    n_modes = 0
-
-    def mode() -> int:
-        nonlocal n_modes
-        n_modes += 1
-        return n_modes - 1
-
-    ops = np.full((len(order), K.N_COLS), -1, dtype=np.int64)
+    relay_ids = [e for e, el in els.items() if TYPES[el.type].relay]
+    b = _Build(ops=np.full((len(order), K.N_COLS), -1, dtype=np.int64),
+               signal_index=signal_index, relay_index={r: i for i, r in enumerate(relay_ids)})
     args_rows: list[tuple[int, int]] = []
-    guards: list[tuple[int, int, int, int]] = []
-    op_index: dict[str, int] = {}
-    state_index: dict[str, int] = {}
     lamp_index: dict[str, int] = {}
 
     for i, eid in enumerate(order):
         el = els[eid]
-        f = el.fields
-        row = ops[i]
-        op_index[eid] = i
+        t = TYPES[el.type]
+        row = b.ops[i]
+        b.op_index[eid] = i
         row[K.C_OUT] = signal_index[eid]
         a0 = len(args_rows)
-        for j, inp in enumerate(f.get("inputs", [])):
+        for j, inp in enumerate(el.fields.get("inputs", [])):
             args_rows.append((signal_index[inp.source] if inp.source != GROUND else 0,
-                              par("gain", eid, str(j))))
+                              b.par(Fill("gain", str(j)), eid)))
         row[K.C_A0] = a0
         row[K.C_A1] = len(args_rows)
-        if TYPES[el.type].amplifier:
-            row[K.C_MODE] = mode()
+        if t.amplifier:
+            row[K.C_MODE] = b.mode()
             row[K.C_LAMP] = len(lamp_index)
             lamp_index[eid] = len(lamp_index)
+        assert t.lower is not None
+        t.lower(Lowering(b, t, el, i), el)
+        if row[K.C_KIND] < 0:
+            raise DeclarationError(f"element type {t.name!r}: its lowering set no op kind "
+                                   "(call b.op(...))")
+        if t.amplifier:
+            b.guards += [(K.G_LAMP_HI, i, 0, 0), (K.G_LAMP_LO, i, 0, 0)]
 
-        def sig(name: str) -> int:
-            return 0 if name == GROUND else signal_index[name]
-
-        t = el.type
-        if t == "reference":
-            row[K.C_KIND] = K.OP_REF
-            row[K.C_PAR] = par("volts", eid, "volts")
-        elif t == "pot":
-            row[K.C_KIND] = K.OP_POT
-            row[K.C_PAR] = par("pot", eid, f["pot"])
-            row[K.C_X1] = sig(f["from"])
-        elif t == "switch":
-            row[K.C_KIND] = K.OP_SW
-            row[K.C_X1] = relay_index[f["relay"]]
-            row[K.C_X2] = sig(f["energized"])
-            row[K.C_X3] = sig(f["released"])
-        elif t == "summer":
-            row[K.C_KIND] = K.OP_SUM
-            row[K.C_PAR] = par("error", eid, "offset")
-            par("lo", eid)
-            par("hi", eid)
-            guards += [(K.G_AMP_HI, i, 2, 0), (K.G_AMP_LO, i, 1, 0)]
-        elif t == "integrator":
-            row[K.C_KIND] = K.OP_INT
-            state_index[eid] = len(state_index)
-            row[K.C_STATE] = state_index[eid]
-            row[K.C_PAR] = par("volts", eid, "ic")
-            par("error", eid, "drift")
-            par("lo", eid)
-            par("hi", eid)
-            if "reset" in f:
-                row[K.C_X1] = relay_index[f["reset"]["relay"]]
-                row[K.C_X2] = 1 if f["reset"]["when"] == "energized" else 0
-            guards += [(K.G_INT_HI, i, 0, 0), (K.G_INT_LO, i, 0, 0), (K.G_INT_REL, i, 0, 0)]
-        elif t == "highgain":
-            row[K.C_KIND] = K.OP_HG
-            row[K.C_PAR] = par("number", eid, "linear")
-            par("volts", eid, "a") if "a" in f else par("const:50", eid)
-            par("volts", eid, "b") if "b" in f else par("const:50", eid)
-            par("error", eid, "offset")
-            par("clip_lo", eid)
-            par("clip_hi", eid)
-            row[K.C_X1] = mode()
-            guards += [(K.G_CMP, i, 0, 0), (K.G_AMP_HI, i, 5, 0), (K.G_AMP_LO, i, 4, 0)]
-        elif t == "multiplier":
-            row[K.C_KIND] = K.OP_MUL
-            kind = f.get("kind", "boeing")
-            row[K.C_PAR] = par(f"const:{MULT_COEF[kind]!r}", eid)
-            par("error", eid, "offset")
-            # quadrant order: bit 0 set when x < 0, bit 1 when y < 0
-            for q in ("gain_pp", "gain_np", "gain_pn", "gain_nn"):
-                par("error", eid, q)
-            par("clip_lo", eid)
-            par("clip_hi", eid)
-            row[K.C_X1] = sig(f["x"])
-            row[K.C_X2] = sig(f["y"])
-            row[K.C_X3] = mode()
-            guards += [(K.G_AMP_HI, i, 7, 0), (K.G_AMP_LO, i, 6, 0), (K.G_QX, i, 0, 0),
-                       (K.G_QY, i, 0, 0)]
-        elif t == "divider":
-            row[K.C_KIND] = K.OP_DIV
-            if "scale" in f:
-                row[K.C_PAR] = par("number", eid, "scale")
-            else:
-                row[K.C_PAR] = par(f"const:{DIV_SCALE[f.get('kind', 'donner')]!r}", eid)
-            par("error", eid, "offset")
-            par("clip_lo", eid)
-            par("clip_hi", eid)
-            row[K.C_X1] = sig(f["divisor"])
-            guards += [(K.G_AMP_HI, i, 3, 0), (K.G_AMP_LO, i, 2, 0), (K.G_DIV, i, 0, 0)]
-        elif t == "funcgen":
-            row[K.C_KIND] = K.OP_FG
-            row[K.C_PAR] = par("clip_lo", eid)
-            par("clip_hi", eid)
-            npt = len(f["points"])
-            for j in range(2 * npt):
-                par("fg", eid, str(j))
-            row[K.C_X1] = sig(f["from"])
-            row[K.C_X2] = npt
-            row[K.C_X3] = mode()
-            guards += [(K.G_AMP_HI, i, 1, 0), (K.G_AMP_LO, i, 0, 0), (K.G_FG_LO, i, 0, 0),
-                       (K.G_FG_HI, i, 0, 0)]
-        else:  # pragma: no cover
-            raise CompileError(f"cannot compile element type {t}", element=eid)
-        if TYPES[el.type].amplifier:
-            guards += [(K.G_LAMP_HI, i, 0, 0), (K.G_LAMP_LO, i, 0, 0)]
-
-    relays = np.zeros((len(relay_ids), 3), dtype=np.int64)
-    for r, rid in enumerate(relay_ids):
-        f = els[rid].fields
-        relays[r, 0] = op_index[f["driver"]]
-        relays[r, 1] = 1 if f.get("when", "positive") == "positive" else -1
-        relays[r, 2] = par("error", rid, "delay")
+    for rid in relay_ids:
+        t = TYPES[els[rid].type]
+        assert t.lower is not None
+        t.lower(Lowering(b, t, els[rid], -1), els[rid])
+    relays = np.array(b.relays, dtype=np.int64).reshape(-1, 3)
     watch_index = {}
     for name, s in patch.watch.items():
-        slot = mode()
-        watch_index[name] = len(guards)
-        guards.append((K.G_WATCH, -1, signal_index[s], slot))
+        slot = b.mode()
+        watch_index[name] = len(b.guards)
+        b.guards.append((K.G_WATCH, -1, signal_index[s], slot))
 
     reads = [[0 if ref == GROUND else signal_index[ref] for _, ref in els[eid].signal_refs()]
              for eid in order]
-    seq, gd = evaluation_sequence(ops, reads, np.array(guards, dtype=np.int64).reshape(-1, 4))
+    seq, gd = evaluation_sequence(b.ops, reads,
+                                  np.array(b.guards, dtype=np.int64).reshape(-1, 4))
     net = Network(
-        patch=patch, ops=ops, args=np.array(args_rows, dtype=np.int64).reshape(-1, 2),
+        patch=patch, ops=b.ops, args=np.array(args_rows, dtype=np.int64).reshape(-1, 2),
         seq=seq, guards=gd,
-        relays=relays, n_params=n_par, n_modes=max(n_modes, 1), n_lamps=len(lamp_index),
-        n_states=len(state_index), signal_names=signal_names, signal_index=signal_index,
-        op_index=op_index, state_index=state_index, lamp_index=lamp_index,
-        relay_index=relay_index, watch_index=watch_index, _fillers=fillers)
+        relays=relays, n_params=len(b.fillers), n_modes=max(b.n_modes, 1),
+        n_lamps=len(lamp_index), n_states=len(b.state_index), signal_names=signal_names,
+        signal_index=signal_index, op_index=b.op_index, state_index=b.state_index,
+        lamp_index=lamp_index, relay_index=b.relay_index, watch_index=watch_index,
+        _fillers=b.fillers)
     # evaluate once: every expression, unit and pot range is checked now
     net.build_params(validate_with)
     net.channels(validate_with)

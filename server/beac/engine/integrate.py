@@ -25,18 +25,8 @@ import numpy as np
 from . import codegen
 from . import kernel as K
 from .compile import Network
-from .elements import LINEAR_RANGE_V
+from .elements import EVENT_NAMES, LINEAR_RANGE_V
 from .errors import IntegrationError, SettingError
-
-EVENT_NAMES = {
-    K.G_AMP_HI: "limit_hi", K.G_AMP_LO: "limit_lo", K.G_LAMP_HI: "overload",
-    K.G_LAMP_LO: "overload", K.G_INT_HI: "limit_hi", K.G_INT_LO: "limit_lo",
-    K.G_INT_REL: "limit_release", K.G_CMP: "comparator", K.G_DIV: "divisor",
-    K.G_WATCH: "watch", K.G_RELAY: "relay", K.G_LAMP_END: "overload_end",
-}
-"""Event kinds.  ``overload`` is an output leaving the linear range (value +1 above
-+50 V, -1 below -50 V), at every excursion, not only when the lamp first lights;
-``overload_end`` is its return inside +-50 V."""
 
 MAX_DURATION = 1e6
 """Longest computer time one advance may cover (s): about 11.6 days of BEAC time."""

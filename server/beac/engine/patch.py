@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .elements import TYPES
+from .elements import TYPES, check_errors
 from .errors import PatchError, finite_float, shown
 
 ID_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*(\.[A-Za-z][A-Za-z0-9_]*)*$")
@@ -92,12 +92,15 @@ class ElementSpec:
     origin: str
 
     def signal_refs(self) -> list[tuple[str, str]]:
-        """(field, signal) pairs this element reads."""
+        """(field, signal) pairs this element reads (its type's signal fields)."""
         refs: list[tuple[str, str]] = []
-        for i, inp in enumerate(self.fields.get("inputs", [])):
-            refs.append((f"inputs[{i}].from", inp.source))
-        for key in ("from", "x", "y", "divisor", "energized", "released"):
-            if key in self.fields:
+        for key in TYPES[self.type].signal_fields():
+            if key not in self.fields:
+                continue
+            if key == "inputs":
+                for i, inp in enumerate(self.fields["inputs"]):
+                    refs.append((f"inputs[{i}].from", inp.source))
+            else:
                 refs.append((key, self.fields[key]))
         return refs
 
@@ -158,7 +161,7 @@ class Patch:
 
     @property
     def relays(self) -> list[str]:
-        return [e.id for e in self.elements.values() if e.type == "relay"]
+        return [e.id for e in self.elements.values() if TYPES[e.type].relay]
 
     @property
     def amplifiers(self) -> list[str]:
@@ -346,17 +349,25 @@ def _prune_pots(patch: Patch) -> None:
     used: set[str] = set()
     for el in patch.elements.values():
         used.update(i.pot for i in el.fields.get("inputs", []) if i.pot)
-        if el.type == "pot":
-            used.add(el.fields["pot"])
+        used.update(el.fields[f.name] for f in TYPES[el.type].fields
+                    if f.kind == "pot" and f.name in el.fields)
     patch.pots = {k: v for k, v in patch.pots.items() if k in used}
     texts: list[Any] = [p.setting for p in patch.pots.values()]
     texts += [c.scale for c in patch.channels.values()]
     for el in patch.elements.values():
         f = el.fields
-        texts += [f[k] for k in ("volts", "ic", "a", "b", "linear", "scale") if k in f]
-        texts += list(f.get("limit", {}).values())
-        texts += [i.gain for i in f.get("inputs", [])]
-        texts += [pt[1] for pt in f.get("points", [])]
+        for fdecl in TYPES[el.type].fields:
+            val = f.get(fdecl.name)
+            if val is None:
+                continue
+            if fdecl.kind in ("volts", "number"):
+                texts.append(val)
+            elif fdecl.kind == "limit":
+                texts += list(val.values())
+            elif fdecl.kind == "inputs":
+                texts += [i.gain for i in val]
+            elif fdecl.kind == "points":
+                texts += [pt[1] for pt in val]
     check = patch.plot.get("check")
     if isinstance(check, dict):
         texts += [v for k, v in check.items() if k in ("exponent", "x0", "y0")]
@@ -541,7 +552,11 @@ def _load(text: str, source: str, patch_id: str, base: Path | None, depth: int,
         if eid in patch.elements:
             raise _fail(f"element {shown(eid)} is defined twice (an include already has it; add it "
                         "to that include's 'drop' list to replace it)", source, eid)
-        patch.elements[eid] = _element(eid, spec, source)
+        for el in _expanded(_element(eid, spec, source), source):
+            if el.id in patch.elements:
+                raise _fail(f"element {shown(el.id)}, part of the {spec['type']} {shown(eid)}, "
+                            "is defined twice", source, el.id)
+            patch.elements[el.id] = el
 
     chans = doc.get("channels", {})
     if not isinstance(chans, dict):
@@ -602,54 +617,83 @@ def _element(eid: str, spec: Any, source: str) -> ElementSpec:
     for key, val in spec.items():
         if key == "type":
             continue
-        if key == "inputs":
+        fdecl = t.field(key)
+        assert fdecl is not None        # guarded by _check_keys
+        kind = fdecl.kind
+        if kind == "inputs":
             if not isinstance(val, list) or not val:
                 raise _fail("'inputs' must be a non-empty list of {from=..., gain=..., pot=...}",
                             source, eid, "inputs")
             if len(val) > MAX_INPUTS_PER_ELEMENT:
                 raise _fail(f"{len(val)} inputs, more than the {MAX_INPUTS_PER_ELEMENT} an "
                             "element may have", source, eid, "inputs")
-            fields["inputs"] = [_input(v, source, eid, i) for i, v in enumerate(val)]
-        elif key in ("from", "x", "y", "divisor", "energized", "released", "relay", "driver",
-                     "pot"):
+            fields[key] = [_input(v, source, eid, i) for i, v in enumerate(val)]
+        elif kind in ("signal", "element", "pot"):
             if not isinstance(val, str) or not val:
                 raise _fail("must be a signal or element name string", source, eid, key)
             fields[key] = val
-        elif key in ("volts", "ic", "a", "b", "linear", "scale"):
+        elif kind in ("volts", "number"):
             fields[key] = _expr_value(val, source, eid, key)
-        elif key == "limit":
+        elif kind == "limit":
             if not isinstance(val, dict):
-                raise _fail("limit must be {lo = ..., hi = ...}", source, eid, "limit")
-            _check_keys(val, {"lo", "hi"}, source, f"element {eid} limit", eid)
+                raise _fail(f"{key} must be {{lo = ..., hi = ...}}", source, eid, key)
+            _check_keys(val, {"lo", "hi"}, source, f"element {eid} {key}", eid)
             if not val:
-                raise _fail("limit needs lo, hi or both", source, eid, "limit")
-            fields["limit"] = {k: _expr_value(v, source, eid, f"limit.{k}") for k, v in val.items()}
-        elif key == "reset":
+                raise _fail(f"{key} needs lo, hi or both", source, eid, key)
+            fields[key] = {k: _expr_value(v, source, eid, f"{key}.{k}") for k, v in val.items()}
+        elif kind == "reset":
             if not isinstance(val, dict) or "relay" not in val:
-                raise _fail("reset must be {relay = \"R1\", when = \"energized\"|\"released\"}",
-                            source, eid, "reset")
-            _check_keys(val, {"relay", "when"}, source, f"element {eid} reset", eid)
+                raise _fail(f"{key} must be {{relay = \"R1\", when = \"energized\"|\"released\"}}",
+                            source, eid, key)
+            _check_keys(val, {"relay", "when"}, source, f"element {eid} {key}", eid)
             when = val.get("when", "energized")
             if when not in ("energized", "released"):
-                raise _fail("reset.when must be 'energized' or 'released'", source, eid,
-                            "reset.when")
-            fields["reset"] = {"relay": str(val["relay"]), "when": when}
-        elif key == "when":
-            if val not in ("positive", "negative"):
-                raise _fail("when must be 'positive' or 'negative'", source, eid, "when")
-            fields["when"] = val
-        elif key == "kind":
-            allowed_kinds = ("boeing", "donner")
-            if val not in allowed_kinds:
-                raise _fail(f"kind must be one of {', '.join(allowed_kinds)}", source, eid, "kind")
-            fields["kind"] = val
-        elif key == "points":
-            fields["points"] = _points(val, source, eid)
-        elif key == "meaning":
-            fields["meaning"] = str(val)
-        else:  # pragma: no cover - guarded by _check_keys
+                raise _fail(f"{key}.when must be 'energized' or 'released'", source, eid,
+                            f"{key}.when")
+            fields[key] = {"relay": str(val["relay"]), "when": when}
+        elif kind == "choice":
+            if val not in fdecl.choices:
+                raise _fail(f"{key} must be one of {', '.join(fdecl.choices)}", source, eid, key)
+            fields[key] = val
+        elif kind == "points":
+            fields[key] = _points(val, source, eid)
+        elif kind == "text":
+            fields[key] = str(val)
+        else:  # pragma: no cover - guarded by elements.register
             raise _fail(f"unhandled field {shown(key)}", source, eid, key)
     return ElementSpec(eid, etype, fields, source)
+
+
+def _expanded(el: ElementSpec, source: str, depth: int = 0) -> list[ElementSpec]:
+    """``el``, or the elements a composite type makes it of (``ElementType.expand``).
+
+    The composite's own fields were checked by :func:`_element`; the elements it
+    expands to are read like any other, so their fields are checked too.  Their
+    ids are the composite's (its output) and ``ID.NAME`` (its insides).
+    """
+    t = TYPES[el.type]
+    if t.expand is None:
+        return [el]
+    if depth >= MAX_INCLUDE_DEPTH:
+        raise _fail(f"composite elements nest more than {MAX_INCLUDE_DEPTH} deep", source, el.id)
+    tables = t.expand(el.id, el.fields)
+    if not isinstance(tables, dict) or el.id not in tables:
+        raise _fail(f"the {el.type} element type expands {el.id} to no element named "
+                    f"{shown(el.id)} (its output): fix its expand()", source, el.id)
+    out: list[ElementSpec] = []
+    for sid, tbl in tables.items():
+        if sid != el.id and not (isinstance(sid, str) and sid.startswith(el.id + ".")):
+            raise _fail(f"the {el.type} element type expands {el.id} to {shown(sid)}: the "
+                        f"elements it makes are named {el.id} and {el.id}.NAME", source, el.id)
+        try:
+            sub = _element(sid, tbl, source)
+        except PatchError as exc:
+            if sid == el.id or exc.element != sid:
+                raise
+            raise _fail(f"{exc.message} (in {shown(sid)}, part of the {el.type} {el.id})",
+                        source, el.id, exc.field) from None
+        out += _expanded(sub, source, depth + 1)
+    return out
 
 
 def _input(v: Any, source: str, eid: str, i: int) -> InputSpec:
@@ -794,19 +838,19 @@ def _merge_include(patch: Patch, name: str, spec: Any, source: str, base: Path |
             raise _fail(f"element {shown(new_id)} from include {shown(name)} collides with "
                         "another; use a prefix", source, new_id, f"{fld}")
         f = dict(el.fields)
-        if "inputs" in f:
-            f["inputs"] = [InputSpec(sig(i.source), i.gain, ren(i.pot) if i.pot else None)
-                           for i in f["inputs"]]
-        for key in ("from", "x", "y", "divisor", "energized", "released"):
-            if key in f:
+        for fdecl in TYPES[el.type].fields:
+            key = fdecl.name
+            if key not in f:
+                continue
+            if fdecl.kind == "inputs":
+                f[key] = [InputSpec(sig(i.source), i.gain, ren(i.pot) if i.pot else None)
+                          for i in f[key]]
+            elif fdecl.kind == "signal":
                 f[key] = sig(f[key])
-        for key in ("relay", "driver"):
-            if key in f:
+            elif fdecl.kind in ("element", "pot"):
                 f[key] = ren(f[key])
-        if "reset" in f:
-            f["reset"] = {**f["reset"], "relay": ren(f["reset"]["relay"])}
-        if "pot" in f:
-            f["pot"] = ren(f["pot"])
+            elif fdecl.kind == "reset":
+                f[key] = {**f[key], "relay": ren(f[key]["relay"])}
         patch.elements[new_id] = ElementSpec(new_id, el.type, f, el.origin)
     for cname, ch in sub.channels.items():
         if ch.signal.split(".")[0] in drop:
@@ -842,28 +886,29 @@ def _validate(patch: Patch) -> None:
                 continue
             if ref not in els:
                 raise _fail(f"unknown signal {shown(ref)}: no element has that id", src, el.id, fld)
-            if els[ref].type == "relay":
+            if TYPES[els[ref].type].relay:
                 raise _fail(f"{shown(ref)} is a relay; wire its contacts through a switch", src,
                             el.id, fld)
         for i, inp in enumerate(el.fields.get("inputs", [])):
             if inp.pot is not None and inp.pot not in patch.pots:
                 raise _fail(f"unknown pot '{inp.pot}' (declare it under [pots])", src, el.id,
                             f"inputs[{i}].pot")
-        if el.type == "pot" and el.fields["pot"] not in patch.pots:
-            raise _fail(f"unknown pot '{el.fields['pot']}'", src, el.id, "pot")
-        if el.type == "switch":
-            r = el.fields["relay"]
-            if r not in els or els[r].type != "relay":
-                raise _fail(f"'{r}' is not a relay of this patch", src, el.id, "relay")
-        if el.type == "relay":
-            d = el.fields["driver"]
-            if d not in els or els[d].type != "highgain":
-                raise _fail("a relay is driven by a high-gain amplifier (Fig. 25); "
-                            f"{shown(d)} is not one", src, el.id, "driver")
-        if "reset" in el.fields:
-            r = el.fields["reset"]["relay"]
-            if r not in els or els[r].type != "relay":
-                raise _fail(f"'{r}' is not a relay of this patch", src, el.id, "reset.relay")
+        for fdecl in TYPES[el.type].fields:
+            key = fdecl.name
+            if key not in el.fields:
+                continue
+            val = el.fields[key]
+            if fdecl.kind == "pot" and val not in patch.pots:
+                raise _fail(f"unknown pot '{val}'", src, el.id, key)
+            elif fdecl.kind == "element" and (val not in els or els[val].type not in fdecl.of):
+                msg = (fdecl.hint.format(ref=shown(val)) if fdecl.hint
+                       else f"'{val}' is not a {' or '.join(fdecl.of)} of this patch")
+                raise _fail(msg, src, el.id, key)
+            elif fdecl.kind == "reset":
+                r = val["relay"]
+                if r not in els or not TYPES[els[r].type].relay:
+                    raise _fail(f"'{r}' is not a relay of this patch", src, el.id,
+                                f"{key}.relay")
     for name, ch in patch.channels.items():
         if ch.signal not in els:
             raise _fail(f"channel reads unknown signal '{ch.signal}'", src,
@@ -875,18 +920,8 @@ def _validate(patch: Patch) -> None:
         if eid not in els:
             raise _fail(f"hardware errors given for unknown element {shown(eid)}", src,
                         field=f"errors.{eid}")
-        from .elements import error_fields
-        known = error_fields(els[eid].type)
-        for k, v in errs.items():
-            if k == "enabled":
-                if not isinstance(v, bool):
-                    raise _fail("enabled must be true or false", src, eid, f"errors.{eid}.enabled")
-                continue
-            if k not in known:
-                raise _fail(f"a {els[eid].type} has no hardware error '{k}' (it has: "
-                            f"{', '.join(known) or 'none'})", src, eid, f"errors.{eid}.{k}")
-            finite_float(v, error=PatchError, what="a finite number", source=src, element=eid,
-                         field=f"errors.{eid}.{k}")
+        check_errors(els[eid].type, errs, error=PatchError, element=eid,
+                     field_prefix=f"errors.{eid}", source=src)
     if patch.kind == "patch" and not patch.elements:
         raise _fail("a patch needs at least one element", src, field="elements")
 

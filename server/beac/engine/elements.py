@@ -320,6 +320,13 @@ def unregister(name: str) -> None:
     TYPES.pop(name, None)
 
 
+def input_tables(inputs: Any) -> list[dict[str, Any]]:
+    """A composite's ``inputs`` (as the patch read them) as the tables of an element it
+    expands to: ``[{from = ..., gain = ..., pot = ...}, ...]``."""
+    return [{"from": i.source, "gain": i.gain, **({"pot": i.pot} if i.pot else {})}
+            for i in inputs]
+
+
 def error_fields(type_name: str) -> dict[str, ErrorField]:
     return {e.name: e for e in TYPES[type_name].errors}
 

@@ -90,6 +90,8 @@ class ElementSpec:
     type: str
     fields: dict[str, Any]
     origin: str
+    part_of: tuple[str, str] | None = None
+    """(type, id) of the composite element this one is part of (None: written as is)."""
 
     def signal_refs(self) -> list[tuple[str, str]]:
         """(field, signal) pairs this element reads (its type's signal fields)."""
@@ -158,6 +160,8 @@ class Patch:
     notes: str = ""
     includes: list[str] = field(default_factory=list)
     keep_parameters: list[str] = field(default_factory=list)
+    composites: dict[str, ElementSpec] = field(default_factory=dict)
+    """The composite elements as written (``elements`` has what they expand to)."""
 
     @property
     def relays(self) -> list[str]:
@@ -552,11 +556,14 @@ def _load(text: str, source: str, patch_id: str, base: Path | None, depth: int,
         if eid in patch.elements:
             raise _fail(f"element {shown(eid)} is defined twice (an include already has it; add it "
                         "to that include's 'drop' list to replace it)", source, eid)
-        for el in _expanded(_element(eid, spec, source), source):
-            if el.id in patch.elements:
-                raise _fail(f"element {shown(el.id)}, part of the {spec['type']} {shown(eid)}, "
-                            "is defined twice", source, el.id)
-            patch.elements[el.id] = el
+        el = _element(eid, spec, source)
+        if TYPES[el.type].expand is not None:
+            patch.composites[eid] = el
+        for part in _expanded(el, source):
+            if part.id in patch.elements:
+                raise _fail(f"element {shown(part.id)}, part of the {el.type} {shown(eid)}, "
+                            "is defined twice", source, part.id)
+            patch.elements[part.id] = part
 
     chans = doc.get("channels", {})
     if not isinstance(chans, dict):
@@ -692,7 +699,11 @@ def _expanded(el: ElementSpec, source: str, depth: int = 0) -> list[ElementSpec]
                 raise
             raise _fail(f"{exc.message} (in {shown(sid)}, part of the {el.type} {el.id})",
                         source, el.id, exc.field) from None
+        if sub.part_of is None:
+            sub.part_of = (el.type, el.id)
         out += _expanded(sub, source, depth + 1)
+    for sub in out:
+        sub.part_of = el.part_of or sub.part_of
     return out
 
 
@@ -830,13 +841,7 @@ def _merge_include(patch: Patch, name: str, spec: Any, source: str, base: Path |
         patch.derived.setdefault(pname, p)
     for pname, pot in sub.pots.items():
         patch.pots[ren(pname)] = PotSpec(ren(pname), pot.setting, pot.meaning)
-    for eid, el in sub.elements.items():
-        if eid in drop:
-            continue
-        new_id = ren(eid)
-        if new_id in patch.elements:
-            raise _fail(f"element {shown(new_id)} from include {shown(name)} collides with "
-                        "another; use a prefix", source, new_id, f"{fld}")
+    def renamed(el: ElementSpec, new_id: str) -> ElementSpec:
         f = dict(el.fields)
         for fdecl in TYPES[el.type].fields:
             key = fdecl.name
@@ -851,7 +856,20 @@ def _merge_include(patch: Patch, name: str, spec: Any, source: str, base: Path |
                 f[key] = ren(f[key])
             elif fdecl.kind == "reset":
                 f[key] = {**f[key], "relay": ren(f[key]["relay"])}
-        patch.elements[new_id] = ElementSpec(new_id, el.type, f, el.origin)
+        part_of = (el.part_of[0], ren(el.part_of[1])) if el.part_of else None
+        return ElementSpec(new_id, el.type, f, el.origin, part_of)
+
+    for eid, el in sub.elements.items():
+        if eid in drop:
+            continue
+        new_id = ren(eid)
+        if new_id in patch.elements:
+            raise _fail(f"element {shown(new_id)} from include {shown(name)} collides with "
+                        "another; use a prefix", source, new_id, f"{fld}")
+        patch.elements[new_id] = renamed(el, new_id)
+    for eid, el in sub.composites.items():
+        if eid not in drop:
+            patch.composites[ren(eid)] = renamed(el, ren(eid))
     for cname, ch in sub.channels.items():
         if ch.signal.split(".")[0] in drop:
             continue
@@ -871,44 +889,67 @@ def _merge_include(patch: Patch, name: str, spec: Any, source: str, base: Path |
 def _validate(patch: Patch) -> None:
     """Cross-references: every signal, pot, relay and driver must exist."""
     src = patch.source
+    for el in patch.composites.values():     # first: the fields their user wrote
+        _validate_element(patch, el)
+    for el in patch.elements.values():
+        try:
+            _validate_element(patch, el)
+        except PatchError as exc:
+            if el.part_of is None:
+                raise
+            # a composite's user wrote the composite, not the elements it is made of
+            ctype, cid = el.part_of
+            raise _fail(f"{exc.message} (in {shown(el.id)}, part of the {ctype} {cid})", src,
+                        cid, exc.field) from None
+    _validate_tables(patch)
+
+
+def _validate_element(patch: Patch, el: ElementSpec) -> None:
+    """One element's cross-references (its type's signal, element and pot fields)."""
+    src = patch.source
     els = patch.elements
-    for el in els.values():
-        for fld, ref in el.signal_refs():
-            if ref == GROUND:
-                continue
-            if ref.startswith("$"):
-                if patch.kind == "patch":
-                    raise _fail(f"port {shown(ref)} is not bound: a runnable patch must wire it",
-                                src, el.id, fld)
-                if ref[1:] not in patch.ports:
-                    raise _fail(f"unknown port {shown(ref)} (declare it under [ports])", src,
-                                el.id, fld)
-                continue
-            if ref not in els:
-                raise _fail(f"unknown signal {shown(ref)}: no element has that id", src, el.id, fld)
-            if TYPES[els[ref].type].relay:
-                raise _fail(f"{shown(ref)} is a relay; wire its contacts through a switch", src,
+    for fld, ref in el.signal_refs():
+        if ref == GROUND:
+            continue
+        if ref.startswith("$"):
+            if patch.kind == "patch":
+                raise _fail(f"port {shown(ref)} is not bound: a runnable patch must wire it",
+                            src, el.id, fld)
+            if ref[1:] not in patch.ports:
+                raise _fail(f"unknown port {shown(ref)} (declare it under [ports])", src,
                             el.id, fld)
-        for i, inp in enumerate(el.fields.get("inputs", [])):
-            if inp.pot is not None and inp.pot not in patch.pots:
-                raise _fail(f"unknown pot '{inp.pot}' (declare it under [pots])", src, el.id,
-                            f"inputs[{i}].pot")
-        for fdecl in TYPES[el.type].fields:
-            key = fdecl.name
-            if key not in el.fields:
-                continue
-            val = el.fields[key]
-            if fdecl.kind == "pot" and val not in patch.pots:
-                raise _fail(f"unknown pot '{val}'", src, el.id, key)
-            elif fdecl.kind == "element" and (val not in els or els[val].type not in fdecl.of):
-                msg = (fdecl.hint.format(ref=shown(val)) if fdecl.hint
-                       else f"'{val}' is not a {' or '.join(fdecl.of)} of this patch")
-                raise _fail(msg, src, el.id, key)
-            elif fdecl.kind == "reset":
-                r = val["relay"]
-                if r not in els or not TYPES[els[r].type].relay:
-                    raise _fail(f"'{r}' is not a relay of this patch", src, el.id,
-                                f"{key}.relay")
+            continue
+        if ref not in els:
+            raise _fail(f"unknown signal {shown(ref)}: no element has that id", src, el.id, fld)
+        if TYPES[els[ref].type].relay:
+            raise _fail(f"{shown(ref)} is a relay; wire its contacts through a switch", src,
+                        el.id, fld)
+    for i, inp in enumerate(el.fields.get("inputs", [])):
+        if inp.pot is not None and inp.pot not in patch.pots:
+            raise _fail(f"unknown pot '{inp.pot}' (declare it under [pots])", src, el.id,
+                        f"inputs[{i}].pot")
+    for fdecl in TYPES[el.type].fields:
+        key = fdecl.name
+        if key not in el.fields:
+            continue
+        val = el.fields[key]
+        if fdecl.kind == "pot" and val not in patch.pots:
+            raise _fail(f"unknown pot '{val}'", src, el.id, key)
+        elif fdecl.kind == "element" and (val not in els or els[val].type not in fdecl.of):
+            msg = (fdecl.hint.format(ref=shown(val)) if fdecl.hint
+                   else f"'{val}' is not a {' or '.join(fdecl.of)} of this patch")
+            raise _fail(msg, src, el.id, key)
+        elif fdecl.kind == "reset":
+            r = val["relay"]
+            if r not in els or not TYPES[els[r].type].relay:
+                raise _fail(f"'{r}' is not a relay of this patch", src, el.id,
+                            f"{key}.relay")
+
+
+def _validate_tables(patch: Patch) -> None:
+    """The channels, watches and hardware errors name elements of the patch."""
+    src = patch.source
+    els = patch.elements
     for name, ch in patch.channels.items():
         if ch.signal not in els:
             raise _fail(f"channel reads unknown signal '{ch.signal}'", src,

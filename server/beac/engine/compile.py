@@ -572,6 +572,12 @@ class Lowering:
             raise self._bad(f"unknown guard kind {kind}")
         self._b.guards.append((kind, self.index, field, 0))
 
+    def bound_guards(self, lo: int, hi: int) -> None:
+        """The guards of an output held between the parameter slots ``lo`` and ``hi`` (a
+        diode limiter or the glow tube): engaging and leaving the upper, then the lower."""
+        self.guard(K.G_AMP_HI, hi)
+        self.guard(K.G_AMP_LO, lo)
+
     def relay_row(self, driver: str, sign: int, delay: Fill) -> None:
         """A relay driven by the high-gain amplifier ``driver``: energized while its input
         sum times ``sign`` is positive, ``delay`` seconds after it changes."""

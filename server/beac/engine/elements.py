@@ -411,8 +411,7 @@ def _lower_switch(b: Lowering, el: ElementSpec) -> None:
 def _lower_summer(b: Lowering, el: ElementSpec) -> None:
     """``e = -sum(g_i a_i e_i) + offset``, held in ``[lo, hi]`` by the diode limiter."""
     b.op(K.OP_SUM, {K.SUM_OFFSET: error("offset"), K.SUM_LO: limit_lo(), K.SUM_HI: limit_hi()})
-    b.guard(K.G_AMP_HI, K.SUM_HI)
-    b.guard(K.G_AMP_LO, K.SUM_LO)
+    b.bound_guards(K.SUM_LO, K.SUM_HI)
 
 
 def _check_summer(eid: str, val: Callable[[int], float], src: str) -> None:
@@ -463,8 +462,7 @@ def _lower_highgain(b: Lowering, el: ElementSpec) -> None:
                    K.HG_OFFSET: error("offset"), K.HG_LO: clip_lo(), K.HG_HI: clip_hi()})
     b.set(K.C_X1, b.mode())
     b.guard(K.G_CMP)
-    b.guard(K.G_AMP_HI, K.HG_HI)
-    b.guard(K.G_AMP_LO, K.HG_LO)
+    b.bound_guards(K.HG_LO, K.HG_HI)
 
 
 def _lower_multiplier(b: Lowering, el: ElementSpec) -> None:
@@ -483,8 +481,7 @@ def _lower_multiplier(b: Lowering, el: ElementSpec) -> None:
     b.set(K.C_X1, b.signal(f["x"]))
     b.set(K.C_X2, b.signal(f["y"]))
     b.set(K.C_X3, b.mode())
-    b.guard(K.G_AMP_HI, K.MUL_HI)
-    b.guard(K.G_AMP_LO, K.MUL_LO)
+    b.bound_guards(K.MUL_LO, K.MUL_HI)
     b.guard(K.G_QX)
     b.guard(K.G_QY)
 
@@ -500,8 +497,7 @@ def _lower_divider(b: Lowering, el: ElementSpec) -> None:
                     else const(DIV_SCALE[f.get("kind", "donner")]),
                     K.DIV_OFFSET: error("offset"), K.DIV_LO: clip_lo(), K.DIV_HI: clip_hi()})
     b.set(K.C_X1, b.signal(f["divisor"]))
-    b.guard(K.G_AMP_HI, K.DIV_HI)
-    b.guard(K.G_AMP_LO, K.DIV_LO)
+    b.bound_guards(K.DIV_LO, K.DIV_HI)
     b.guard(K.G_DIV)
 
 
@@ -518,8 +514,7 @@ def _lower_funcgen(b: Lowering, el: ElementSpec) -> None:
     b.set(K.C_X1, b.signal(f["from"]))
     b.set(K.C_X2, npt)
     b.set(K.C_X3, b.mode())
-    b.guard(K.G_AMP_HI, K.FG_HI)
-    b.guard(K.G_AMP_LO, K.FG_LO)
+    b.bound_guards(K.FG_LO, K.FG_HI)
     b.guard(K.G_FG_LO)
     b.guard(K.G_FG_HI)
 

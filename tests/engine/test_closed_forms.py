@@ -73,3 +73,29 @@ def test_friction_follows_eq_12_1_and_switches_at_velocity_reversals(stroke_omeg
                    and e.kind == "comparator"])
     assert np.max(np.abs(sw - 0.5 * np.arange(1, len(sw) + 1))) < 1e-9
     assert len(sw) == 9   # reversals at 0.5, 1.0, ..., 4.5 s (t = 0 starts at rest)
+
+
+def test_fig06_decays_to_nothing_and_runs_on() -> None:
+    """Fig. 6 run for half an hour of computer time: ξ decays as exp(−ζω₀t) until its
+    volts are some 1e-250, a thousand times below the smallest normal double's square
+    root, and the run goes on (the step's error norm squares them to zero), at the
+    closed form's envelope."""
+    res = run_patch("fig06_mass_spring", until=2815.0, sample_dt=5.0, rtol=1e-9)
+    m = Q_(1, "slug").to("kg").magnitude
+    K = Q_(39.4784176, "lbf/ft").to("N/m").magnitude
+    v = Q_(0.4, "lbf*s/ft").to("N*s/m").magnitude
+    w0 = np.sqrt(K / m)
+    zeta = v / (2 * np.sqrt(K * m))
+    assert res.chunk.status == "ok", res.chunk.message
+    t = res.times
+    assert len(t) == 564 and t[-1] == pytest.approx(2815.0)
+    xi = res.channel("xi")
+    envelope = np.exp(-zeta * w0 * t) / np.sqrt(1 - zeta**2)           # ft
+    assert np.all(np.abs(xi) <= envelope * (1 + 1e-6) + 1e-9)
+    assert np.abs(xi[-1]) < 1e-200
+    # once ξ is below atol its phase is not held to rtol, but it still crosses zero
+    # about every half period (π/ω_d = 0.50025 s) to the end
+    crossings = [e.t for e in res.chunk.events if e.element == "xi_zero"]
+    wd = w0 * np.sqrt(1 - zeta**2)
+    assert crossings[-1] > 2815.0 - np.pi / wd
+    assert np.max(np.diff(crossings)) < 1.001 * np.pi / wd

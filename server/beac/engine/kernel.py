@@ -951,7 +951,9 @@ def _try_step(net, tab, st, wk, rtol, atol, max_step):
                 a3 += E3[jj] * K[jj, i]
             e5 += (a5 / sc) ** 2
             e3 += (a3 / sc) ** 2
-        if e5 == 0.0 and e3 == 0.0:
+        if e5 == 0.0:
+            # (a state decayed to ~1e-170 V squares to zero here, and 0.01 * e3 can
+            # underflow with it: the error is zero, not 0 / 0)
             err_norm = 0.0
         else:
             den = e5 + 0.01 * e3

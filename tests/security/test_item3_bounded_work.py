@@ -22,8 +22,11 @@ pytestmark = pytest.mark.timeout(120)
 BODY_BYTES = 300_000_000
 RSS_SLACK_MB = 16.0
 """'A few MB': what refusing a huge request may cost the server."""
-LONG_RUN = {"patch": "fig06_mass_spring", "until": 1e6, "sample_dt": 5, "rtol": 1e-9}
-"""A minute or more of one worker (a million cycles of the 1 Hz oscillator)."""
+LONG_RUN = {"patch": "fig06_mass_spring", "until": 1e6, "sample_dt": 5, "rtol": 1e-12,
+            "settings": {"P1": 0}}
+"""Most of a minute of one worker: a million cycles of the 1 Hz oscillator, undamped
+(P1 = 0; damped, its volts decay to nothing within an hour of computer time and the
+engine's steps grow across the rest)."""
 SHORT_RUN = {"patch": "fig06_mass_spring", "until": 1}
 
 

@@ -14,6 +14,7 @@ later runs; the cache key covers the kernel's source, so a stale one is never us
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from concurrent.futures import Future
@@ -253,3 +254,24 @@ def test_a_request_builds_the_kernel_in_the_background(kernels: dict[str, Module
     assert m.sim.kernel is mod and m.sim.kernel_name == "generated"
     ref = Machine(PATCHES["fig09_isentropic"], kernel="interpreter")
     _same([ref.run_for(2.0)], [m.run_for(2.0)])
+
+
+def test_the_kernel_cache_keeps_the_most_recently_used(tmp_path, monkeypatch) -> None:
+    """Writing a new kernel past ``MAX_CACHED`` removes the least recently used one with its
+    numba cache files; a kernel loaded since (its marker touched) and the new one stay."""
+    monkeypatch.setenv(codegen.CACHE_ENV, str(tmp_path))
+    monkeypatch.setattr(codegen, "MAX_CACHED", 2)
+    nets = [compile_patch(PATCHES[pid]) for pid in
+            ("fig06_mass_spring", "fig25_relay_driver", "fig09_isentropic")]
+    first, second = codegen.module_path(nets[0]), codegen.module_path(nets[1])
+    for k, path in enumerate((first, second)):
+        (tmp_path / "__pycache__").mkdir(exist_ok=True)
+        (tmp_path / "__pycache__" / f"{path.stem}.advance-1.py311.nbi").write_text("")
+        codegen._marker(path).write_text("ok\n")
+        os.utime(codegen._marker(path), (1000.0 + k, 1000.0 + k))
+    os.utime(codegen._marker(first), (2000.0, 2000.0))     # the first was used last
+    third = codegen.module_path(nets[2])
+    assert first.exists() and third.exists() and not second.exists()
+    assert not codegen._marker(second).exists()
+    assert [f.name for f in (tmp_path / "__pycache__").iterdir()] == \
+        [f"{first.stem}.advance-1.py311.nbi"]

@@ -37,6 +37,7 @@ the interpreter until the generated kernel is ready (see :func:`request`).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib.util
 import logging
@@ -78,6 +79,11 @@ CACHE_ENV = "BEAC_KERNEL_CACHE"
 """Directory of the generated kernels and their numba caches."""
 
 KERNEL_CHOICES = ("interpreter", "generated")
+
+MAX_CACHED = 48
+"""Generated kernels kept in the cache directory (about 2.5 MB each with numba's cache of
+them).  Writing a new one removes the least recently used past this number, so a server
+that compiles every patch its users send does not fill its disk."""
 
 
 def kernel_choice(choice: str | None = None) -> str:
@@ -382,7 +388,30 @@ def module_path(net: Network) -> Path:
                 os.replace(tmp, path)
         finally:
             tmp.unlink(missing_ok=True)
+        evict(path.parent, keep=path)
     return path
+
+
+def evict(directory: Path, *, keep: Path | None = None, limit: int | None = None) -> list[str]:
+    """Remove the generated kernels past ``limit`` (:data:`MAX_CACHED`) in ``directory``,
+    least recently used first (a load touches its marker), with their numba caches; never
+    ``keep`` or a kernel this process has loaded.  Returns the names removed."""
+    limit = MAX_CACHED if limit is None else limit
+    mods = []
+    for f in directory.glob("beac_kernel_*.py"):
+        with contextlib.suppress(OSError):
+            used = _marker(f) if _marker(f).exists() else f
+            mods.append((used.stat().st_mtime, f))
+    mods.sort(reverse=True)
+    removed = []
+    for _, f in mods[limit:]:
+        if f == keep or f.stem in _loaded:
+            continue
+        for g in (f, _marker(f), *(directory / "__pycache__").glob(f"{f.stem}.*")):
+            with contextlib.suppress(OSError):
+                g.unlink()
+        removed.append(f.stem)
+    return removed
 
 
 def _marker(path: Path) -> Path:
@@ -450,6 +479,9 @@ def load(net: Network, *, subprocess_compile: bool = True) -> types.ModuleType:
     mod = _import(path)
     if not _marker(path).exists():
         _marker(path).write_text("ok\n", encoding="utf-8")
+    with contextlib.suppress(OSError):
+        # its last use, for evict: the marker's time (numba keys its cache on the module's)
+        os.utime(_marker(path))
     return mod
 
 
@@ -504,4 +536,4 @@ def _build(net: Network) -> types.ModuleType:
 
 
 __all__ = ["cache_dir", "structure_key", "module_source", "load", "loaded", "request",
-           "kernel_choice", "supported"]
+           "kernel_choice", "supported", "evict"]

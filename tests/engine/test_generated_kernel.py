@@ -275,3 +275,27 @@ def test_the_kernel_cache_keeps_the_most_recently_used(tmp_path, monkeypatch) ->
     assert not codegen._marker(second).exists()
     assert [f.name for f in (tmp_path / "__pycache__").iterdir()] == \
         [f"{first.stem}.advance-1.py311.nbi"]
+
+
+def test_processes_that_ask_for_one_kernel_compile_it_once(tmp_path, monkeypatch) -> None:
+    """Two loaders of a kernel not yet compiled (a sweep's workers starting together): the
+    second waits on the first's lock, finds the compiled marker, and does not compile."""
+    monkeypatch.setenv(codegen.CACHE_ENV, str(tmp_path))
+    calls: list[float] = []
+
+    def compile_slowly(path):
+        calls.append(time.perf_counter())
+        time.sleep(0.5)
+        codegen._marker(path).write_text("ok\n")
+        return 0.5
+
+    monkeypatch.setattr(codegen, "compile_in_subprocess", compile_slowly)
+    monkeypatch.setattr(codegen, "_import", lambda path: path.stem)
+    net = compile_patch(PATCHES["fig06_mass_spring"])
+    got: list[object] = []
+    threads = [threading.Thread(target=lambda: got.append(codegen.load(net))) for _ in range(2)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join(10)
+    assert len(calls) == 1 and got == [codegen.module_name(net)] * 2

@@ -38,6 +38,7 @@ the interpreter until the generated kernel is ready (see :func:`request`).
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import hashlib
 import importlib.util
 import logging
@@ -407,7 +408,8 @@ def evict(directory: Path, *, keep: Path | None = None, limit: int | None = None
     for _, f in mods[limit:]:
         if f == keep or f.stem in _loaded:
             continue
-        for g in (f, _marker(f), *(directory / "__pycache__").glob(f"{f.stem}.*")):
+        for g in (f, _marker(f), f.with_suffix(".lock"),
+                  *(directory / "__pycache__").glob(f"{f.stem}.*")):
             with contextlib.suppress(OSError):
                 g.unlink()
         removed.append(f.stem)
@@ -475,7 +477,15 @@ def load(net: Network, *, subprocess_compile: bool = True) -> types.ModuleType:
                          f"{MAX_SEQUENCE})")
     path = module_path(net)
     if subprocess_compile and path.stem not in _loaded and not _marker(path).exists():
-        compile_in_subprocess(path)
+        # one compile per kernel across processes: a sweep's workers that all ask for it
+        # wait for the first one's (and then load its cache) instead of compiling it too
+        with open(path.with_suffix(".lock"), "a") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            try:
+                if not _marker(path).exists():
+                    compile_in_subprocess(path)
+            finally:
+                fcntl.flock(lock, fcntl.LOCK_UN)
     mod = _import(path)
     if not _marker(path).exists():
         _marker(path).write_text("ok\n", encoding="utf-8")

@@ -183,14 +183,19 @@ def _block(lines: list[str], net: Network, entries: np.ndarray, init: bool) -> N
     ops, args = net.ops, net.args
     w = lines.append
     ind = "        "
+
+    def store(o: int) -> None:
+        """Signal ``o``'s value (local ``s{o}``) as both its output and its raw value."""
+        w(f"{ind}v[{o}] = s{o}")
+        w(f"{ind}raw[{o}] = s{o}")
+
     for q in entries.tolist():
         if q < 0:
             i = -q - 1
             o = int(ops[i, K.C_OUT])
             st = int(ops[i, K.C_STATE])
             w(f"{ind}s{o} = y[{st}]")
-            w(f"{ind}v[{o}] = s{o}")
-            w(f"{ind}raw[{o}] = s{o}")
+            store(o)
             continue
         i = q
         row = [int(x) for x in ops[i]]
@@ -229,21 +234,18 @@ def _block(lines: list[str], net: Network, entries: np.ndarray, init: bool) -> N
             continue
         if k == K.OP_REF:
             w(f"{ind}s{o} = p[{pb + K.REF_VOLTS}]")
-            w(f"{ind}v[{o}] = s{o}")
-            w(f"{ind}raw[{o}] = s{o}")
+            store(o)
             continue
         if k == K.OP_POT:
             w(f"{ind}s{o} = p[{pb + K.POT_SETTING}] * s{row[K.C_X1]}")
-            w(f"{ind}v[{o}] = s{o}")
-            w(f"{ind}raw[{o}] = s{o}")
+            store(o)
             continue
         if k == K.OP_SW:
             w(f"{ind}if relay_state[{row[K.C_X1]}] == 1:")
             w(f"{ind}    s{o} = s{row[K.C_X2]}")
             w(f"{ind}else:")
             w(f"{ind}    s{o} = s{row[K.C_X3]}")
-            w(f"{ind}v[{o}] = s{o}")
-            w(f"{ind}raw[{o}] = s{o}")
+            store(o)
             continue
         if k == K.OP_SUM:
             acc()

@@ -164,12 +164,11 @@ def from_run(machine: Any, chunk: Any, spec: dict[str, Any]) -> dict[str, Any]:
     driver = spec.get("velocity_driver", "Av")
     chans = machine.channels
     xi, pe = chans[spec.get("x", "x")], chans[spec.get("pressure", "P_E")]
-    revs = []
-    for e in chunk.events:
-        if e.element == driver and e.kind == "comparator" and e.signals is not None:
-            revs.append(Reversal(e.t / alpha_t, e.value < 0,
-                                 float(e.signals[xi.signal] * xi.factor),
-                                 float(e.signals[pe.signal] * pe.factor)))
+    rev = chunk.events.select(kind="comparator", element=driver)
+    revs = [Reversal(t / alpha_t, v < 0, x * xi.factor, p * pe.factor)
+            for t, v, x, p in zip(rev.times.tolist(), rev.values.tolist(),
+                                  rev.signals[:, xi.signal].tolist(),
+                                  rev.signals[:, pe.signal].tolist(), strict=True)]
     lamps = machine.sim.lamps
     first = sorted(t / alpha_t for t in lamps.values() if t is not None)
 
@@ -192,9 +191,7 @@ def overloads_since(machine: Any, chunk: Any, t0: float) -> dict[str, dict[str, 
     amps = net.lamp_index
     out: dict[str, dict[str, Any]] = {}
     outside: dict[str, float] = {}          # amplifier -> start of its excursion
-    for e in chunk.events:
-        if e.element not in amps:
-            continue
+    for e in chunk.events.select(element=amps):
         if e.kind == "overload":
             outside.setdefault(e.element, e.t)
         elif e.kind == "overload_end":
@@ -220,9 +217,10 @@ def overloads_since(machine: Any, chunk: Any, t0: float) -> dict[str, dict[str, 
         peak = LINEAR_RANGE_V
         if sel.any():
             peak = max(peak, float(np.max(np.abs(values[sel, sig]))))
-        for e in chunk.events:
-            if e.element == el and e.t >= t0 and e.signals is not None:
-                peak = max(peak, float(abs(e.signals[sig])))
+        mine = chunk.events.select(element=el)
+        at = mine.signals[mine.times >= t0, sig]
+        if at.size:
+            peak = max(peak, float(np.max(np.abs(at))))
         rec["peak_v"] = round(peak, 3)
     return {k: out[k] for k in sorted(out, key=lambda k: (len(k), k))}
 

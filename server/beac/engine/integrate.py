@@ -167,7 +167,7 @@ class Chunk:
     t1: float
     times: np.ndarray                 # (n,) sample times, computer seconds
     values: np.ndarray                # (n, n_signals) volts
-    events: Sequence[Event]          # an EventLog from the engine
+    events: EventLog
     state: np.ndarray                 # states at t1
     status: str = "ok"
     message: str = ""

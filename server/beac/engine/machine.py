@@ -25,7 +25,7 @@ import numpy as np
 
 from .compile import Channel, Network, Settings, compile_patch, parse_assignments
 from .errors import SettingError
-from .integrate import Chunk, Simulation, SolverOptions
+from .integrate import Chunk, EventLog, Simulation, SolverOptions
 from .patch import Patch, load_patch
 
 MODES = ("RESET", "OPERATE", "HOLD")
@@ -143,8 +143,8 @@ class Machine:
         """Advance ``duration`` computer seconds (nothing moves unless OPERATE)."""
         if self.mode != "OPERATE":
             t = self.sim.t
-            return Chunk(t, t, np.empty(0), np.empty((0, self.net.n_signals)), [],
-                         self.sim.state)
+            return Chunk(t, t, np.empty(0), np.empty((0, self.net.n_signals)),
+                         EventLog.empty(self.net.n_signals), self.sim.state)
         return self.sim.advance(self.sim.t + duration)
 
     def run_until(self, t_end: float) -> Chunk:

@@ -99,14 +99,17 @@ def test_the_lag_as_written_is_kept_beside_what_it_expands_to(lag: ElementType) 
     (PATCH.replace('ic = -5', 'ic = -5\ngain = 2'), "L1", "gain", "unknown key 'gain'"),
     (PATCH.replace('from = "R1"', 'from = "R9"'), "L1", "from", "unknown signal 'R9'"),
     (PATCH.replace('tau = "tau"', "tau = true"), "L1", "tau", "expected a number"),
+    # found when the patch is compiled, in a gain the lag's expand built from its tau:
+    # reported on the lag, with its part, and with the parameter the typo meant
     (PATCH.replace('tau = "tau"', 'tau = "taux"'), "L1", "inputs[0].gain",
-     "unknown name 'taux'"),
+     "unknown name 'taux' (known names: RC, V) in '1/(taux)'; did you mean 'tau', a "
+     "parameter the patch declares and nothing else reads? (in 'L1', part of the lag L1)"),
 ])
 def test_a_lag_with_bad_fields_says_what_to_fix(lag: ElementType, text: str, element: str,
                                                 field: str, words: str) -> None:
     with pytest.raises(PatchError) as exc:
         run_patch(loads_patch(text, source="lag.toml"))
-    assert exc.value.element == element or exc.value.element == f"{element}.neg"
+    assert exc.value.element == element
     assert exc.value.field == field
     assert words in exc.value.message
 

@@ -16,6 +16,8 @@ parameter vectors of one network along a batch axis.
 
 from __future__ import annotations
 
+import copy
+import difflib
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -243,9 +245,33 @@ class Network:
                     return p
             except (ArithmeticError, ValueError, BeacError):
                 pass
-        p = self._fill(settings, ns, self._slow_numbers(ns))
+        try:
+            p = self._fill(settings, ns, self._slow_numbers(ns))
+        except BeacError as exc:
+            raise self._as_written(exc) from None
         self._pint_checked = True
         return p
+
+    def _as_written(self, exc: BeacError) -> BeacError:
+        """``exc`` told of the composite element its user wrote, when it is about one of
+        the elements the composite was made of (a gain built from the composite's field),
+        and with the declared parameter a misspelt name may have meant."""
+        out = copy.copy(exc)
+        unknown = getattr(exc, "unknown", None)
+        close = difflib.get_close_matches(unknown, self.patch.unused_parameters, n=1) \
+            if unknown else []
+        if close:
+            out.message += (f"; did you mean {shown(close[0])}, a parameter the patch "
+                            "declares and nothing else reads?")
+        el = self.patch.elements.get(exc.element) if exc.element else None
+        if el is not None and el.part_of is not None:
+            ctype, cid = el.part_of
+            out.message += f" (in {shown(el.id)}, part of the {ctype} {cid})"
+            out.element = cid
+        if out.message == exc.message and out.element == exc.element:
+            return exc
+        out.args = (str(out),)
+        return out
 
     def _slow_numbers(self, ns: Namespace) -> NumberFn:
         src = self.patch.source

@@ -58,6 +58,9 @@ class PatchError(BeacError):
 class ExpressionError(PatchError):
     """An expression (pot setting, initial condition, …) cannot be evaluated."""
 
+    unknown: str | None = None
+    """The name it does not know, when that is what failed."""
+
 
 class UnitError(PatchError):
     """A quantity has an unknown unit or the wrong dimension."""

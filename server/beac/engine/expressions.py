@@ -101,7 +101,9 @@ def evaluate(text: str | int | float, names: Mapping[str, Any], *, source: str |
         if name in _CONSTS:
             return Q_(_CONSTS[name], ureg.dimensionless)
         known = sorted(names)
-        raise fail(f"unknown name {shown(name)} (known names: {listing(known)})")
+        err = fail(f"unknown name {shown(name)} (known names: {listing(known)})")
+        err.unknown = name
+        raise err
 
     result = walk(tree, lookup, fail, constants=True)
     if not hasattr(result, "units"):

@@ -162,6 +162,9 @@ class Patch:
     keep_parameters: list[str] = field(default_factory=list)
     composites: dict[str, ElementSpec] = field(default_factory=dict)
     """The composite elements as written (``elements`` has what they expand to)."""
+    unused_parameters: list[str] = field(default_factory=list)
+    """Parameters the patch declares and nothing reads (dropped from ``parameters``): a
+    misspelt name in an expression is matched against them too."""
 
     @property
     def relays(self) -> list[str]:
@@ -393,6 +396,7 @@ def _prune_pots(patch: Patch) -> None:
         names |= nxt
         frontier = nxt
     keep = names | set(patch.keep_parameters)
+    patch.unused_parameters = sorted(k for k in patch.parameters if k not in keep)
     patch.parameters = {k: v for k, v in patch.parameters.items() if k in keep}
 
 

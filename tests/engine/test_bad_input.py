@@ -56,6 +56,18 @@ def test_the_reference_patch_is_good() -> None:
     (GOOD.replace('ic = 1', 'ic = 1\nbias = 3'), "bias", "unknown key 'bias'"),
     (GOOD.replace('pot = "P1"', 'pot = "P7"'), "inputs[0].pot", "unknown pot 'P7'"),
     (GOOD + '[errors.A2]\ndrift = 1.0\n', "errors.A2.drift", "no hardware error 'drift'"),
+    (GOOD + '[errors.A1]\noffset = 1.0\n', "errors.A1.offset",
+     "an integrator has no hardware error 'offset' (it has: drift)"),
+    (GOOD.replace('ic = 1', 'ic = "5 s"'), "ic",
+     "a number with a unit is a parameter: write it in [parameters]"),
+    (GOOD.replace('ic = 1', 'ic = 60'), "ic",
+     "initial condition 60 V lies outside the glow tubes' clip [-51, 51] V"),
+    (GOOD.replace('ic = 1', 'ic = 30\nlimit = { lo = -20, hi = 20 }'), "ic",
+     "initial condition 30 V lies outside the limiter [-20, 20] V"),
+    (GOOD.replace('P1 = { setting = "0.5" }', 'P1 = { setting = "0.5*gg" }')
+     .replace('[scale]', 'gg2 = "1"\n[scale]'), "pots.P1",
+     "unknown name 'gg' (known names: RC, V, alpha_x) in '0.5*gg'; did you mean 'gg2', a "
+     "parameter the patch declares and nothing else reads?"),
 ])
 def test_malformed_patches_name_the_field(text: str, field: str | None, words: str) -> None:
     with pytest.raises(PatchError) as exc:

@@ -122,5 +122,5 @@ def test_unclipped_mass_spring_follows_the_closed_form_past_50_V() -> None:
     starts = int(np.count_nonzero(outside[1:] & ~outside[:-1])) + int(outside[0])
     ev = [e for e in res.chunk.events if e.kind == "overload" and e.element == "A3"]
     assert len(ev) == starts - int(outside[0]) and starts > 4
-    with pytest.raises(Exception, match="outside the limiter"):
+    with pytest.raises(Exception, match="outside the glow tubes' clip \\[-51, 51\\] V"):
         run_patch("fig06_mass_spring", {"xi0": "5 ft"}, until=1.0)

@@ -16,7 +16,6 @@ parameter vectors of one network along a batch axis.
 
 from __future__ import annotations
 
-import copy
 import difflib
 import math
 from collections.abc import Callable, Mapping
@@ -256,21 +255,22 @@ class Network:
         """``exc`` told of the composite element its user wrote, when it is about one of
         the elements the composite was made of (a gain built from the composite's field),
         and with the declared parameter a misspelt name may have meant."""
-        out = copy.copy(exc)
+        message, element = exc.message, exc.element
         unknown = getattr(exc, "unknown", None)
         close = difflib.get_close_matches(unknown, self.patch.unused_parameters, n=1) \
             if unknown else []
         if close:
-            out.message += (f"; did you mean {shown(close[0])}, a parameter the patch "
-                            "declares and nothing else reads?")
-        el = self.patch.elements.get(exc.element) if exc.element else None
+            message += (f"; did you mean {shown(close[0])}, a parameter the patch declares "
+                        "and nothing else reads?")
+        el = self.patch.elements.get(element) if element else None
         if el is not None and el.part_of is not None:
-            ctype, cid = el.part_of
-            out.message += f" (in {shown(el.id)}, part of the {ctype} {cid})"
-            out.element = cid
-        if out.message == exc.message and out.element == exc.element:
+            ctype, element = el.part_of
+            message += f" (in {shown(el.id)}, part of the {ctype} {element})"
+        if message == exc.message:
             return exc
-        out.args = (str(out),)
+        out = type(exc)(message, source=exc.source, element=element, field=exc.field)
+        out.__dict__.update({k: v for k, v in exc.__dict__.items()
+                             if k not in ("message", "element")})
         return out
 
     def _slow_numbers(self, ns: Namespace) -> NumberFn:

@@ -349,7 +349,8 @@ def check_errors(type_name: str, errs: Mapping[str, Any], *, error: type[BeacErr
                 raise error("enabled must be on or off (true or false)", field=fld, **kw)
             continue
         if k not in known:
-            raise error(f"a {type_name} has no hardware error {shown(k)} (it has: "
+            article = "an" if type_name[:1] in "aeiou" else "a"
+            raise error(f"{article} {type_name} has no hardware error {shown(k)} (it has: "
                         f"{', '.join(known) or 'none'})", field=fld, **kw)
         x = finite_float(v, error=error, what="a finite number", field=fld, **kw)
         lo = known[k].minimum
@@ -446,7 +447,9 @@ def _check_integrator(eid: str, val: Callable[[int], float], src: str) -> None:
         raise PatchError(f"limit lo ({lo:g} V) must be below hi ({hi:g} V)",
                          source=src, element=eid, field="limit")
     if not lo <= ic <= hi:
-        raise PatchError(f"initial condition {ic:g} V lies outside the limiter "
+        where = ("the glow tubes' clip" if (lo, hi) == (-GLOW_TUBE_V, GLOW_TUBE_V)
+                 else "the limiter")
+        raise PatchError(f"initial condition {ic:g} V lies outside {where} "
                          f"[{lo:g}, {hi:g}] V", source=src, element=eid, field="ic")
 
 

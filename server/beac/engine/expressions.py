@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import ast
 import math
+import re
 from collections.abc import Callable, Mapping
 from functools import lru_cache
 from typing import Any
@@ -55,6 +56,10 @@ def names_in(text: str) -> set[str]:
         - set(_DIMLESS_FUNCS)
 
 
+_QUANTITY = re.compile(r"\s*\(*\s*[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?\s+[A-Za-z]")
+"""A number followed by a word: a quantity written where an expression goes."""
+
+
 def _parse(text: str, source: str | None, element: str | None, field: str | None) -> ast.AST:
     if len(text) > _MAX_LEN:
         raise ExpressionError(f"expression longer than {_MAX_LEN} characters ({len(text)})",
@@ -62,7 +67,11 @@ def _parse(text: str, source: str | None, element: str | None, field: str | None
     try:
         return ast.parse(text.strip(), mode="eval")
     except SyntaxError as exc:
-        raise ExpressionError(f"cannot parse expression {shown(text)}: {exc.msg}",
+        hint = ""
+        if _QUANTITY.match(text):
+            hint = (" (a number with a unit is a parameter: write it in [parameters], "
+                    "e.g. tau = \"0.5 s\", and use its name here)")
+        raise ExpressionError(f"cannot parse expression {shown(text)}: {exc.msg}{hint}",
                               source=source, element=element, field=field) from None
     except (SyntaxWarning, ValueError, RecursionError, MemoryError):
         # a lone surrogate cannot be encoded for the parser; warnings may be errors

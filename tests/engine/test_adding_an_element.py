@@ -99,6 +99,11 @@ def test_the_lag_as_written_is_kept_beside_what_it_expands_to(lag: ElementType) 
     (PATCH.replace('ic = -5', 'ic = -5\ngain = 2'), "L1", "gain", "unknown key 'gain'"),
     (PATCH.replace('from = "R1"', 'from = "R9"'), "L1", "from", "unknown signal 'R9'"),
     (PATCH.replace('tau = "tau"', "tau = true"), "L1", "tau", "expected a number"),
+    # a composite's hardware errors are its parts': the message says which part has which
+    (PATCH + "\n[errors.L1]\noffset = 1.0\n", "L1", "errors.L1.offset",
+     "an integrator has no hardware error 'offset' (it has: drift); 'L1' is part of the lag "
+     "L1, whose parts have their own hardware errors: L1.neg (summer: offset), L1 "
+     "(integrator: drift)"),
     # found when the patch is compiled, in a gain the lag's expand built from its tau:
     # reported on the lag, with its part, and with the parameter the typo meant
     (PATCH.replace('tau = "tau"', 'tau = "taux"'), "L1", "inputs[0].gain",

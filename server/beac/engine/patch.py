@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .elements import TYPES, check_errors
+from .elements import TYPES, check_errors, error_fields
 from .errors import PatchError, finite_float, shown
 
 ID_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*(\.[A-Za-z][A-Za-z0-9_]*)*$")
@@ -965,10 +965,26 @@ def _validate_tables(patch: Patch) -> None:
         if eid not in els:
             raise _fail(f"hardware errors given for unknown element {shown(eid)}", src,
                         field=f"errors.{eid}")
-        check_errors(els[eid].type, errs, error=PatchError, element=eid,
-                     field_prefix=f"errors.{eid}", source=src)
+        try:
+            check_errors(els[eid].type, errs, error=PatchError, element=eid,
+                         field_prefix=f"errors.{eid}", source=src)
+        except PatchError as exc:
+            raise _fail(exc.message + parts_hint(patch, eid), src, eid, exc.field) from None
     if patch.kind == "patch" and not patch.elements:
         raise _fail("a patch needs at least one element", src, field="elements")
+
+
+def parts_hint(patch: Patch, eid: str) -> str:
+    """For an element a composite was made of: which of the composite's parts has which
+    hardware errors (they are set on the parts), to follow an error about its errors."""
+    el = patch.elements.get(eid)
+    if el is None or el.part_of is None:
+        return ""
+    ctype, cid = el.part_of
+    parts = [f"{p.id} ({p.type}: {', '.join(error_fields(p.type)) or 'none'})"
+             for p in patch.elements.values() if p.part_of == el.part_of]
+    return (f"; {shown(eid)} is part of the {ctype} {cid}, whose parts have their own "
+            f"hardware errors: {', '.join(parts)}")
 
 
 def list_patches(include_parts: bool = False) -> list[Patch]:

@@ -261,6 +261,7 @@ def test_the_kernel_cache_keeps_the_most_recently_used(tmp_path, monkeypatch) ->
     numba cache files; a kernel loaded since (its marker touched) and the new one stay."""
     monkeypatch.setenv(codegen.CACHE_ENV, str(tmp_path))
     monkeypatch.setattr(codegen, "MAX_CACHED", 2)
+    monkeypatch.setattr(codegen, "_loaded", {})    # none loaded here (the suite loads them)
     nets = [compile_patch(PATCHES[pid]) for pid in
             ("fig06_mass_spring", "fig25_relay_driver", "fig09_isentropic")]
     first, second = codegen.module_path(nets[0]), codegen.module_path(nets[1])
@@ -281,6 +282,7 @@ def test_processes_that_ask_for_one_kernel_compile_it_once(tmp_path, monkeypatch
     """Two loaders of a kernel not yet compiled (a sweep's workers starting together): the
     second waits on the first's lock, finds the compiled marker, and does not compile."""
     monkeypatch.setenv(codegen.CACHE_ENV, str(tmp_path))
+    monkeypatch.setattr(codegen, "_loaded", {})    # none loaded here (the suite loads them)
     calls: list[float] = []
 
     def compile_slowly(path):

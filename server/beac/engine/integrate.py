@@ -492,12 +492,16 @@ class Simulation:
     def _event_log(self, parts: list[tuple[np.ndarray, ...]]) -> EventLog:
         if not parts:
             return EventLog.empty(self.net.n_signals)
-        t, kind, elem, value, snaps = (np.concatenate(c) if len(parts) > 1 else c[0]
-                                       for c in zip(*parts, strict=True))
-        order = np.argsort(t, kind="stable")
-        order = order[t[order] <= self.t]
-        return EventLog(t[order], kind[order], elem[order], value[order], snaps[order],
-                        self._kinds, self._names)
+        cols = [np.concatenate(c) if len(parts) > 1 else c[0] for c in zip(*parts, strict=True)]
+        t = cols[0]
+        if t.size > 1 and np.any(t[1:] < t[:-1]):
+            # the kernel logs in time order; should a part ever not be, sort (stably)
+            order = np.argsort(t, kind="stable")
+            cols = [c[order] for c in cols]
+            t = cols[0]
+        n = int(np.searchsorted(t, self.t, side="right"))
+        t, kind, elem, value, snaps = (c[:n] for c in cols)
+        return EventLog(t, kind, elem, value, snaps, self._kinds, self._names)
 
     def _halt_message(self, st: int) -> str:
         t = float(self.b.fs[K.F_T])

@@ -33,12 +33,11 @@ from .elements import (
     DeclarationError,
     ElementType,
     Fill,
-    check_errors,
     error_fields,
 )
 from .errors import BeacError, CompileError, PatchError, SettingError, finite_float, listing, shown
 from .expressions import evaluate, float_function
-from .patch import GROUND, ElementSpec, Patch, parts_hint
+from .patch import GROUND, ElementSpec, Patch, check_element_errors
 from .scaling import Namespace, channel_factor, namespace, number
 from .units import Q_, parse_unit, to_float
 
@@ -203,12 +202,7 @@ class Network:
             if eid not in els:
                 raise SettingError(f"no element {shown(eid)} in patch '{self.patch.id}'",
                                    field=eid)
-            try:
-                check_errors(els[eid].type, errs, error=SettingError, element=eid,
-                             field_prefix=eid)
-            except SettingError as exc:
-                raise SettingError(exc.message + parts_hint(self.patch, eid), element=eid,
-                                   field=exc.field) from None
+            check_element_errors(self.patch, eid, errs, error=SettingError, field_prefix=eid)
         out: dict[str, dict[str, float]] = {}
         for eid, el in els.items():
             known = error_fields(el.type)

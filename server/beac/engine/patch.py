@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from .elements import TYPES, check_errors, error_fields
-from .errors import PatchError, finite_float, shown
+from .errors import BeacError, PatchError, finite_float, shown
 
 ID_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*(\.[A-Za-z][A-Za-z0-9_]*)*$")
 POT_RE = re.compile(r"^(?=.{1,80}$)[A-Za-z][A-Za-z0-9_]*(\.[A-Za-z0-9_]+)*$")
@@ -965,26 +965,32 @@ def _validate_tables(patch: Patch) -> None:
         if eid not in els:
             raise _fail(f"hardware errors given for unknown element {shown(eid)}", src,
                         field=f"errors.{eid}")
-        try:
-            check_errors(els[eid].type, errs, error=PatchError, element=eid,
-                         field_prefix=f"errors.{eid}", source=src)
-        except PatchError as exc:
-            raise _fail(exc.message + parts_hint(patch, eid), src, eid, exc.field) from None
+        check_element_errors(patch, eid, errs, error=PatchError, field_prefix=f"errors.{eid}",
+                             source=src)
     if patch.kind == "patch" and not patch.elements:
         raise _fail("a patch needs at least one element", src, field="elements")
 
 
-def parts_hint(patch: Patch, eid: str) -> str:
-    """For an element a composite was made of: which of the composite's parts has which
-    hardware errors (they are set on the parts), to follow an error about its errors."""
-    el = patch.elements.get(eid)
-    if el is None or el.part_of is None:
-        return ""
-    ctype, cid = el.part_of
-    parts = [f"{p.id} ({p.type}: {', '.join(error_fields(p.type)) or 'none'})"
-             for p in patch.elements.values() if p.part_of == el.part_of]
-    return (f"; {shown(eid)} is part of the {ctype} {cid}, whose parts have their own "
-            f"hardware errors: {', '.join(parts)}")
+def check_element_errors(patch: Patch, eid: str, errs: Mapping[str, Any], *,
+                         error: type[BeacError], field_prefix: str,
+                         source: str | None = None) -> None:
+    """:func:`elements.check_errors` for element ``eid`` of ``patch`` (a patch's
+    ``[errors]`` or a run's settings).  For an element a composite was made of, the error
+    says which of the composite's parts has which hardware errors (they are set on the
+    parts)."""
+    el = patch.elements[eid]
+    try:
+        check_errors(el.type, errs, error=error, element=eid, field_prefix=field_prefix,
+                     source=source)
+    except BeacError as exc:
+        if el.part_of is None:
+            raise
+        ctype, cid = el.part_of
+        parts = [f"{p.id} ({p.type}: {', '.join(error_fields(p.type)) or 'none'})"
+                 for p in patch.elements.values() if p.part_of == el.part_of]
+        raise error(f"{exc.message}; {shown(eid)} is part of the {ctype} {cid}, whose parts "
+                    f"have their own hardware errors: {', '.join(parts)}", source=source,
+                    element=eid, field=exc.field) from None
 
 
 def list_patches(include_parts: bool = False) -> list[Patch]:

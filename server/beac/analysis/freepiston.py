@@ -191,17 +191,23 @@ def overloads_since(machine: Any, chunk: Any, t0: float) -> dict[str, dict[str, 
     amps = net.lamp_index
     out: dict[str, dict[str, Any]] = {}
     outside: dict[str, float] = {}          # amplifier -> start of its excursion
-    for e in chunk.events.select(element=amps):
+    for e in chunk.events.select(kind=("overload", "overload_end"), element=amps):
         if e.kind == "overload":
             outside.setdefault(e.element, e.t)
-        elif e.kind == "overload_end":
+        else:
             start = outside.pop(e.element, chunk.t0)   # outside since the chunk began
             if e.t >= t0:
                 _note(out, e.element, max(start, t0) / alpha_t)
-        elif e.kind in ("limit_hi", "limit_lo") and e.t >= t0 and e.value != 0 \
-                and e.signals is not None \
-                and abs(e.signals[net.signal_index[e.element]]) >= LINEAR_RANGE_V:
-            rec = _note(out, e.element, e.t / alpha_t)
+    # a limiter that engaged with its output past 50 V: the glow tubes clipped it (read
+    # from the log's arrays; a limiter engages twice a cycle, a clip is rare)
+    lim = chunk.events.select(kind=("limit_hi", "limit_lo"), element=amps)
+    if len(lim):
+        names = lim.elements
+        col = np.array([net.signal_index[e] for e in names], np.int64)
+        at = lim.signals[np.arange(len(lim)), col]
+        for k in np.flatnonzero((lim.times >= t0) & (lim.values != 0)
+                                & (np.abs(at) >= LINEAR_RANGE_V)).tolist():
+            rec = _note(out, names[k], float(lim.times[k]) / alpha_t)
             rec["clipped"] = True
             rec["clips"] += 1
     for el, start in outside.items():        # still outside at the end of the run

@@ -6,13 +6,15 @@ branches on their kinds and reads their rows.  This module writes, for one
 compiled :class:`~beac.engine.compile.Network`, the same evaluation as
 straight-line Python (one block per op, in the network's evaluation order,
 with the signal values in local variables), and compiles it with numba
-together with the unchanged stepping, detection, location and resolution code
-of the kernel (the kernel's source, with this ``evaluate`` in place of the
-interpreter's).  The generated module has the interpreter's entry points and
-argument lists, so :class:`~beac.engine.integrate.Simulation` runs its
-``advance`` with the same buffers, and may change from one kernel to the other
-between two chunks.  A guard's cone is evaluated as the whole network (see
-:func:`evaluate_source`).
+together with the kernel's detection, location and resolution code (the
+kernel's source, with this ``evaluate`` in place of the interpreter's, called
+with only the arrays it reads).  The Runge–Kutta arithmetic of a step is
+written out too, for the patch's number of states, with the Dormand–Prince
+coefficients as literals (:func:`rk_source`).  The generated module has the
+interpreter's entry points and argument lists, so
+:class:`~beac.engine.integrate.Simulation` runs its ``advance`` with the same
+buffers, and may change from one kernel to the other between two chunks.  A
+guard's cone is evaluated as the whole network (see :func:`evaluate_source`).
 
 What is fixed in the generated code is the patch's *structure* (the op
 table's kinds, wiring, parameter slots and mode slots, the evaluation
@@ -24,8 +26,10 @@ time too.
 Every block does the interpreter's floating-point operations in the
 interpreter's order (the same expressions, the same accumulation order of
 the inputs), and numba compiles both without fast-math, so the two give the
-same numbers bit for bit; ``tests/engine/test_generated_kernel.py`` checks
-this for every patch of the library.
+same numbers bit for bit (a sum of the step's arithmetic leaves out its terms
+with a zero coefficient, which changes nothing while the stages are finite;
+see :func:`rk_source`); ``tests/engine/test_generated_kernel.py`` checks this
+for every patch of the library.
 
 The source is written to a cache directory under a name made of a hash of
 the structure, the kernel's source and this module's version, and numba
@@ -44,6 +48,7 @@ import importlib.util
 import logging
 import os
 import queue
+import re
 import subprocess
 import sys
 import tempfile
@@ -63,7 +68,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-VERSION = "2"
+VERSION = "3"
 """Part of every cache key: bump it when the generated code changes shape."""
 
 MAX_SEQUENCE = 600
@@ -336,7 +341,9 @@ def _block(lines: list[str], net: Network, entries: np.ndarray, init: bool) -> N
 
 
 def evaluate_source(net: Network) -> str:
-    """The generated ``evaluate``, with the interpreter's signature.
+    """The generated ``evaluate``: the interpreter's arguments less the op table, its
+    argument table, the sequence and the range of it (the kernel's calls are rewritten
+    to match, see :data:`_CALL`).
 
     Only the whole network is written out, without its ``init`` branches: a
     restart chooses its modes with the interpreter's own evaluation (the kernel's
@@ -350,8 +357,7 @@ def evaluate_source(net: Network) -> str:
     n_full = net.ops.shape[0] + net.n_states
     lines = [
         "@njit(cache=True, _nrt=False)",
-        "def evaluate(ops, args, seq, q0, q1, p, y, modes, relay_state, v, raw, aux, dy, "
-        "draw, init):",
+        "def evaluate(p, y, modes, relay_state, v, raw, aux, dy, draw, init):",
         '    """The network of one patch, written out (see beac.engine.codegen)."""',
         "    s0 = 0.0",
         "    v[0] = 0.0",
@@ -362,11 +368,118 @@ def evaluate_source(net: Network) -> str:
     return "\n".join(lines)
 
 
+def _coef(c: float) -> str:
+    return repr(float(c))
+
+
+def _terms(coefs: np.ndarray, rows: range, keep_from: int, col: str = "i") -> str:
+    """``c0 * K[j0, i] + c1 * K[j1, i] + ...`` over ``rows``, in order, without the terms
+    whose coefficient is zero, except on the rows from ``keep_from`` on: those may not be
+    finite, and ``0.0 * inf`` must stay a NaN there as in the interpreter's loop."""
+    out = [f"{_coef(coefs[j])} * K[{j}, {col}]" for j in rows
+           if coefs[j] != 0.0 or j >= keep_from]
+    return " + ".join(out) if out else "0.0"
+
+
+def rk_source(n: int) -> str:
+    """The Runge–Kutta arithmetic of the kernel (``_stages``, ``_combine``, ``_error``,
+    ``_dense``) for ``n`` states, with the Dormand–Prince coefficients written in.
+
+    The interpreter's loops run over the tableau's arrays and the state vector's length;
+    here the coefficients are literals, the terms with a zero coefficient are left out
+    and ``n`` is a constant, so the compiler unrolls the sums.  The remaining terms are
+    added in the interpreter's order, so every finite stage gives the interpreter's
+    numbers bit for bit.  A term with a zero coefficient changes a sum only when its
+    stage is not finite (``0.0 * inf`` is NaN): the step's end keeps every term, so such
+    a step is rejected here exactly as there; the error estimate and the interpolant read
+    stages that an accepted step has shown to be finite, except the interpolant's own
+    three, whose terms are all kept.
+    """
+    A, B, E3, E5, D = K.DOP_A, K.DOP_B, K.DOP_E3, K.DOP_E5, K.DOP_D
+    ns, ne = K.N_STAGES, K.N_STAGES_EXT
+    lines = [
+        "@njit(cache=True, _nrt=False)",
+        "def _stages(s0, s1, y0, h, A, K, ytmp, ops, args, seq, p, modes, relay_state, v, "
+        "raw, aux, dyt, dr):",
+        '    """Runge–Kutta stages ``s0 .. s1-1``, written out (see beac.engine.codegen)."""',
+        "    for s in range(s0, s1):",
+    ]
+    for s in range(1, ne):
+        if s == ns:
+            continue            # stage 12 is the step's end, evaluated by _try_step
+        lines += [f"        {'if' if s == 1 else 'elif'} s == {s}:",
+                  f"            for i in range({n}):",
+                  f"                ytmp[i] = y0[i] + h * ({_terms(A[s], range(s), ns + 1)})"]
+    lines += [
+        "        evaluate(ops, args, seq, 0, FULL, p, ytmp, modes, relay_state, v, raw, aux, "
+        "dyt, dr, False)",
+        f"        for i in range({n}):",
+        "            K[s, i] = dyt[i]",
+        "", "",
+        "@njit(cache=True, _nrt=False)",
+        "def _combine(y0, h, B, K, ynew):",
+        "    finite = True",
+        f"    for i in range({n}):",
+        f"        ynew[i] = y0[i] + h * ({_terms(B, range(ns), 0)})",
+        "        if not np.isfinite(ynew[i]):",
+        "            finite = False",
+        "    return finite",
+        "", "",
+        "@njit(cache=True, _nrt=False)",
+        "def _error(y0, ynew, K, E3, E5, rtol, atol):",
+        "    e5 = 0.0",
+        "    e3 = 0.0",
+        f"    for i in range({n}):",
+        "        sc = atol + max(abs(y0[i]), abs(ynew[i])) * rtol",
+        # row 12 (the derivatives at the step's end) is finite only if the error is
+        f"        a5 = {_terms(E5, range(ns + 1), ns)}",
+        f"        a3 = {_terms(E3, range(ns + 1), ns)}",
+        "        e5 += (a5 / sc) ** 2",
+        "        e3 += (a3 / sc) ** 2",
+        "    return e5, e3",
+        "", "",
+        "@njit(cache=True, _nrt=False)",
+        "def _dense(ops, args, seq, p, modes, relay_state, t0, h, y0, y1, f0, f1, K, F, v, "
+        "raw, aux, dyt, dr, A, C, D, yt):",
+        f"    _stages({ns + 1}, {ne}, y0, h, A, K, yt, ops, args, seq, p, modes, relay_state, "
+        "v, raw, aux, dyt, dr)",
+        f"    for i in range({n}):",
+        "        dyv = y1[i] - y0[i]",
+        "        F[0, i] = dyv",
+        "        F[1, i] = h * f0[i] - dyv",
+        "        F[2, i] = 2.0 * dyv - h * (f1[i] + f0[i])",
+    ]
+    for r in range(D.shape[0]):
+        lines.append(f"        F[{3 + r}, i] = h * ({_terms(D[r], range(ne), ns + 1)})")
+    return "\n".join(lines)
+
+
+_CALL = re.compile(r"\bevaluate\(ops, args, seq, (?:0, FULL|gd\[j, G_C0\], gd\[j, G_C1\]),"
+                   r"\s*")
+"""A call of the interpreter's ``evaluate`` in the kernel's source; the generated one takes
+only the arrays it reads (a numba call passes each array as seven or nine words, and the
+op table, its arguments and the sequence made a quarter of every evaluation's call)."""
+
+
+def _replace_function(src: str, name: str, new: str) -> str:
+    """``src`` with the kernel function ``name`` (decorator to the next one) replaced."""
+    start = f"@njit(cache=True, _nrt=False)\ndef {name}("
+    a = src.index(start)
+    b = src.index("\n\n\n", a)
+    return src[:a] + new + src[b:]
+
+
 def module_source(net: Network) -> str:
-    """The whole generated module: the kernel with its ``evaluate`` replaced."""
+    """The whole generated module: the kernel with its ``evaluate`` and its Runge–Kutta
+    arithmetic replaced."""
     head, tail = _template()
     interp = _KERNEL_SOURCE[len(head):len(_KERNEL_SOURCE) - len(tail)].replace(
         "def evaluate(", "def _interpreted(", 1)
+    rk = rk_source(net.n_states).split("\n\n\n")
+    for name, new in zip(("_stages", "_combine", "_error", "_dense"), rk, strict=True):
+        tail = _replace_function(tail, name, new)
+    head, tail = (_CALL.sub("evaluate(", x) for x in (head, tail))
+    assert "evaluate(ops" not in head + tail, "a call of evaluate the generator does not know"
     interp = interp.replace("\nevaluate_init = evaluate\n", "\nevaluate_init = _interpreted\n", 1)
     assert "evaluate_init = _interpreted" in interp
     return (f"# Generated by beac.engine.codegen (version {VERSION}) for the structure "

@@ -109,6 +109,12 @@ class EventLog(Sequence[Event]):
     def __len__(self) -> int:
         return int(self.times.shape[0])
 
+    @property
+    def elements(self) -> list[str]:
+        """Each event's element (names, without building the events)."""
+        names = self._names
+        return [names[e] for e in self._elem.tolist()]
+
     def _events(self) -> list[Event]:
         if self._built is None:
             kinds, names = self._kinds, self._names

@@ -646,6 +646,40 @@ def _stages(s0, s1, y0, h, A, K, ytmp, ops, args, seq, p, modes, relay_state, v,
 
 
 @njit(cache=True, _nrt=False)
+def _combine(y0, h, B, K, ynew):
+    """The step's end ``ynew = y0 + h * sum_j B[j] K[j]``; False if it is not finite.
+
+    (A stage that is not finite makes ``ynew`` not finite through its term, even where
+    its weight is zero: the generated kernel relies on this.)"""
+    finite = True
+    for i in range(y0.shape[0]):
+        acc = 0.0
+        for j in range(N_STAGES):
+            acc += B[j] * K[j, i]
+        ynew[i] = y0[i] + h * acc
+        if not np.isfinite(ynew[i]):
+            finite = False
+    return finite
+
+
+@njit(cache=True, _nrt=False)
+def _error(y0, ynew, K, E3, E5, rtol, atol):
+    """The sums of squares of the 5th- and 3rd-order error estimates, scaled."""
+    e5 = 0.0
+    e3 = 0.0
+    for i in range(y0.shape[0]):
+        sc = atol + max(abs(y0[i]), abs(ynew[i])) * rtol
+        a5 = 0.0
+        a3 = 0.0
+        for j in range(N_STAGES + 1):
+            a5 += E5[j] * K[j, i]
+            a3 += E3[j] * K[j, i]
+        e5 += (a5 / sc) ** 2
+        e3 += (a3 / sc) ** 2
+    return e5, e3
+
+
+@njit(cache=True, _nrt=False)
 def _dense(ops, args, seq, p, modes, relay_state, t0, h, y0, y1, f0, f1, K, F, v, raw, aux, dyt, dr,
            A, C, D, yt):
     """Build the 7th-order interpolant of the step (three extra stages)."""
@@ -921,14 +955,7 @@ def _try_step(net, tab, st, wk, rtol, atol, max_step):
             K[0, i] = f[i]
         _stages(1, N_STAGES, y, h, A, K, ytmp, ops, args, seq, p, modes, relay_state, v, raw,
                 aux, dyt, dr)
-        finite = True
-        for i in range(n):
-            acc = 0.0
-            for jj in range(N_STAGES):
-                acc += B[jj] * K[jj, i]
-            ynew[i] = y[i] + h * acc
-            if not np.isfinite(ynew[i]):
-                finite = False
+        finite = _combine(y, h, B, K, ynew)
         is_[I_NRHS] += N_STAGES - 1
         if not finite:
             h *= MIN_FACTOR
@@ -940,17 +967,7 @@ def _try_step(net, tab, st, wk, rtol, atol, max_step):
         is_[I_NRHS] += 1
         for i in range(n):
             K[N_STAGES, i] = dyt[i]
-        e5 = 0.0
-        e3 = 0.0
-        for i in range(n):
-            sc = atol + max(abs(y[i]), abs(ynew[i])) * rtol
-            a5 = 0.0
-            a3 = 0.0
-            for jj in range(N_STAGES + 1):
-                a5 += E5[jj] * K[jj, i]
-                a3 += E3[jj] * K[jj, i]
-            e5 += (a5 / sc) ** 2
-            e3 += (a3 / sc) ** 2
+        e5, e3 = _error(y, ynew, K, E3, E5, rtol, atol)
         if e5 == 0.0:
             # (a state decayed to ~1e-170 V squares to zero here, and 0.01 * e3 can
             # underflow with it: the error is zero, not 0 / 0)

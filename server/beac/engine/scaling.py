@@ -66,15 +66,29 @@ def _coerce_setting(name: str, value: Any, like: Any) -> Any:
     return q
 
 
+def _stated(patch: Patch) -> dict[str, Any]:
+    """The patch's parameters and scale factors as quantities, as its text states them.
+
+    Read once per patch text and kept on the patch (a sweep builds a namespace per point,
+    and reading the forty quantities of the Pescara patch was a tenth of a point's time);
+    the quantities are shared, never changed in place."""
+    sections = (patch.parameters, patch.scale)
+    key = tuple((name, repr(spec.value)) for section in sections for name, spec in section.items())
+    kept = patch.__dict__.get("_stated")
+    if kept is not None and kept[0] == key:
+        return kept[1]
+    # parameters and scale factors are quantities; expressions go to [derived]
+    out = {name: parse_quantity(spec.value, source=patch.source, field=name)
+           for section in sections for name, spec in section.items()}
+    patch.__dict__["_stated"] = (key, out)
+    return out
+
+
 def namespace(patch: Patch, params: Mapping[str, Any] | None = None) -> Namespace:
     """Evaluate parameters, scale factors and derived quantities of ``patch``."""
     src = patch.source
     params = dict(params or {})
-    values: dict[str, Any] = {"RC": STANDARD_RC, "V": Q_(1.0, "V")}
-    for section in (patch.parameters, patch.scale):
-        for name, spec in section.items():
-            # parameters and scale factors are quantities; expressions go to [derived]
-            values[name] = parse_quantity(spec.value, source=src, field=name)
+    values: dict[str, Any] = {"RC": STANDARD_RC, "V": Q_(1.0, "V"), **_stated(patch)}
     pending = {name: str(spec.value) for name, spec in patch.derived.items()}
     unknown = [k for k in params if k not in values and k not in pending]
     if unknown:

@@ -10,8 +10,10 @@ together with the kernel's detection, location and resolution code (the
 kernel's source, with this ``evaluate`` in place of the interpreter's, called
 with only the arrays it reads).  The Runge–Kutta arithmetic of a step is
 written out too, for the patch's number of states, with the Dormand–Prince
-coefficients as literals (:func:`rk_source`).  The generated module has the
-interpreter's entry points and argument lists, so
+coefficients as literals (:func:`rk_source`); its stages call a second
+evaluation that computes the derivatives only (:func:`derivatives_source`); and
+the array lengths the structure fixes are constants in the code.  The
+generated module has the interpreter's entry points and argument lists, so
 :class:`~beac.engine.integrate.Simulation` runs its ``advance`` with the same
 buffers, and may change from one kernel to the other between two chunks.  A
 guard's cone is evaluated as the whole network (see :func:`evaluate_source`).
@@ -142,6 +144,8 @@ def cache_dir() -> Path:
 
 # -- what -------------------------------------------------------------------------
 _KERNEL_SOURCE = Path(K.__file__).read_text(encoding="utf-8")
+_SOURCES_DIGEST = hashlib.sha256(
+    _KERNEL_SOURCE.encode() + b"\0" + Path(__file__).read_bytes()).digest()
 _EVAL_START = "@njit(cache=True, _nrt=False)\ndef evaluate("
 
 
@@ -155,13 +159,14 @@ def _template() -> tuple[str, str]:
 def structure_key(net: Network) -> str:
     """A hash of what the generated code fixes: the op table, argument table,
     evaluation sequence, guard and relay tables and the buffer sizes (no parameter
-    value), with the kernel's source and this module's version."""
+    value), with the kernel's source and this module's (the generator's) source, so a
+    cached kernel written by another version of either is never loaded."""
     cached = net._kernel_key
     if cached is not None:
         return cached
     h = hashlib.sha256()
     h.update(VERSION.encode())
-    h.update(hashlib.sha256(_KERNEL_SOURCE.encode()).digest())
+    h.update(_SOURCES_DIGEST)
     for a in (net.ops, net.args, net.seq, net.guards, net.relays):
         arr = np.ascontiguousarray(a, dtype=np.int64)
         h.update(repr(arr.shape).encode())
@@ -368,6 +373,31 @@ def evaluate_source(net: Network) -> str:
     return "\n".join(lines)
 
 
+_SIGNAL_STORE = re.compile(r"^\s*(v|raw|aux|draw)\[\d+\] = [^\n]*$")
+
+
+def derivatives_source(net: Network) -> str:
+    """``evaluate_dy``: the generated ``evaluate`` that writes the derivatives only.
+
+    The Runge–Kutta stages read nothing else, and they are three quarters of all
+    evaluations.  Without the stores of every signal's output and raw value the signals
+    stay in registers, and those that feed no integrator are not computed at all.  Each
+    derivative is the same expression of the same values as in ``evaluate``.  (The
+    signal buffers keep the values of the last full evaluation, which nothing reads
+    before the next one: in the interpreter they hold a stage's values there.)
+    """
+    full = evaluate_source(net).split("\n")
+    body = full[full.index("    if True:") + 1:]
+    kept = [ln for ln in body if not _SIGNAL_STORE.match(ln)]
+    return "\n".join([
+        "@njit(cache=True, _nrt=False)",
+        "def evaluate_dy(p, y, modes, relay_state, dy):",
+        '    """The derivatives of one patch, written out (see beac.engine.codegen)."""',
+        "    s0 = 0.0",
+        "    if True:",
+        *kept])
+
+
 def _coef(c: float) -> str:
     return repr(float(c))
 
@@ -411,8 +441,7 @@ def rk_source(n: int) -> str:
                   f"            for i in range({n}):",
                   f"                ytmp[i] = y0[i] + h * ({_terms(A[s], range(s), ns + 1)})"]
     lines += [
-        "        evaluate(ops, args, seq, 0, FULL, p, ytmp, modes, relay_state, v, raw, aux, "
-        "dyt, dr, False)",
+        "        evaluate_dy(p, ytmp, modes, relay_state, dyt)",
         f"        for i in range({n}):",
         "            K[s, i] = dyt[i]",
         "", "",
@@ -461,6 +490,15 @@ only the arrays it reads (a numba call passes each array as seven or nine words,
 op table, its arguments and the sequence made a quarter of every evaluation's call)."""
 
 
+def _sizes(net: Network) -> dict[str, int]:
+    """The kernel's array lengths that a network's structure fixes (all in its hash)."""
+    n_relays = int(net.relays.shape[0])
+    return {"y.shape[0]": net.n_states, "y0.shape[0]": net.n_states,
+            "gd.shape[0]": int(net.guards.shape[0]), "ops.shape[0]": int(net.ops.shape[0]),
+            "relays.shape[0]": n_relays, "relay_state.shape[0]": n_relays,
+            "modes.shape[0]": net.n_modes, "snap.shape[0]": net.n_signals}
+
+
 def _replace_function(src: str, name: str, new: str) -> str:
     """``src`` with the kernel function ``name`` (decorator to the next one) replaced."""
     start = f"@njit(cache=True, _nrt=False)\ndef {name}("
@@ -480,11 +518,16 @@ def module_source(net: Network) -> str:
         tail = _replace_function(tail, name, new)
     head, tail = (_CALL.sub("evaluate(", x) for x in (head, tail))
     assert "evaluate(ops" not in head + tail, "a call of evaluate the generator does not know"
+    # the array lengths the structure fixes, as constants: the compiler unrolls the loops
+    # over the states and writes the copies out
+    for expr, size in _sizes(net).items():
+        head, tail = (re.sub(r"\b" + re.escape(expr), str(size), x) for x in (head, tail))
     interp = interp.replace("\nevaluate_init = evaluate\n", "\nevaluate_init = _interpreted\n", 1)
     assert "evaluate_init = _interpreted" in interp
     return (f"# Generated by beac.engine.codegen (version {VERSION}) for the structure "
             f"{structure_key(net)}\n# of patch '{net.patch.id}'; rebuilt from the patch, "
-            "never edited.\n" + head + interp + "\n\n\n" + evaluate_source(net) + tail)
+            "never edited.\n" + head + interp + "\n\n\n" + evaluate_source(net) + "\n\n\n"
+            + derivatives_source(net) + tail)
 
 
 # -- compile and load -----------------------------------------------------------------

@@ -61,11 +61,28 @@ def _root_factor(unit: str) -> float:
     return float(Q_(1.0, parse_unit(unit)).to_root_units().magnitude) if unit else 1.0
 
 
+def _multiplicative(v: Any) -> bool:
+    return getattr(v, "_is_multiplicative", True)
+
+
 def _roots(ns: Namespace) -> dict[str, float] | None:
-    """The namespace in SI root magnitudes (None with offset units such as degF)."""
-    if ns.roots is None and all(getattr(v, "_is_multiplicative", True)
-                                for v in ns.values.values()):
-        ns.roots = {k: _root(v) for k, v in ns.values.items()}
+    """The namespace in SI root magnitudes (None with offset units such as degF).
+
+    The stated values a setting did not override are converted once per patch (their
+    roots are kept beside them, see ``scaling._stated``); the rest here."""
+    if ns.roots is None:
+        stated, known = ns.stated, ns.stated_roots
+        if stated and not known and all(_multiplicative(v) for v in stated.values()):
+            known.update({k: _root(v) for k, v in stated.items()})
+        roots = {}
+        for k, v in ns.values.items():
+            if k in known and stated.get(k) is v:
+                roots[k] = known[k]
+            elif _multiplicative(v):
+                roots[k] = _root(v)
+            else:
+                return None
+        ns.roots = roots
     return ns.roots
 
 UNCLIPPED_V = 1e12

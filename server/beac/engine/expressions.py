@@ -60,12 +60,25 @@ _QUANTITY = re.compile(r"\s*\(*\s*[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?\s+[A-Za-
 """A number followed by a word: a quantity written where an expression goes."""
 
 
+_CACHED_LEN = 200
+"""Expressions up to this length keep their parse (a sweep reads the same few expressions
+at every point); a bounded number of them, so a flood of distinct ones costs no memory."""
+
+
+@lru_cache(maxsize=1024)
+def _tree(text: str) -> ast.AST:
+    return ast.parse(text, mode="eval")
+
+
 def _parse(text: str, source: str | None, element: str | None, field: str | None) -> ast.AST:
     if len(text) > _MAX_LEN:
         raise ExpressionError(f"expression longer than {_MAX_LEN} characters ({len(text)})",
                               source=source, element=element, field=field)
     try:
-        return ast.parse(text.strip(), mode="eval")
+        stripped = text.strip()
+        # (the walkers only read a tree, so one parse serves every call)
+        return _tree(stripped) if len(stripped) <= _CACHED_LEN else ast.parse(stripped,
+                                                                                mode="eval")
     except SyntaxError as exc:
         hint = ""
         if _QUANTITY.match(text):

@@ -890,6 +890,7 @@ def _resolve(net, st, wk, out, sample_dt):
     _snapshot(n_ev0, n_ev, snap, ev_v)
     n_ev0 = n_ev
     # cascades: anything now on the wrong side fires at the same instant
+    settled = False
     for _ in range(MAX_CASCADE):
         evaluate(ops, args, seq, 0, FULL, p, y, modes, relay_state, v, raw, aux, dyt, dr, False)
         guards(0, n_g, gd, ops, p, y, v, raw, aux, dr, modes, relay_state, lamp_on, gv1, ge1)
@@ -905,13 +906,19 @@ def _resolve(net, st, wk, out, sample_dt):
                 fired = True
                 break
         if not fired:
+            settled = True
             break
     _snapshot(n_ev0, n_ev, snap, ev_v)
     is_[I_NEV] = n_ev
-    # the derivatives after the switching; the step goes on with the size it had (it
-    # was not grown across the switching: see _advance_point)
-    evaluate(ops, args, seq, 0, FULL, p, y, modes, relay_state, v, raw, aux, f, dr, False)
-    is_[I_NRHS] += 1
+    # the derivatives after the switching (the cascade's last evaluation, unless it ran
+    # out); the step goes on with the size it had (it was not grown across the
+    # switching: see _advance_point)
+    if settled:
+        for i in range(y.shape[0]):
+            f[i] = dyt[i]
+    else:
+        evaluate(ops, args, seq, 0, FULL, p, y, modes, relay_state, v, raw, aux, f, dr, False)
+        is_[I_NRHS] += 1
     if n_ev >= ev_t.shape[0]:
         return ST_EVENTS_FULL
     return ST_GO

@@ -40,6 +40,11 @@ class Namespace:
     overridden: set[str] = field(default_factory=set)
     roots: dict[str, float] | None = field(default=None, repr=False, compare=False)
     """Magnitudes in SI root units, when every unit is multiplicative (the fast path)."""
+    stated: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
+    """The patch's parameters and scale factors as its text states them (shared by every
+    namespace of the patch: a value not overridden is the very object)."""
+    stated_roots: dict[str, float] = field(default_factory=dict, repr=False, compare=False)
+    """Their magnitudes in SI root units, once worked out (shared, like ``stated``)."""
 
     def __getitem__(self, key: str) -> Any:
         return self.values[key]
@@ -54,7 +59,9 @@ def _coerce_setting(name: str, value: Any, like: Any) -> Any:
             q = parse_quantity(value, field=name)
         except UnitError as exc:
             raise SettingError(exc.message, field=name) from None
-    if q.dimensionless and not like.dimensionless:
+    # (an empty dimensionality is what pint's ``dimensionless`` tests, which converts to
+    # root units first; the dimensionality is cached)
+    if not q.dimensionality and like.dimensionality:
         # a bare number is taken in the unit the patch states the parameter in
         q = Q_(float(q.magnitude), like.units)
     if q.dimensionality != like.dimensionality:
@@ -66,8 +73,10 @@ def _coerce_setting(name: str, value: Any, like: Any) -> Any:
     return q
 
 
-def _stated(patch: Patch) -> dict[str, Any]:
-    """The patch's parameters and scale factors as quantities, as its text states them.
+def _stated(patch: Patch) -> tuple[dict[str, Any], dict[str, float]]:
+    """The patch's parameters and scale factors as quantities, as its text states them,
+    and a dict for their root magnitudes (filled when first needed, see
+    :func:`beac.engine.compile._roots`).
 
     Read once per patch text and kept on the patch (a sweep builds a namespace per point,
     and reading the forty quantities of the Pescara patch was a tenth of a point's time);
@@ -76,19 +85,21 @@ def _stated(patch: Patch) -> dict[str, Any]:
     key = tuple((name, repr(spec.value)) for section in sections for name, spec in section.items())
     kept = patch.__dict__.get("_stated")
     if kept is not None and kept[0] == key:
-        return kept[1]
+        return kept[1], kept[2]
     # parameters and scale factors are quantities; expressions go to [derived]
     out = {name: parse_quantity(spec.value, source=patch.source, field=name)
            for section in sections for name, spec in section.items()}
-    patch.__dict__["_stated"] = (key, out)
-    return out
+    roots: dict[str, float] = {}
+    patch.__dict__["_stated"] = (key, out, roots)
+    return out, roots
 
 
 def namespace(patch: Patch, params: Mapping[str, Any] | None = None) -> Namespace:
     """Evaluate parameters, scale factors and derived quantities of ``patch``."""
     src = patch.source
     params = dict(params or {})
-    values: dict[str, Any] = {"RC": STANDARD_RC, "V": Q_(1.0, "V"), **_stated(patch)}
+    stated, stated_roots = _stated(patch)
+    values: dict[str, Any] = {"RC": STANDARD_RC, "V": Q_(1.0, "V"), **stated}
     pending = {name: str(spec.value) for name, spec in patch.derived.items()}
     unknown = [k for k in params if k not in values and k not in pending]
     if unknown:
@@ -127,7 +138,7 @@ def namespace(patch: Patch, params: Mapping[str, Any] | None = None) -> Namespac
         alpha_t = to_float(values["alpha_t"], "", source=src, field="scale.alpha_t")
         if alpha_t <= 0:
             raise PatchError("alpha_t must be positive", source=src, field="scale.alpha_t")
-    return Namespace(values, alpha_t, overridden)
+    return Namespace(values, alpha_t, overridden, stated=stated, stated_roots=stated_roots)
 
 
 def number(expr: Any, ns: Namespace, unit: str, *, source: str, element: str | None,

@@ -14,6 +14,7 @@ later runs; the cache key covers the kernel's source, so a stale one is never us
 
 from __future__ import annotations
 
+import hashlib
 import os
 import threading
 import time
@@ -301,3 +302,39 @@ def test_processes_that_ask_for_one_kernel_compile_it_once(tmp_path, monkeypatch
     for th in threads:
         th.join(10)
     assert len(calls) == 1 and got == [codegen.module_name(net)] * 2
+
+
+def test_a_stage_that_is_not_finite_is_rejected_by_both(kernels: dict[str, ModuleType]) -> None:
+    """The generated step leaves out the terms of zero weight; a stage that is not finite
+    must still make the step's end and its error not finite, as the interpreter's loops
+    over every term do (``0 * inf`` is NaN), so both reject that step."""
+    mod = generated("pescara", kernels)
+    n = compile_patch(PATCHES["pescara"]).n_states
+    rng = np.random.default_rng(3)
+    stages = rng.normal(size=(K.N_STAGES_EXT, n))
+    y = rng.normal(size=n)
+    ends = [np.zeros(n), np.zeros(n)]
+    kerns = (K, mod)
+    # finite stages: the same end and error, bit for bit
+    assert all(k._combine(y, 0.01, K.DOP_B, stages, e) for k, e in zip(kerns, ends, strict=True))
+    assert np.array_equal(ends[0], ends[1])
+    errs = [k._error(y, ends[0], stages, K.DOP_E3, K.DOP_E5, 1e-6, 1e-6) for k in kerns]
+    assert errs[0] == errs[1]
+    # a stage of zero weight in the end (B[1]) and one in the error (E[12]) not finite
+    assert K.DOP_B[1] == 0.0 and K.DOP_E5[K.N_STAGES] == 0.0 == K.DOP_E3[K.N_STAGES]
+    bad = stages.copy()
+    bad[1, 0] = np.inf
+    assert not any(k._combine(y, 0.01, K.DOP_B, bad, e) for k, e in zip(kerns, ends, strict=True))
+    bad = stages.copy()
+    bad[K.N_STAGES, n - 1] = np.nan
+    for k in kerns:
+        assert all(np.isnan(k._error(y, ends[0], bad, K.DOP_E3, K.DOP_E5, 1e-6, 1e-6)))
+
+
+def test_a_kernel_of_another_generator_is_not_loaded(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The cache key covers the generator's source as well as the kernel's, so a cached
+    kernel written by another version of either is not taken for this one's."""
+    key = codegen.structure_key(compile_patch(PATCHES["fig06_mass_spring"]))
+    assert hashlib.sha256(codegen._KERNEL_SOURCE.encode()).digest() != codegen._SOURCES_DIGEST
+    monkeypatch.setattr(codegen, "_SOURCES_DIGEST", hashlib.sha256(b"another").digest())
+    assert codegen.structure_key(compile_patch(PATCHES["fig06_mass_spring"])) != key

@@ -2,7 +2,10 @@
 
 Measured in one run, on the same points:
 
-(a) the project's sweep (job store + local process pool, one worker per core),
+(a) the project's sweep (job store + local process pool, one worker per core), on a
+    fresh service, and again on a service whose workers have run a short sweep of the
+    patch (``warm_*``: a server's second sweep of a patch does not compile the patch or
+    load its kernel again in each worker),
 (b) a loop of single engine runs in this process (``run_patch`` per point),
 (c) the solve_ivp baseline of bench/engine.py (the digital reference at the
     loosest tolerance that keeps frequency and stroke within 1e-4), per point,
@@ -33,6 +36,7 @@ from beac.jobs.spec import GridAxis, Limits, SweepRequest  # noqa: E402
 
 UNTIL_REAL = 3.2          # ≈ 30 cycles at the machine's 500–600 cycles per minute
 REPEAT = 2                # sweeps timed per configuration; the best counts
+WARM_POINTS_PER_WORKER = 4  # the short sweep a warm service has run (quadrupled: a grid)
 
 
 def request(n: int, rtol: float | None, autoscale: bool = False) -> SweepRequest:
@@ -44,14 +48,20 @@ def request(n: int, rtol: float | None, autoscale: bool = False) -> SweepRequest
 
 
 def timed_sweep(n: int, rtol: float | None, *, workers: int | None = None,
-                dask: str | None = None, autoscale: bool = False
+                dask: str | None = None, autoscale: bool = False, warm: bool = False
                 ) -> tuple[float, int, list[dict]]:
+    """One sweep of ``n`` points on a fresh service; with ``warm``, on a service that has
+    run a short sweep of the patch first (as a server's workers have for every sweep of a
+    patch after its first: the patch compiled and its kernel loaded in each of them)."""
     with tempfile.TemporaryDirectory() as d:
         svc = JobService(d, Limits(10**6, 1e6, 10**9), workers=workers, dask=dask)
         try:
             ex = svc.runner.executor                      # workers up and warm first
             if hasattr(ex, "_pool"):
                 list(ex._pool.map(abs, range(4 * ex.workers)))
+            if warm:
+                job, _ = svc.submit(request(4 * WARM_POINTS_PER_WORKER * ex.workers, rtol))
+                svc.runner.wait(job["id"], 600.0)
             job, _ = svc.submit(request(n, rtol, autoscale))
             t0 = time.perf_counter()
             svc.runner.wait(job["id"], 3600.0)        # woken by each finished batch
@@ -100,6 +110,10 @@ def main() -> None:
     t_a, n_a, pts = min(runs, key=lambda r: r[0] / r[1])
     rate_a = n_a / t_a
     print(f"(a) {n_a} points in {t_a:.2f} s (best of {REPEAT})", flush=True)
+    t_w, n_w, _ = min((timed_sweep(args.points, e_rtol, warm=True) for _ in range(REPEAT)),
+                      key=lambda r: r[0] / r[1])
+    print(f"(a, warm) {n_w} points in {t_w:.2f} s on workers that have run the patch",
+          flush=True)
     # the same points with --autoscale: each one that overloads is rescaled and run again
     t_s, n_s, pts_s = min((timed_sweep(args.points, e_rtol, autoscale=True)
                            for _ in range(REPEAT)), key=lambda r: r[0] / r[1])
@@ -151,6 +165,9 @@ def main() -> None:
     print(f"dask, 1 worker: {dask_rates[1]:.1f} points/s; 2 workers: {dask_rates[2]:.1f} "
           f"points/s ({n_d} points each)")
     result(points_per_s=round(rate_a, 2), speedup_vs_baseline=round(rate_a / rate_c, 1),
+           seconds=round(t_a, 3), warm_seconds=round(t_w, 3),
+           warm_points_per_s=round(n_w / t_w, 2),
+           warm_speedup_vs_baseline=round(n_w / t_w / rate_c, 1),
            loop_points_per_s=round(rate_b, 2), baseline_points_per_s=round(rate_c, 3),
            speedup_vs_loop=round(rate_a / rate_b, 2), baseline_rtol=b_rtol, engine_rtol=e_rtol,
            dask_1_points_per_s=round(dask_rates[1], 2),

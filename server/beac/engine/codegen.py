@@ -402,11 +402,11 @@ def _coef(c: float) -> str:
     return repr(float(c))
 
 
-def _terms(coefs: np.ndarray, rows: range, keep_from: int, col: str = "i") -> str:
+def _terms(coefs: np.ndarray, rows: range, keep_from: int) -> str:
     """``c0 * K[j0, i] + c1 * K[j1, i] + ...`` over ``rows``, in order, without the terms
     whose coefficient is zero, except on the rows from ``keep_from`` on: those may not be
     finite, and ``0.0 * inf`` must stay a NaN there as in the interpreter's loop."""
-    out = [f"{_coef(coefs[j])} * K[{j}, {col}]" for j in rows
+    out = [f"{_coef(coefs[j])} * K[{j}, i]" for j in rows
            if coefs[j] != 0.0 or j >= keep_from]
     return " + ".join(out) if out else "0.0"
 

@@ -71,7 +71,8 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 VERSION = "3"
-"""Part of every cache key: bump it when the generated code changes shape."""
+"""Part of every cache key, with the kernel's source and this module's (a change to
+either gives new keys by itself; this names the generated code's layout in its header)."""
 
 MAX_SEQUENCE = 600
 """Longest whole-network evaluation sequence (states and ops) written out.  A larger

@@ -160,3 +160,47 @@ def test_the_fast_parameter_path_equals_pint_for_every_patch() -> None:
     # a value the fast path cannot vouch for still gets pint's error naming the field
     with pytest.raises(PatchError, match="P6"):
         fast_net.build_params(parse_assignments({"fuel_energy": "1e9 ft*lbf"}, fast_net))
+
+
+def test_a_sweep_s_vectors_equal_a_fresh_network_s_for_every_patch() -> None:
+    """A network that has filled a vector for settings changing some parameters and pots
+    recomputes, for the next values of the same ones, only the slots they reach
+    (``Network._fast_fill``).  Every vector must equal the one a fresh network fills in
+    full, bit for bit, and a bad value must still get pint's error."""
+    import numpy as np
+
+    from beac.engine.compile import Settings, compile_patch, parse_assignments
+    from beac.engine.patch import list_patches, load_patch
+    from beac.engine.units import parse_quantity
+
+    def full(patch, assignments):
+        fresh = compile_patch(patch)
+        fresh.build_params(Settings())                    # pint's; the next is the fast path
+        return fresh.build_params(parse_assignments(assignments, fresh))
+
+    checked = 0
+    for patch in list_patches():
+        net = compile_patch(patch)
+        net.build_params(Settings())
+        stated = {k: float(parse_quantity(s.value).magnitude)
+                  for k, s in patch.parameters.items()}
+        pots = list(patch.pots)[:1]
+        for name, value in list(stated.items())[:4]:
+            for factor in (1.01, 0.995, 1.02):
+                a = {name: value * factor, **{p: 0.25 * factor for p in pots}}
+                try:
+                    want = full(patch, a)
+                except BeacError as exc:      # a value out of this patch's range: same error
+                    with pytest.raises(type(exc)):
+                        net.build_params(parse_assignments(a, net))
+                    continue
+                got = net.build_params(parse_assignments(a, net))
+                assert np.array_equal(got, want), (patch.id, name, factor)
+                checked += 1
+    assert checked > 100
+    net = compile_patch(load_patch("pescara"))
+    net.build_params(Settings())
+    net.build_params(parse_assignments({"fuel_energy": 40000.0}, net))
+    assert net._plans and all(len(p.slots) < 10 for p in net._plans.values())
+    with pytest.raises(PatchError, match="P6"):
+        net.build_params(parse_assignments({"fuel_energy": 1e9}, net))

@@ -21,7 +21,7 @@ import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -36,7 +36,7 @@ from .elements import (
     error_fields,
 )
 from .errors import BeacError, CompileError, PatchError, SettingError, finite_float, listing, shown
-from .expressions import evaluate, float_function
+from .expressions import evaluate, float_function, names_in
 from .patch import GROUND, ElementSpec, Patch, check_element_errors
 from .scaling import Namespace, channel_factor, namespace, number
 from .units import Q_, parse_unit, to_float
@@ -84,6 +84,29 @@ def _roots(ns: Namespace) -> dict[str, float] | None:
                 return None
         ns.roots = roots
     return ns.roots
+
+def _reads(expr: Any) -> set[str]:
+    """The names an expression of the patch reads (none for a number)."""
+    if expr is None or isinstance(expr, int | float):
+        return set()
+    return names_in(str(expr))
+
+
+MAX_PLANS = 16
+"""Fill plans a network keeps (one per set of parameters and pots a caller changes)."""
+
+
+class _Plan(NamedTuple):
+    """How settings that change the same parameters and pots fill the vector (see
+    :meth:`Network._fast_fill`)."""
+
+    base: np.ndarray
+    pots: dict[str, float]
+    dynamic_pots: tuple[str, ...]
+    slots: tuple[tuple[int, Fill, ElementSpec | None, str], ...]
+    errors: dict[str, dict[str, float]]
+    checks: tuple[str, ...]
+
 
 UNCLIPPED_V = 1e12
 """The glow tube's place in the unclipped mode: a bound no signal reaches."""
@@ -151,6 +174,9 @@ class Network:
     _pint_checked: bool = field(repr=False, default=False)
     _chan_kinds: dict[str, str] | None = field(repr=False, default=None)
     _ns_cache: tuple[tuple, Namespace] | None = field(repr=False, default=None)
+    _plans: dict[tuple, _Plan] = field(repr=False, default_factory=dict)
+    _event_tables: Any = field(repr=False, default=None)
+    """The names of its event log's codes and indices (``integrate._EventTables``)."""
     _kernel_key: str | None = field(repr=False, default=None)
     """The hash of the structure a generated kernel fixes (:func:`codegen.structure_key`)."""
 
@@ -187,29 +213,28 @@ class Network:
         settings = settings or Settings()
         ns = ns or self.namespace(settings)
         num = num or self._slow_numbers(ns)
-        src = self.patch.source
         for name in settings.pots:
             if name not in self.patch.pots:
                 raise SettingError(f"patch '{self.patch.id}' has no pot {shown(name)} (its pots: "
                                    f"{listing(self.patch.pots)})", field=name)
-        out: dict[str, float] = {}
-        for name, pot in self.patch.pots.items():
-            if name in settings.pots:
-                val = finite_float(settings.pots[name], error=SettingError,
-                                   what="a pot setting, a number from 0 to 1", field=name)
-                if not 0.0 <= val <= 1.0:
-                    raise SettingError(f"pot setting {val} is outside 0..1 (a coefficient "
-                                       "potentiometer reads 0.000 to 1.000)", field=name)
-            else:
-                val = num(pot.setting, "", None, f"pots.{name}", None)
-                if not -1e-9 <= val <= 1.0 + 1e-9:
-                    raise PatchError(
-                        f"pot setting evaluates to {val:.6g}, outside 0..1: put a gain (input "
-                        "resistor ratio, e.g. 10) on the input and divide the setting by it",
-                        source=src, field=f"pots.{name}")
-                val = min(max(val, 0.0), 1.0)
-            out[name] = val
-        return out
+        return {name: self._pot(name, settings, num) for name in self.patch.pots}
+
+    def _pot(self, name: str, settings: Settings, num: NumberFn) -> float:
+        """Pot ``name``'s setting (validated), overridden or from its expression."""
+        if name in settings.pots:
+            val = finite_float(settings.pots[name], error=SettingError,
+                               what="a pot setting, a number from 0 to 1", field=name)
+            if not 0.0 <= val <= 1.0:
+                raise SettingError(f"pot setting {val} is outside 0..1 (a coefficient "
+                                   "potentiometer reads 0.000 to 1.000)", field=name)
+            return val
+        val = num(self.patch.pots[name].setting, "", None, f"pots.{name}", None)
+        if not -1e-9 <= val <= 1.0 + 1e-9:
+            raise PatchError(
+                f"pot setting evaluates to {val:.6g}, outside 0..1: put a gain (input "
+                "resistor ratio, e.g. 10) on the input and divide the setting by it",
+                source=self.patch.source, field=f"pots.{name}")
+        return min(max(val, 0.0), 1.0)
 
     def error_values(self, settings: Settings | None = None) -> dict[str, dict[str, float]]:
         """Hardware errors in force per element (zero where switched off)."""
@@ -255,7 +280,7 @@ class Network:
         ns = self.namespace(settings)
         if self._pint_checked and _roots(ns) is not None:
             try:
-                p = self._fill(settings, ns, self._fast_numbers(ns))
+                p = self._fast_fill(settings, ns)
                 if np.all(np.isfinite(p)):
                     return p
             except (ArithmeticError, ValueError, BeacError):
@@ -314,61 +339,131 @@ class Network:
         pots = self.pot_values(settings, ns, num)
         errs = self.error_values(settings)
         p = np.zeros(self.n_params)
-        src = self.patch.source
         clip = UNCLIPPED_V if settings.unclipped else GLOW_TUBE_V
+        els = self.patch.elements
         for idx, fill, eid in self._fillers:
-            el = self.patch.elements.get(eid)
-            kind, fld = fill.kind, fill.field
-            if kind == "gain":
-                i = int(fld or 0)
-                inp = el.fields["inputs"][i] if el else None
-                assert inp is not None
-                unit = "1/s" if el is not None and TYPES[el.type].integrator else ""
-                g = num(inp.gain, unit, eid, f"inputs[{i}].gain", "")
-                p[idx] = g * (pots[inp.pot] if inp.pot else 1.0)
-            elif kind == "pot":
-                p[idx] = pots[str(fld)]
-            elif kind == "volts":
-                p[idx] = num(el.fields[fld], "V", eid, str(fld), "V") \
-                    if el and fld in el.fields else 0.0
-            elif kind == "number":
-                p[idx] = num(el.fields[fld], "", eid, str(fld), None) \
-                    if el and fld in el.fields else 0.0
-            elif kind == "limit_lo" or kind == "limit_hi":
-                side = kind[6:]
-                lim = el.fields.get("limit", {}) if el else {}
-                bound = -clip if side == "lo" else clip
-                if side in lim:
-                    b = num(lim[side], "V", eid, f"limit.{side}", "V")
-                    bound = max(b, -clip) if side == "lo" else min(b, clip)
-                p[idx] = bound
-            elif kind == "error":
-                p[idx] = errs[eid][str(fld)]
-            elif kind == "clip_lo" or kind == "clip_hi":
-                p[idx] = -clip if kind == "clip_lo" else clip
-            elif kind == "const":
-                p[idx] = fill.value
-            elif kind == "point":
-                pts = el.fields["points"] if el else []
-                j = int(fld or 0)
-                n = len(pts)
-                if j < n:
-                    p[idx] = pts[j][0]
-                else:
-                    p[idx] = num(pts[j - n][1], "V", eid, f"points[{j - n}]", "V")
-            else:  # pragma: no cover
-                raise AssertionError(kind)
-        self._check_limits(p, src)
+            p[idx] = self._slot(fill, els.get(eid), eid, pots, errs, clip, num)
+        self._check_limits(p, self.patch.source)
         return p
 
-    def _check_limits(self, p: np.ndarray, src: str) -> None:
-        """Each element type's own checks of its values (an integrator's IC inside its
-        limiter, a limiter's lo below its hi)."""
+    def _slot(self, fill: Fill, el: ElementSpec | None, eid: str, pots: dict[str, float],
+              errs: dict[str, dict[str, float]], clip: float, num: NumberFn) -> float:
+        """The value of one parameter slot."""
+        kind, fld = fill.kind, fill.field
+        if kind == "gain":
+            i = int(fld or 0)
+            inp = el.fields["inputs"][i] if el else None
+            assert inp is not None
+            unit = "1/s" if el is not None and TYPES[el.type].integrator else ""
+            g = num(inp.gain, unit, eid, f"inputs[{i}].gain", "")
+            return g * (pots[inp.pot] if inp.pot else 1.0)
+        if kind == "pot":
+            return pots[str(fld)]
+        if kind == "volts":
+            return num(el.fields[fld], "V", eid, str(fld), "V") if el and fld in el.fields else 0.0
+        if kind == "number":
+            return num(el.fields[fld], "", eid, str(fld), None) if el and fld in el.fields else 0.0
+        if kind == "limit_lo" or kind == "limit_hi":
+            side = kind[6:]
+            lim = el.fields.get("limit", {}) if el else {}
+            bound = -clip if side == "lo" else clip
+            if side in lim:
+                b = num(lim[side], "V", eid, f"limit.{side}", "V")
+                bound = max(b, -clip) if side == "lo" else min(b, clip)
+            return bound
+        if kind == "error":
+            return errs[eid][str(fld)]
+        if kind == "clip_lo" or kind == "clip_hi":
+            return -clip if kind == "clip_lo" else clip
+        if kind == "const":
+            return fill.value
+        if kind == "point":
+            pts = el.fields["points"] if el else []
+            j = int(fld or 0)
+            n = len(pts)
+            return pts[j][0] if j < n else num(pts[j - n][1], "V", eid, f"points[{j - n}]", "V")
+        raise AssertionError(kind)  # pragma: no cover
+
+    def _slot_reads(self, fill: Fill, el: ElementSpec | None) -> tuple[set[str], str | None]:
+        """The names a slot's expression reads, and the pot it reads (None: none).  The
+        other kinds (errors, clips, constants) follow only from what a plan's key fixes."""
+        kind, fld = fill.kind, fill.field
+        if el is None:
+            return set(), None
+        if kind == "gain":
+            inp = el.fields["inputs"][int(fld or 0)]
+            return _reads(inp.gain), inp.pot
+        if kind == "pot":
+            return set(), str(fld)
+        if kind == "volts" or kind == "number":
+            return _reads(el.fields.get(str(fld))), None
+        if kind == "limit_lo" or kind == "limit_hi":
+            return _reads(el.fields.get("limit", {}).get(kind[6:])), None
+        if kind == "point":
+            pts = el.fields["points"]
+            j = int(fld or 0)
+            return (_reads(pts[j - len(pts)][1]) if j >= len(pts) else set()), None
+        return set(), None
+
+    def _fast_fill(self, settings: Settings, ns: Namespace) -> np.ndarray:
+        """The fast path's vector: settings that differ from the last ones only in the
+        values of the same parameters and pots (a sweep's points) recompute only the slots
+        those values reach; the rest is copied from the first such vector."""
+        num = self._fast_numbers(ns)
+        key = None if settings.errors else (frozenset(ns.overridden), frozenset(settings.pots),
+                                            settings.all_errors, bool(settings.unclipped))
+        plan = self._plans.get(key) if key is not None else None
+        if plan is None:
+            p = self._fill(settings, ns, num)
+            if key is not None and np.all(np.isfinite(p)):
+                if len(self._plans) >= MAX_PLANS:
+                    self._plans.clear()
+                self._plans[key] = self._plan(settings, ns, p, num)
+            return p
+        pots = dict(plan.pots)
+        for name in plan.dynamic_pots:
+            pots[name] = self._pot(name, settings, num)
+        p = plan.base.copy()
+        clip = UNCLIPPED_V if settings.unclipped else GLOW_TUBE_V
+        for idx, fill, el, eid in plan.slots:
+            p[idx] = self._slot(fill, el, eid, pots, plan.errors, clip, num)
+        self._check_limits(p, self.patch.source, plan.checks)
+        return p
+
+    def _plan(self, settings: Settings, ns: Namespace, p: np.ndarray, num: NumberFn) -> _Plan:
+        """Which slots and pots the values of ``settings`` reach, and ``p`` as the base."""
+        derived = self.patch.derived
+        reach = set(ns.overridden)
+        grew = True
+        while grew:
+            grew = False
+            for name, spec in derived.items():
+                if name not in reach and _reads(spec.value) & reach:
+                    reach.add(name)
+                    grew = True
+        dynamic_pots = tuple(name for name, pot in self.patch.pots.items()
+                             if name in settings.pots or _reads(pot.setting) & reach)
         els = self.patch.elements
-        for eid, i in self.op_index.items():
+        slots = []
+        for idx, fill, eid in self._fillers:
+            el = els.get(eid)
+            names, pot = self._slot_reads(fill, el)
+            if names & reach or (pot is not None and pot in dynamic_pots):
+                slots.append((idx, fill, el, eid))
+        checks = tuple(dict.fromkeys(eid for _, _, _, eid in slots if eid in self.op_index))
+        return _Plan(p.copy(), self.pot_values(settings, ns, num), dynamic_pots, tuple(slots),
+                     self.error_values(settings), checks)
+
+    def _check_limits(self, p: np.ndarray, src: str, only: tuple[str, ...] | None = None
+                      ) -> None:
+        """Each element type's own checks of its values (an integrator's IC inside its
+        limiter, a limiter's lo below its hi); ``only`` these elements when given (a check
+        reads its own element's slots)."""
+        els = self.patch.elements
+        for eid in (self.op_index if only is None else only):
             check = TYPES[els[eid].type].check
             if check is not None:
-                pb = int(self.ops[i, K.C_PAR])
+                pb = int(self.ops[self.op_index[eid], K.C_PAR])
                 check(eid, lambda slot, pb=pb: float(p[pb + slot]), src)
 
     def initial_state(self, p: np.ndarray) -> np.ndarray:

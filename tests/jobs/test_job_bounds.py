@@ -350,3 +350,30 @@ def test_an_autoscaled_point_measures_and_reruns_under_its_limits() -> None:
     with pytest.raises(P.PointTimeout):
         autoscale.rescale_point(patch, net, a, until, first,
                                 lambda s: P.run_point(patch, net, s, until), advance=late)
+
+
+def test_a_batch_sizes_a_point_s_first_slice_from_the_last_point_and_gets_its_numbers() -> None:
+    """In a batch, a point's first slice is sized from the wall time per computer second of
+    the point before (``rate``): a sweep's points then run in one call each, and their
+    results are those of the same points run alone (probed, in slices)."""
+    patch, net = P.compiled("pescara", None)
+    until = 1.5 * Machine(patch, network=net).alpha_t
+    opts = options_for(patch)
+    opts.sample_dt = until / 100
+    checks = []
+    m, _ = P.advance_bounded(Machine(patch, None, opts, network=net), until,
+                             cancelled=lambda: checks.append(1) is not None)
+    assert checks                                    # probed: more than one slice
+    checks.clear()
+    m, _ = P.advance_bounded(Machine(patch, None, opts, network=net), until,
+                             cancelled=lambda: checks.append(1) is not None, rate=1e-6)
+    assert not checks                                # one slice
+    points = [(i, {"fuel_energy": 38000.0 + 2000.0 * i, "P_b0": 280.0 + 5.0 * i})
+              for i in range(4)]
+    batch = P.run_batch({"patch": "pescara", "until": until, "points": points})
+    for (idx, status, res), (_, a) in zip(batch, points, strict=True):
+        alone = P.run_point(patch, net, a, until)
+        assert status == "done"
+        assert res["steps"] == alone["steps"], idx
+        for k in KEYS:
+            assert res["metrics"][k] == alone["metrics"][k], (idx, k)

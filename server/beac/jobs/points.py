@@ -150,7 +150,8 @@ PROBE = 1 / 64
 def advance_bounded(m: Machine, until: float, *, wall_s: float | None = None,
                     cancelled: Callable[[], bool] | None = None,
                     slice_wall_s: float = SLICE_WALL_S,
-                    started: float | None = None) -> tuple[Machine, Chunk]:
+                    started: float | None = None,
+                    rate: float | None = None) -> tuple[Machine, Chunk]:
     """``m.run_until(until)`` in slices of computer time, checking the clock between them.
 
     The engine gives the same steps, events and samples whatever the slices (tested
@@ -160,7 +161,10 @@ def advance_bounded(m: Machine, until: float, *, wall_s: float | None = None,
     :class:`PointTimeout` past ``wall_s`` and :class:`PointCancelled` when
     ``cancelled()`` says so.  ``started`` (a ``time.perf_counter()`` reading) is when the
     point began, for a point made of several runs (``--autoscale``); by default, now.
-    Returns the machine that ran and its whole chunk.
+    ``rate`` is the wall time per computer second a like run took (a sweep's previous
+    point): the first slice is then sized from it, to cost about an eighth of
+    ``slice_wall_s`` at that rate, rather than probed.  Returns the machine that ran and
+    its whole chunk.
     """
     t_start = time.perf_counter() if started is None else started
     t0 = m.t
@@ -172,6 +176,8 @@ def advance_bounded(m: Machine, until: float, *, wall_s: float | None = None,
                            f"more than {MAX_SAMPLES}: raise sample_dt or shorten the run",
                            field="sample_dt")
     step = span * PROBE if span > 0 else 0.0
+    if step > 0 and rate is not None and rate > 0:
+        step = max(step, slice_wall_s / 8 / rate)
     chunks: list[Chunk] = []
     while True:
         t_next = until if step <= 0 or m.t + step >= until else m.t + step
@@ -198,9 +204,9 @@ def run_point(patch: Patch, net: Network, assignments: dict[str, Any], until: fl
               rtol: float | None = None, wall_s: float | None = DEFAULT_POINT_WALL_S,
               cancelled: Callable[[], bool] | None = None,
               slice_wall_s: float = SLICE_WALL_S,
-              started: float | None = None) -> dict[str, Any]:
+              started: float | None = None, rate: float | None = None) -> dict[str, Any]:
     """One point, as ``beac run`` computes it, stopped past ``wall_s`` (counted from
-    ``started``, by default now) or on cancel."""
+    ``started``, by default now) or on cancel; ``rate`` as in :func:`advance_bounded`."""
     from ..analysis.runs import RunResult
 
     settings = parse_assignments(assignments, net)
@@ -216,7 +222,7 @@ def run_point(patch: Patch, net: Network, assignments: dict[str, Any], until: fl
     if not arrays:
         m.sim.event_elements = metric_elements(patch)
     m, chunk = advance_bounded(m, until, wall_s=wall_s, cancelled=cancelled,
-                               slice_wall_s=slice_wall_s, started=started)
+                               slice_wall_s=slice_wall_s, started=started, rate=rate)
     res = RunResult(m, chunk, until)
     out: dict[str, Any] = {"status": chunk.status, "message": chunk.message,
                            "metrics": res.metrics(),
@@ -244,15 +250,19 @@ def run_batch(task: dict[str, Any]) -> list[tuple[int, str, dict[str, Any]]]:
     wall_s = task.get("wall_s", DEFAULT_POINT_WALL_S)
     cancelled = CancelCheck(task.get("cancel"))
     out: list[tuple[int, str, dict[str, Any]]] = []
+    until = float(task["until"])
+    rate = None        # wall seconds per computer second of the last point that ran
     for idx, params in task["points"]:
         if cancelled():
             break
         started = time.perf_counter()
         try:
-            res = run_point(patch, net, {**fixed, **params}, float(task["until"]),
+            res = run_point(patch, net, {**fixed, **params}, until,
                             sample_dt=task.get("sample_dt"), arrays=bool(task.get("arrays")),
                             rtol=task.get("rtol"), wall_s=wall_s, cancelled=cancelled,
-                            started=started)
+                            started=started, rate=rate)
+            if until > 0:
+                rate = res["seconds"] / until
             if task.get("autoscale"):
                 res = _autoscaled(patch, net, {**fixed, **params}, res, task,
                                   wall_s=wall_s, cancelled=cancelled, started=started)

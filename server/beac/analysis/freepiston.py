@@ -29,13 +29,15 @@ and the cycle the machine then settles into is the machine's.
 
 from __future__ import annotations
 
+import bisect
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Any
+from functools import lru_cache
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from ..engine.elements import LINEAR_RANGE_V
+from ..engine.units import Q_
 
 STEADY_TOL = 1e-4
 """Relative change of period and stroke over the last cycles for 'steady'."""
@@ -43,12 +45,17 @@ CYCLES = 3
 """How many complete cycles the metrics average over."""
 
 
-@dataclass(frozen=True)
-class Reversal:
+class Reversal(NamedTuple):
     t_real: float        # s of the real machine
     odc: bool            # True: outer dead centre (x max); False: inner (x min)
     x_in: float
     p_engine_psia: float
+
+
+@lru_cache(maxsize=64)
+def _inches_per(units: Any) -> float:
+    """Inches in one of ``units`` (a length; pint's conversion, kept per unit)."""
+    return float(Q_(1.0, units).to("inch").magnitude)
 
 
 OverloadsSince = Callable[[float], dict[str, dict[str, Any]]]
@@ -85,10 +92,11 @@ def cycle_metrics(revs: list[Reversal], *, c_in: float, b_in: float, x_p_in: flo
         return out
     # cycles ODC -> ODC, each with the IDC inside it
     cycles = []
+    idc_t = [r.t_real for r in idc]     # in time order, as the reversals are
     for a, b in zip(odc, odc[1:], strict=False):
-        inner = [r for r in idc if a.t_real < r.t_real < b.t_real]
-        if inner:
-            cycles.append((a, inner[0], b))
+        k = bisect.bisect_right(idc_t, a.t_real)
+        if k < len(idc) and idc_t[k] < b.t_real:
+            cycles.append((a, idc[k], b))
     if not cycles:
         out["steady"] = False
         out["state"] = "runaway" if halted else "transient"
@@ -173,7 +181,8 @@ def from_run(machine: Any, chunk: Any, spec: dict[str, Any]) -> dict[str, Any]:
     first = sorted(t / alpha_t for t in lamps.values() if t is not None)
 
     def inch(name: str) -> float:
-        return float(ns[name].to("inch").magnitude)
+        q = ns[name]
+        return float(q.magnitude) * _inches_per(q.units)
 
     return cycle_metrics(revs, c_in=inch("c"), b_in=inch("b"), x_p_in=inch("x_p"),
                          overload_times_real=first, halted=chunk.status != "ok",

@@ -217,6 +217,49 @@ class _Buffers:
     extra: dict[str, float] = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class _EventTables:
+    """Name tables of a network's event log: kernel codes to kinds, indices to elements
+    (worked out once per network and shared by its simulations)."""
+
+    kinds: tuple[str, ...]
+    names: tuple[str, ...]
+    kind_of: np.ndarray           # kernel code -> index in kinds
+    op_name: np.ndarray           # op, relay, watch index -> index in names
+    relay_name: np.ndarray
+    watch_name: np.ndarray
+    name_signal: np.ndarray       # index in names -> its signal (-1: none)
+    kind_limit: np.ndarray        # kinds that are limiter or clip engagements
+    kind_overload: np.ndarray
+
+    @classmethod
+    def of(cls, net: Network) -> _EventTables:
+        tables = net._event_tables
+        if isinstance(tables, cls):
+            return tables
+        kinds = tuple(dict.fromkeys(EVENT_NAMES.values()))
+        ki = {k: i for i, k in enumerate(kinds)}
+        kind_of = np.full(max(EVENT_NAMES) + 1, -1, np.int64)
+        for code, kind in EVENT_NAMES.items():
+            kind_of[code] = ki[kind]
+        names = tuple(dict.fromkeys([*net.op_index, *net.relay_index, *net.watch_index]))
+        ni = {n: i for i, n in enumerate(names)}
+
+        def table(index: dict[str, int]) -> np.ndarray:
+            out = np.full(max(index.values(), default=-1) + 1, -1, np.int64)
+            for name, i in index.items():
+                out[i] = ni[name]
+            return out
+
+        tables = cls(kinds, names, kind_of, table(net.op_index), table(net.relay_index),
+                     table(net.watch_index),
+                     np.array([net.signal_index.get(n, -1) for n in names], np.int64),
+                     np.array([k.startswith("limit") for k in kinds], bool),
+                     np.array([k in ("overload", "overload_end") for k in kinds], bool))
+        net._event_tables = tables
+        return tables
+
+
 class Simulation:
     """One machine integrating one compiled network."""
 
@@ -263,7 +306,8 @@ class Simulation:
         and glow-tube clip): a sweep point keeps what its metrics read.  Every event
         still happens."""
         self._op_names = {i: eid for eid, i in net.op_index.items()}
-        self._event_tables()
+        self._tables = _EventTables.of(net)
+        self._keep_for: tuple[frozenset[str] | None, np.ndarray] | None = None
         self._restart(self.t, fresh=True)
 
     # -- state -------------------------------------------------------------------
@@ -442,53 +486,27 @@ class Simulation:
         vv = np.concatenate(values) if values else np.empty((0, net.n_signals))
         return Chunk(t0, self.t, tt, vv, self._event_log(parts), self.state, status, message)
 
-    def _event_tables(self) -> None:
-        """Name tables of the event log: kernel codes to kinds, indices to elements."""
-        net = self.net
-        self._kinds = tuple(dict.fromkeys(EVENT_NAMES.values()))
-        ki = {k: i for i, k in enumerate(self._kinds)}
-        self._kind_of = np.full(max(EVENT_NAMES) + 1, -1, np.int64)
-        for code, kind in EVENT_NAMES.items():
-            self._kind_of[code] = ki[kind]
-        names = list(dict.fromkeys([*net.op_index, *net.relay_index, *net.watch_index]))
-        self._names = tuple(names)
-        ni = {n: i for i, n in enumerate(names)}
-
-        def table(index: dict[str, int]) -> np.ndarray:
-            out = np.full(max(index.values(), default=-1) + 1, -1, np.int64)
-            for name, i in index.items():
-                out[i] = ni[name]
-            return out
-
-        self._op_name = table(net.op_index)
-        self._relay_name = table(net.relay_index)
-        self._watch_name = table(net.watch_index)
-        self._name_signal = np.array([net.signal_index.get(n, -1) for n in names], np.int64)
-        self._kind_limit = np.array([k.startswith("limit") for k in self._kinds], bool)
-        self._kind_overload = np.array([k in ("overload", "overload_end") for k in self._kinds],
-                                       bool)
-        self._keep_for: tuple[frozenset[str] | None, np.ndarray] | None = None
-
     def _log(self, ev_t: np.ndarray, ev_i: np.ndarray, ev_v: np.ndarray, n: int,
              out: list[tuple[np.ndarray, ...]]) -> None:
         """Keep the ``n`` events the kernel logged (arrays; see :class:`EventLog`)."""
         if n == 0:
             return
+        t = self._tables
         code, idx, value = ev_i[:n, 0], ev_i[:n, 1], ev_i[:n, 2]
         relay, watch = code == K.G_RELAY, code == K.G_WATCH
-        elem = self._op_name[np.where(relay | watch, 0, idx)]
-        elem[relay] = self._relay_name[idx[relay]]
-        elem[watch] = self._watch_name[idx[watch]]
-        kind = self._kind_of[code]
+        elem = t.op_name[np.where(relay | watch, 0, idx)]
+        elem[relay] = t.relay_name[idx[relay]]
+        elem[watch] = t.watch_name[idx[watch]]
+        kind = t.kind_of[code]
         snaps = ev_v[:n]
         keep = self.event_elements
         if keep is not None:
             if self._keep_for is None or self._keep_for[0] is not keep:
-                self._keep_for = (keep, np.array([nm in keep for nm in self._names], bool))
-            wanted = self._keep_for[1][elem] | self._kind_overload[kind]
+                self._keep_for = (keep, np.array([nm in keep for nm in t.names], bool))
+            wanted = self._keep_for[1][elem] | t.kind_overload[kind]
             # a glow-tube clip (a limit at 51 V, not a diode limiter) is kept too
-            sig = self._name_signal[elem]
-            glow = (self._kind_limit[kind] & (sig >= 0)
+            sig = t.name_signal[elem]
+            glow = (t.kind_limit[kind] & (sig >= 0)
                     & (np.abs(snaps[np.arange(n), np.maximum(sig, 0)]) >= LINEAR_RANGE_V))
             sel = np.flatnonzero(wanted | glow)
             out.append((ev_t[sel], kind[sel], elem[sel], value[sel], snaps[sel]))
@@ -507,7 +525,7 @@ class Simulation:
             t = cols[0]
         n = int(np.searchsorted(t, self.t, side="right"))
         t, kind, elem, value, snaps = (c[:n] for c in cols)
-        return EventLog(t, kind, elem, value, snaps, self._kinds, self._names)
+        return EventLog(t, kind, elem, value, snaps, self._tables.kinds, self._tables.names)
 
     def _halt_message(self, st: int) -> str:
         t = float(self.b.fs[K.F_T])

@@ -16,7 +16,15 @@ from typing import Any
 
 import pint
 
-from .errors import ExpressionError, PatchError, SettingError, UnitError, listing, shown
+from .errors import (
+    ExpressionError,
+    PatchError,
+    SettingError,
+    UnitError,
+    finite_float,
+    listing,
+    shown,
+)
 from .expressions import evaluate, names_in
 from .patch import Patch
 from .units import Q_, parse_quantity, to_float, ureg
@@ -54,6 +62,10 @@ def _coerce_setting(name: str, value: Any, like: Any) -> Any:
     """A user's value for parameter ``name``, in units compatible with ``like``."""
     if isinstance(value, pint.Quantity):
         q = value
+    elif isinstance(value, int | float) and not isinstance(value, bool) and like.dimensionality:
+        # a bare number is taken in the unit the patch states the parameter in (as below,
+        # without first making it a dimensionless quantity: a sweep sets thousands)
+        return Q_(finite_float(value, error=SettingError, field=name), like.units)
     else:
         try:
             q = parse_quantity(value, field=name)

@@ -338,3 +338,31 @@ def test_a_kernel_of_another_generator_is_not_loaded(monkeypatch: pytest.MonkeyP
     assert hashlib.sha256(codegen._KERNEL_SOURCE.encode()).digest() != codegen._SOURCES_DIGEST
     monkeypatch.setattr(codegen, "_SOURCES_DIGEST", hashlib.sha256(b"another").digest())
     assert codegen.structure_key(compile_patch(PATCHES["fig06_mass_spring"])) != key
+
+
+@pytest.mark.parametrize("compiled_on_disk", [True, False])
+def test_a_sweep_worker_loads_a_kernel_compiled_on_disk_before_its_first_point(
+        compiled_on_disk: bool, monkeypatch: pytest.MonkeyPatch,
+        kernels: dict[str, ModuleType]) -> None:
+    """A worker that has not loaded the patch's kernel loads it before a batch's first
+    point when it is compiled on disk (a load, not a compile); otherwise the points start
+    on the interpreter and the kernel is built in the background, as for a session."""
+    from beac.jobs import points
+
+    pid = "fig09_isentropic"
+    generated(pid, kernels)                              # compiled into the cache
+    patch, net = points.compiled(pid, None)
+    monkeypatch.delitem(codegen._loaded, codegen.module_name(net))   # a fresh worker
+    if not compiled_on_disk:
+        monkeypatch.setattr(codegen, "on_disk", lambda net: False)
+    requested: list[object] = []
+    monkeypatch.setattr(codegen, "request", lambda net: requested.append(net))
+    monkeypatch.setenv(codegen.KERNEL_ENV, "generated")
+    out = points.run_batch({"patch": pid, "until": 2.0, "points": [(0, {}), (1, {})]})
+    assert [st for _, st, _ in out] == ["done", "done"]
+    if compiled_on_disk:
+        assert codegen.loaded(net) is not None and not requested
+    else:
+        assert codegen.loaded(net) is None and len(requested) == 2
+    ref = points.run_point(patch, net, {}, 2.0)
+    assert out[0][2]["metrics"] == ref["metrics"]       # the same numbers either way

@@ -654,6 +654,15 @@ def load(net: Network, *, subprocess_compile: bool = True) -> types.ModuleType:
     return mod
 
 
+def on_disk(net: Network) -> bool:
+    """True when ``net``'s generated kernel is compiled in the cache: :func:`load` then
+    loads it (about 0.2 s for pescara) rather than compiling it."""
+    if not supported(net):
+        return False
+    path = cache_dir() / f"{module_name(net)}.py"
+    return path.exists() and _marker(path).exists()
+
+
 def loaded(net: Network) -> types.ModuleType | None:
     """The generated kernel of ``net`` if this process has it already."""
     return _loaded.get(module_name(net)) if supported(net) else None
@@ -704,5 +713,5 @@ def _build(net: Network) -> types.ModuleType:
         raise
 
 
-__all__ = ["cache_dir", "structure_key", "module_source", "load", "loaded", "request",
+__all__ = ["cache_dir", "structure_key", "module_source", "load", "loaded", "on_disk", "request",
            "kernel_choice", "supported", "evict"]

@@ -11,6 +11,7 @@ event location), so a sweep's table equals the same points run one by one.
 from __future__ import annotations
 
 import hashlib
+import logging
 import sqlite3
 import time
 import traceback
@@ -21,11 +22,14 @@ from typing import Any
 
 import numpy as np
 
+from ..engine import codegen
 from ..engine.compile import Network, compile_patch, parse_assignments
 from ..engine.errors import BeacError, SettingError
 from ..engine.integrate import MAX_SAMPLES, Chunk, EventLog
 from ..engine.machine import Machine, options_for
 from ..engine.patch import Patch, load_runnable, loads_patch
+
+log = logging.getLogger("beac.jobs")
 
 
 def patch_key(patch_id: str | None, patch_text: str | None) -> str:
@@ -239,6 +243,25 @@ def run_point(patch: Patch, net: Network, assignments: dict[str, Any], until: fl
     return out
 
 
+def kernel_ready(net: Network) -> None:
+    """With the generated kernel chosen (``BEAC_KERNEL``) and compiled on disk, load it
+    now, before a batch's first point.  Otherwise the points would run on the interpreter
+    while it loads in the background, and the load and the points would share the
+    worker's core.  A kernel not yet compiled is left to the background, as for a
+    session; a load that fails leaves the points on the interpreter."""
+    try:
+        choice = codegen.kernel_choice()
+    except ValueError:  # a bad $BEAC_KERNEL: each point reports it
+        return
+    if choice != "generated" or codegen.loaded(net) is not None or not codegen.on_disk(net):
+        return
+    try:
+        codegen.load(net)
+    except Exception:  # the points run as they would have without it
+        log.warning("loading the generated kernel of '%s' failed", net.patch.id,
+                    exc_info=True)
+
+
 def run_batch(task: dict[str, Any]) -> list[tuple[int, str, dict[str, Any]]]:
     """Run the points of ``task``; a failing point is reported, not raised.
 
@@ -246,6 +269,7 @@ def run_batch(task: dict[str, Any]) -> list[tuple[int, str, dict[str, Any]]]:
     the job is cancelled the batch stops and returns what it has (the store drops it).
     """
     patch, net = compiled(task.get("patch"), task.get("patch_text"))
+    kernel_ready(net)
     fixed = dict(task.get("settings") or {})
     wall_s = task.get("wall_s", DEFAULT_POINT_WALL_S)
     cancelled = CancelCheck(task.get("cancel"))

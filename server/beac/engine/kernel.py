@@ -925,6 +925,14 @@ def _resolve(net, st, wk, out, sample_dt):
 
 
 @njit(cache=True, _nrt=False)
+def _step_factor(err_norm):
+    """``SAFETY * err_norm ** (-1/8)``: the step-size controller's factor (the error
+    estimate is of order 8), the eighth root taken as three square roots, which cost less
+    than ``pow`` (about 3 % of pescara's kernel time)."""
+    return SAFETY / np.sqrt(np.sqrt(np.sqrt(err_norm)))
+
+
+@njit(cache=True, _nrt=False)
 def _try_step(net, tab, st, wk, rtol, atol, max_step):
     """One accepted Dormand–Prince step from ``fs[F_T]`` (its end point in ``ynew``, the
     stages in ``K``, the end's derivatives in ``dyt``), or a zero-length step onto a
@@ -985,7 +993,7 @@ def _try_step(net, tab, st, wk, rtol, atol, max_step):
         if err_norm < 1.0:
             accepted = True
         else:
-            h *= max(MIN_FACTOR, SAFETY * err_norm ** (-1.0 / 8.0))
+            h *= max(MIN_FACTOR, _step_factor(err_norm))
             relay_cut = False
             rejected = True
             is_[I_NREJ] += 1
@@ -1002,7 +1010,7 @@ def _try_step(net, tab, st, wk, rtol, atol, max_step):
     if err_norm == 0.0:
         factor = MAX_FACTOR
     else:
-        factor = min(MAX_FACTOR, SAFETY * err_norm ** (-1.0 / 8.0))
+        factor = min(MAX_FACTOR, _step_factor(err_norm))
     if rejected:
         # do not grow right after a rejection (as SciPy's RK solvers do)
         factor = min(1.0, factor)

@@ -204,3 +204,24 @@ def test_a_sweep_s_vectors_equal_a_fresh_network_s_for_every_patch() -> None:
     assert net._plans and all(len(p.slots) < 10 for p in net._plans.values())
     with pytest.raises(PatchError, match="P6"):
         net.build_params(parse_assignments({"fuel_energy": 1e9}, net))
+
+
+def test_a_derived_quantity_follows_the_settings_it_reads_and_only_those() -> None:
+    """pescara derives ``P_d = P_i*P_ratio`` and ``P_p = P_t``.  One that reads no setting
+    is evaluated once per patch text and shared; one that reads a setting is evaluated
+    with it, and the shared value is never the one a setting gave."""
+    from beac.engine.patch import load_patch
+    from beac.engine.scaling import namespace
+    from beac.engine.units import Q_
+
+    patch = load_patch("pescara")
+    base = namespace(patch)
+    p_i, ratio = base["P_i"], base["P_ratio"]
+    assert base["P_d"].to("psi").magnitude == (p_i * ratio).to("psi").magnitude
+    changed = namespace(patch, {"P_ratio": 3.5, "fuel_energy": 41000.0})
+    assert changed["P_d"].to("psi").magnitude == (p_i * Q_(3.5, ratio.units)).to("psi").magnitude
+    assert changed["P_p"] is base["P_p"]                 # reads no setting: shared
+    again = namespace(patch, {"fuel_energy": 42000.0})
+    assert again["P_d"] is base["P_d"]                   # not the value P_ratio=3.5 gave
+    t = namespace(patch, {"P_t": "30 psi"})
+    assert t["P_p"].to("psi").magnitude == 30.0 and namespace(patch)["P_p"] is base["P_p"]

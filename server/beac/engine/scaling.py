@@ -85,10 +85,27 @@ def _coerce_setting(name: str, value: Any, like: Any) -> Any:
     return q
 
 
-def _stated(patch: Patch) -> tuple[dict[str, Any], dict[str, float]]:
+@dataclass
+class _Stated:
+    """What a patch's text fixes, worked out once per text (see :func:`_stated`)."""
+
+    values: dict[str, Any]
+    """The parameters and scale factors as quantities (shared, never changed in place)."""
+    roots: dict[str, float] = field(default_factory=dict)
+    """Their magnitudes in SI root units, filled when first needed
+    (:func:`beac.engine.compile._roots`)."""
+    reads: dict[str, frozenset[str]] = field(default_factory=dict)
+    """Derived expression text -> the names it reads."""
+    derived: dict[str, tuple[str, Any]] = field(default_factory=dict)
+    """Derived name -> (its text, its value) where it reads no setting, only the text's
+    own values."""
+    alpha_t: float | None = None
+    """The stated time scale as a float (None until read)."""
+
+
+def _stated(patch: Patch) -> _Stated:
     """The patch's parameters and scale factors as quantities, as its text states them,
-    and a dict for their root magnitudes (filled when first needed, see
-    :func:`beac.engine.compile._roots`).
+    with room for what follows from them alone.
 
     Read once per patch text and kept on the patch (a sweep builds a namespace per point,
     and reading the forty quantities of the Pescara patch was a tenth of a point's time);
@@ -97,21 +114,27 @@ def _stated(patch: Patch) -> tuple[dict[str, Any], dict[str, float]]:
     key = tuple((name, repr(spec.value)) for section in sections for name, spec in section.items())
     kept = patch.__dict__.get("_stated")
     if kept is not None and kept[0] == key:
-        return kept[1], kept[2]
+        return kept[1]
     # parameters and scale factors are quantities; expressions go to [derived]
-    out = {name: parse_quantity(spec.value, source=patch.source, field=name)
-           for section in sections for name, spec in section.items()}
-    roots: dict[str, float] = {}
-    patch.__dict__["_stated"] = (key, out, roots)
-    return out, roots
+    out = _Stated({name: parse_quantity(spec.value, source=patch.source, field=name)
+                   for section in sections for name, spec in section.items()})
+    patch.__dict__["_stated"] = (key, out)
+    return out
+
+
+ONE_VOLT = Q_(1.0, "V")
 
 
 def namespace(patch: Patch, params: Mapping[str, Any] | None = None) -> Namespace:
-    """Evaluate parameters, scale factors and derived quantities of ``patch``."""
+    """Evaluate parameters, scale factors and derived quantities of ``patch``.
+
+    A derived quantity that reads no setting (directly or through another derived one)
+    is the patch's own: it is evaluated once per patch text and shared."""
     src = patch.source
     params = dict(params or {})
-    stated, stated_roots = _stated(patch)
-    values: dict[str, Any] = {"RC": STANDARD_RC, "V": Q_(1.0, "V"), **stated}
+    rec = _stated(patch)
+    stated = rec.values
+    values: dict[str, Any] = {"RC": STANDARD_RC, "V": ONE_VOLT, **stated}
     pending = {name: str(spec.value) for name, spec in patch.derived.items()}
     unknown = [k for k in params if k not in values and k not in pending]
     if unknown:
@@ -132,10 +155,15 @@ def namespace(patch: Patch, params: Mapping[str, Any] | None = None) -> Namespac
     # derived quantities in dependency order
     deps = {}
     for name, text in pending.items():
-        try:
-            deps[name] = names_in(text) & set(pending)
-        except ExpressionError as exc:
-            raise ExpressionError(exc.message, source=src, field=name) from None
+        reads = rec.reads.get(text)
+        if reads is None:
+            try:
+                reads = frozenset(names_in(text))
+            except ExpressionError as exc:
+                raise ExpressionError(exc.message, source=src, field=name) from None
+            rec.reads[text] = reads
+        deps[name] = reads & set(pending)
+    changed = set(overridden)       # the names whose values these settings change
     done: set[str] = set()
     while pending:
         ready = [n for n in pending if deps[n] <= done]
@@ -143,14 +171,28 @@ def namespace(patch: Patch, params: Mapping[str, Any] | None = None) -> Namespac
             raise PatchError(f"derived quantities depend on each other in a loop: "
                              f"{', '.join(sorted(pending))}", source=src, field="derived")
         for n in sorted(ready):
-            values[n] = evaluate(pending.pop(n), values, source=src, field=n)
+            text = pending.pop(n)
+            if rec.reads[text] & changed:
+                values[n] = evaluate(text, values, source=src, field=n)
+                changed.add(n)
+            else:
+                own = rec.derived.get(n)
+                if own is None or own[0] != text:
+                    own = (text, evaluate(text, values, source=src, field=n))
+                    rec.derived[n] = own
+                values[n] = own[1]
             done.add(n)
     alpha_t = 1.0
     if "alpha_t" in values:
-        alpha_t = to_float(values["alpha_t"], "", source=src, field="scale.alpha_t")
-        if alpha_t <= 0:
-            raise PatchError("alpha_t must be positive", source=src, field="scale.alpha_t")
-    return Namespace(values, alpha_t, overridden, stated=stated, stated_roots=stated_roots)
+        if "alpha_t" not in changed and rec.alpha_t is not None:
+            alpha_t = rec.alpha_t
+        else:
+            alpha_t = to_float(values["alpha_t"], "", source=src, field="scale.alpha_t")
+            if alpha_t <= 0:
+                raise PatchError("alpha_t must be positive", source=src, field="scale.alpha_t")
+            if "alpha_t" not in changed:
+                rec.alpha_t = alpha_t
+    return Namespace(values, alpha_t, overridden, stated=stated, stated_roots=rec.roots)
 
 
 def number(expr: Any, ns: Namespace, unit: str, *, source: str, element: str | None,

@@ -85,6 +85,7 @@ def _roots(ns: Namespace) -> dict[str, float] | None:
         ns.roots = roots
     return ns.roots
 
+
 def _reads(expr: Any) -> set[str]:
     """The names an expression of the patch reads (none for a number)."""
     if expr is None or isinstance(expr, int | float):
@@ -432,15 +433,7 @@ class Network:
 
     def _plan(self, settings: Settings, ns: Namespace, p: np.ndarray, num: NumberFn) -> _Plan:
         """Which slots and pots the values of ``settings`` reach, and ``p`` as the base."""
-        derived = self.patch.derived
-        reach = set(ns.overridden)
-        grew = True
-        while grew:
-            grew = False
-            for name, spec in derived.items():
-                if name not in reach and _reads(spec.value) & reach:
-                    reach.add(name)
-                    grew = True
+        reach = ns.changed
         dynamic_pots = tuple(name for name, pot in self.patch.pots.items()
                              if name in settings.pots or _reads(pot.setting) & reach)
         els = self.patch.elements

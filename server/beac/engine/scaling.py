@@ -46,6 +46,9 @@ class Namespace:
     values: dict[str, Any]
     alpha_t: float
     overridden: set[str] = field(default_factory=set)
+    changed: frozenset[str] = field(default_factory=frozenset, repr=False, compare=False)
+    """The names whose values the settings change: ``overridden`` and the derived
+    quantities that read them (directly or through one another)."""
     roots: dict[str, float] | None = field(default=None, repr=False, compare=False)
     """Magnitudes in SI root units, when every unit is multiplicative (the fast path)."""
     stated: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
@@ -192,7 +195,8 @@ def namespace(patch: Patch, params: Mapping[str, Any] | None = None) -> Namespac
                 raise PatchError("alpha_t must be positive", source=src, field="scale.alpha_t")
             if "alpha_t" not in changed:
                 rec.alpha_t = alpha_t
-    return Namespace(values, alpha_t, overridden, stated=stated, stated_roots=rec.roots)
+    return Namespace(values, alpha_t, overridden, frozenset(changed), stated=stated,
+                     stated_roots=rec.roots)
 
 
 def number(expr: Any, ns: Namespace, unit: str, *, source: str, element: str | None,

@@ -11,8 +11,9 @@ kernel's source, with this ``evaluate`` in place of the interpreter's, called
 with only the arrays it reads).  The Runge–Kutta arithmetic of a step is
 written out too, for the patch's number of states, with the Dormand–Prince
 coefficients as literals (:func:`rk_source`); its stages call a second
-evaluation that computes the derivatives only (:func:`derivatives_source`); and
-the array lengths the structure fixes are constants in the code.  The
+evaluation that computes the derivatives only (:func:`derivatives_source`); the
+scan of every guard at the end of a step is written out guard by guard
+(:func:`scan_source`); and the array lengths the structure fixes are constants in the code.  The
 generated module has the interpreter's entry points and argument lists, so
 :class:`~beac.engine.integrate.Simulation` runs its ``advance`` with the same
 buffers, and may change from one kernel to the other between two chunks.  A
@@ -399,6 +400,91 @@ def derivatives_source(net: Network) -> str:
         *kept])
 
 
+def scan_source(net: Network) -> str:
+    """``scan``: every guard's value and expected sign, written out guard by guard.
+
+    The interpreter's :func:`~beac.engine.kernel.guards` reads each guard's kind and its
+    operands' indices from the guard and op tables and branches on the kind; here each
+    guard is two assignments, its kind chosen and its indices written in.  Each active
+    guard's value is the interpreter's expression of the same operands, so the two give
+    the same numbers bit for bit.  The end of every step and every round of a
+    switching's cascade scan all the guards, and the tables' lookups were most of a
+    scan's cost.  (A single guard, as root location probes it, is still the kernel's
+    loop over one entry.)
+
+    There is no branch: an inactive guard is given the sign 0 (the interpreter gives it
+    the value 0 as well), and its value, which nothing reads, is what it would be if
+    active.  Numba's compile time grows with the number of blocks, and branches made the
+    scan of pescara's 115 guards take 4 s to compile instead of 1 s.
+    """
+    gd, ops = net.guards, net.ops
+    lines = [
+        "@njit(cache=True, _nrt=False)",
+        "def scan(p, y, v, raw, aux, draw, modes, relay_state, lamp_on, gval, gexp):",
+        '    """Every guard of one patch, written out (see beac.engine.codegen)."""',
+    ]
+    w = lines.append
+
+    def guard(j: int, val: str, sign: str, active: str | None = None) -> None:
+        """Guard ``j``: ``val`` with the sign ``sign``, or sign 0 where ``active`` fails."""
+        w(f"    gval[{j}] = {val}")
+        if active is None:
+            w(f"    gexp[{j}] = {sign}")
+        else:
+            w(f"    gexp[{j}] = {sign if sign.lstrip('-').isdigit() else f'({sign})'} * ({active})")
+
+    for j in range(gd.shape[0]):
+        kind, i, f2, f3 = (int(x) for x in gd[j, :4])
+        row = [int(x) for x in ops[i]]
+        out, pb = row[K.C_OUT], row[K.C_PAR]
+        mode = f"modes[{row[K.C_MODE]}]"
+        if kind == K.G_AMP_HI:          # 1 if m == 1 else -1
+            guard(j, f"raw[{out}] - p[{pb + f2}]", f"2 * ({mode} == 1) - 1")
+        elif kind == K.G_AMP_LO:        # -1 if m == -1 else 1
+            guard(j, f"raw[{out}] - p[{pb + f2}]", f"1 - 2 * ({mode} == -1)")
+        elif kind in (K.G_LAMP_HI, K.G_LAMP_LO):
+            ls = f"lamp_on[{row[K.C_LAMP]}]"
+            if kind == K.G_LAMP_HI:     # while not below: 1 if above else -1
+                guard(j, f"raw[{out}] - {K.LINEAR!r}", f"2 * ({ls} == {K.LAMP_ABOVE}) - 1",
+                      f"{ls} != {K.LAMP_BELOW}")
+            else:                       # while not above: -1 if below else 1
+                guard(j, f"raw[{out}] + {K.LINEAR!r}", f"1 - 2 * ({ls} == {K.LAMP_BELOW})",
+                      f"{ls} != {K.LAMP_ABOVE}")
+        elif kind in (K.G_INT_HI, K.G_INT_LO, K.G_INT_REL):
+            rr, st = row[K.C_X1], row[K.C_STATE]
+            free = f"(relay_state[{rr}] != {row[K.C_X2]}) & " if rr >= 0 else ""
+            if kind == K.G_INT_REL:     # while free and limited
+                guard(j, f"draw[{st}] * {mode}", "1", f"{free}({mode} != 0)")
+            elif kind == K.G_INT_HI:    # while free and inside
+                guard(j, f"y[{st}] - p[{pb + K.INT_HI}]", "-1", f"{free}({mode} == 0)")
+            else:
+                guard(j, f"y[{st}] - p[{pb + K.INT_LO}]", "1", f"{free}({mode} == 0)")
+        elif kind == K.G_CMP:
+            guard(j, f"aux[{i}]", f"modes[{row[K.C_X1]}]")
+        elif kind in (K.G_QX, K.G_QY):  # while the quadrant gains differ
+            g = pb + K.MUL_GAIN
+            differ = " | ".join(f"(p[{g + k}] != p[{g}])" for k in (1, 2, 3))
+            bit, src = (1, row[K.C_X1]) if kind == K.G_QX else (2, row[K.C_X2])
+            guard(j, f"v[{src}]", f"1 - 2 * ((modes[{row[K.C_X3]}] & {bit}) != 0)", differ)
+        elif kind in (K.G_FG_LO, K.G_FG_HI):
+            seg = f"modes[{row[K.C_X3]}]"
+            xs0 = pb + K.FG_POINTS
+            if kind == K.G_FG_LO:       # above the first segment
+                guard(j, f"v[{row[K.C_X1]}] - p[{xs0} + {seg}]", "1", f"{seg} > 0")
+            else:                       # below the last
+                guard(j, f"v[{row[K.C_X1]}] - p[{xs0 + 1} + {seg}]", "-1",
+                      f"{seg} < {row[K.C_X2] - 2}")
+        elif kind == K.G_DIV:
+            guard(j, f"aux[{i}]", "-1")
+        elif kind == K.G_WATCH:
+            guard(j, f"v[{f2}]", f"modes[{f3}]")
+        else:  # pragma: no cover
+            raise AssertionError(f"guard kind {kind}")
+    if gd.shape[0] == 0:
+        w("    pass")
+    return "\n".join(lines)
+
+
 def _coef(c: float) -> str:
     return repr(float(c))
 
@@ -435,12 +521,12 @@ def rk_source(n: int) -> str:
         '    """Runge–Kutta stages ``s0 .. s1-1``, written out (see beac.engine.codegen)."""',
         "    for s in range(s0, s1):",
     ]
-    for s in range(1, ne):
-        if s == ns:
-            continue            # stage 12 is the step's end, evaluated by _try_step
-        lines += [f"        {'if' if s == 1 else 'elif'} s == {s}:",
-                  f"            for i in range({n}):",
-                  f"                ytmp[i] = y0[i] + h * ({_terms(A[s], range(s), ns + 1)})"]
+    def stage(s: int, ind: str, y: str) -> list[str]:
+        return [f"{ind}for i in range({n}):",
+                f"{ind}    {y}[i] = y0[i] + h * ({_terms(A[s], range(s), ns + 1)})"]
+
+    for s in range(1, ns):      # stage 12 is the step's end, evaluated by _try_step
+        lines += [f"        {'if' if s == 1 else 'elif'} s == {s}:", *stage(s, " " * 12, "ytmp")]
     lines += [
         "        evaluate_dy(p, ytmp, modes, relay_state, dyt)",
         f"        for i in range({n}):",
@@ -471,8 +557,13 @@ def rk_source(n: int) -> str:
         "@njit(cache=True, _nrt=False)",
         "def _dense(ops, args, seq, p, modes, relay_state, t0, h, y0, y1, f0, f1, K, F, v, "
         "raw, aux, dyt, dr, A, C, D, yt):",
-        f"    _stages({ns + 1}, {ne}, y0, h, A, K, yt, ops, args, seq, p, modes, relay_state, "
-        "v, raw, aux, dyt, dr)",
+        # the interpolant's three stages, written here: numba compiles a function once for
+        # each set of constant arguments, and a second _stages took a second to compile
+        *[ln for s in range(ns + 1, ne) for ln in [
+            *stage(s, "    ", "yt"),
+            "    evaluate_dy(p, yt, modes, relay_state, dyt)",
+            f"    for i in range({n}):",
+            f"        K[{s}, i] = dyt[i]"]],
         f"    for i in range({n}):",
         "        dyv = y1[i] - y0[i]",
         "        F[0, i] = dyv",
@@ -509,8 +600,8 @@ def _replace_function(src: str, name: str, new: str) -> str:
 
 
 def module_source(net: Network) -> str:
-    """The whole generated module: the kernel with its ``evaluate`` and its Runge–Kutta
-    arithmetic replaced."""
+    """The whole generated module: the kernel with its ``evaluate``, its Runge–Kutta
+    arithmetic and its scan of all the guards replaced."""
     head, tail = _template()
     interp = _KERNEL_SOURCE[len(head):len(_KERNEL_SOURCE) - len(tail)].replace(
         "def evaluate(", "def _interpreted(", 1)
@@ -518,6 +609,8 @@ def module_source(net: Network) -> str:
     for name, new in zip(("_stages", "_combine", "_error", "_dense"), rk, strict=True):
         tail = _replace_function(tail, name, new)
     head, tail = (_CALL.sub("evaluate(", x) for x in (head, tail))
+    tail = _replace_function(tail, "scan", scan_source(net))
+    head, tail = (x.replace("scan(gd, ops, ", "scan(") for x in (head, tail))
     assert "evaluate(ops" not in head + tail, "a call of evaluate the generator does not know"
     # the array lengths the structure fixes, as constants: the compiler unrolls the loops
     # over the states and writes the copies out

@@ -439,6 +439,15 @@ def guards(j0, j1, gd, ops, p, y, v, raw, aux, draw, modes, relay_state, lamp_on
 
 
 @njit(cache=True, _nrt=False)
+def scan(gd, ops, p, y, v, raw, aux, draw, modes, relay_state, lamp_on, gval, gexp):
+    """Every guard's value and expected sign (:func:`guards` over the whole table), as
+    the end of a step and a switching's cascade need them.  The generated kernel writes
+    this scan out guard by guard (:func:`beac.engine.codegen.scan_source`)."""
+    guards(0, gd.shape[0], gd, ops, p, y, v, raw, aux, draw, modes, relay_state, lamp_on,
+           gval, gexp)
+
+
+@njit(cache=True, _nrt=False)
 def _set_relay(ops, p, relays, r, target, y, modes, relay_state):
     relay_state[r] = target
     for i in range(ops.shape[0]):
@@ -893,7 +902,7 @@ def _resolve(net, st, wk, out, sample_dt):
     settled = False
     for _ in range(MAX_CASCADE):
         evaluate(ops, args, seq, 0, FULL, p, y, modes, relay_state, v, raw, aux, dyt, dr, False)
-        guards(0, n_g, gd, ops, p, y, v, raw, aux, dr, modes, relay_state, lamp_on, gv1, ge1)
+        scan(gd, ops, p, y, v, raw, aux, dr, modes, relay_state, lamp_on, gv1, ge1)
         fired = False
         for j in range(n_g):
             if gv1[j] * ge1[j] < 0.0:
@@ -1024,8 +1033,7 @@ def _detect(net, st, wk):
     ops, args, seq, gd, relays, p = net
     modes, relay_state, lamp_on = st[2], st[3], st[6]
     v, raw, aux, dr, ynew, gnew, gexp = wk[0], wk[1], wk[2], wk[4], wk[8], wk[9], wk[10]
-    guards(0, gd.shape[0], gd, ops, p, ynew, v, raw, aux, dr, modes, relay_state, lamp_on,
-           gnew, gexp)
+    scan(gd, ops, p, ynew, v, raw, aux, dr, modes, relay_state, lamp_on, gnew, gexp)
     for j in range(gd.shape[0]):  # noqa: SIM110 (a loop numba compiles tightly)
         if gnew[j] * gexp[j] < 0.0:
             return True

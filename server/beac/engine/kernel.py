@@ -15,10 +15,12 @@ Design, following PathSim's three event phases and SciPy's ``OdeSolver``:
   right-hand side is smooth inside every step.
 * **detect**: after each accepted step every guard is evaluated; a guard whose
   value has left the side its mode expects has crossed.
-* **locate**: the crossing time is found on the dense interpolant with the
-  Illinois method and Dekker's rule, to a few rounding units of computer time;
-  each probe evaluates only the guard's cone (the ops its value reads), and
-  the step is truncated there.
+* **locate**: the crossing time is found on the dense interpolant by regula
+  falsi with the Anderson–Björck modification and Dekker's rule, to a few
+  rounding units of computer time, starting from the guards' values at the
+  step's start (kept from the scan that ended the step before); each probe
+  evaluates only the guard's cone (the ops its value reads), and the step is
+  truncated there.
 * **resolve**: the guard's element changes mode (state jumps: a limiter holds
   its bound exactly, an IC relay puts its integrator at its IC); every guard is
   then re-checked at that instant so cascades settle before the next step.  The

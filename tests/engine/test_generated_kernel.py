@@ -366,3 +366,48 @@ def test_a_sweep_worker_loads_a_kernel_compiled_on_disk_before_its_first_point(
         assert codegen.loaded(net) is None and len(requested) == 2
     ref = points.run_point(patch, net, {}, 2.0)
     assert out[0][2]["metrics"] == ref["metrics"]       # the same numbers either way
+
+
+def test_a_worker_preloads_the_kernels_used_last(monkeypatch: pytest.MonkeyPatch,
+                                                 kernels: dict[str, ModuleType]) -> None:
+    """A starting worker loads the most recently used compiled kernels (a marker's time is
+    a kernel's last use), never one that is not compiled (that would compile it there)."""
+    nets = {pid: compile_patch(PATCHES[pid]) for pid in ("fig09_isentropic", "fig23_friction")}
+    for pid in nets:
+        generated(pid, kernels)
+    d = codegen.cache_dir()
+    now = time.time()
+    for k, pid in enumerate(("fig23_friction", "fig09_isentropic")):    # isentropic last
+        marker = d / f"{codegen.module_name(nets[pid])}.ok"
+        os.utime(marker, (now + 10 + k, now + 10 + k))
+    stray = d / "beac_kernel_000000000000000000000000.py"   # written, never compiled
+    # importing it would end the test run (preload skips a kernel that fails to load)
+    stray.write_text("raise SystemExit('a kernel never compiled was imported')\n",
+                     encoding="utf-8")
+    os.utime(stray, (now + 20, now + 20))
+    try:
+        for net in nets.values():
+            monkeypatch.delitem(codegen._loaded, codegen.module_name(net))   # a fresh worker
+        assert codegen.preload(1) == [codegen.module_name(nets["fig09_isentropic"])]
+        assert codegen.loaded(nets["fig23_friction"]) is None
+        assert codegen.preload(2) == [codegen.module_name(n) for n in
+                                      (nets["fig09_isentropic"], nets["fig23_friction"])]
+        assert codegen.loaded(nets["fig23_friction"]) is not None
+    finally:
+        stray.unlink()
+    # the preloaded kernel gives the interpreter's numbers
+    m = Machine(PATCHES["fig23_friction"], kernel=codegen.loaded(nets["fig23_friction"]))
+    ref = Machine(PATCHES["fig23_friction"], kernel="interpreter")
+    assert _same(_run(m, [1.0, 2.0]), _run(ref, [1.0, 2.0])) > 0
+
+
+@pytest.mark.parametrize("choice", ["generated", "interpreter"])
+def test_a_sweep_worker_preloads_kernels_only_with_the_generated_kernel(
+        choice: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    from beac.jobs import points
+
+    calls: list[int] = []
+    monkeypatch.setattr(codegen, "preload", lambda limit: calls.append(limit) or [])
+    monkeypatch.setenv(codegen.KERNEL_ENV, choice)
+    points.warm()
+    assert calls == ([points.PRELOAD] if choice == "generated" else [])

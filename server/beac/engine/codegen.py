@@ -625,10 +625,14 @@ def module_source(net: Network) -> str:
 
 
 # -- compile and load -----------------------------------------------------------------
+def _module_file(net: Network) -> Path:
+    return cache_dir() / f"{module_name(net)}.py"
+
+
 def module_path(net: Network) -> Path:
-    """The generated module's file (written once: numba's cache is keyed on its time
-    stamp, so an existing file is never rewritten)."""
-    path = cache_dir() / f"{module_name(net)}.py"
+    """The generated module's file, written if need be (once: numba's cache is keyed on
+    its time stamp, so an existing file is never rewritten)."""
+    path = _module_file(net)
     if not path.exists():
         tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
         tmp.write_text(module_source(net), encoding="utf-8")
@@ -650,14 +654,8 @@ def evict(directory: Path, *, keep: Path | None = None, limit: int | None = None
     least recently used first (a load touches its marker), with their numba caches; never
     ``keep`` or a kernel this process has loaded.  Returns the names removed."""
     limit = MAX_CACHED if limit is None else limit
-    mods = []
-    for f in directory.glob("beac_kernel_*.py"):
-        with contextlib.suppress(OSError):
-            used = _marker(f) if _marker(f).exists() else f
-            mods.append((used.stat().st_mtime, f))
-    mods.sort(reverse=True)
     removed = []
-    for _, f in mods[limit:]:
+    for f in _by_use(directory)[limit:]:
         if f == keep or f.stem in _loaded:
             continue
         for g in (f, _marker(f), f.with_suffix(".lock"),
@@ -670,6 +668,44 @@ def evict(directory: Path, *, keep: Path | None = None, limit: int | None = None
 
 def _marker(path: Path) -> Path:
     return path.with_suffix(".ok")
+
+
+def _by_use(directory: Path) -> list[Path]:
+    """The generated modules in ``directory``, the most recently used first (a load
+    touches its marker; a module never compiled counts from when it was written)."""
+    mods = []
+    for f in directory.glob("beac_kernel_*.py"):
+        with contextlib.suppress(OSError):
+            used = _marker(f) if _marker(f).exists() else f
+            mods.append((used.stat().st_mtime, f))
+    mods.sort(reverse=True)
+    return [f for _, f in mods]
+
+
+def _compiled_on_disk(path: Path) -> bool:
+    """Whether the module at ``path`` was compiled and numba's cache of it is there."""
+    return _marker(path).exists() and any(
+        (path.parent / "__pycache__").glob(f"{path.stem}.*.nbi"))
+
+
+def preload(limit: int = 2) -> list[str]:
+    """Load the ``limit`` most recently used kernels that are compiled in the cache, as a
+    sweep worker does when it starts: the first batch of a sweep of a patch run lately
+    then starts on its kernel without loading it (about 0.1 s of the worker's core for
+    pescara's).  A kernel that fails to load is skipped.  Returns the names loaded."""
+    names = []
+    for f in _by_use(cache_dir()):
+        if len(names) >= limit:
+            break
+        if not _compiled_on_disk(f):
+            continue                    # loading it would compile it here
+        try:
+            _import(f)
+        except Exception:
+            log.warning("preloading the generated kernel %s failed", f.name, exc_info=True)
+            continue
+        names.append(f.stem)
+    return names
 
 
 _loaded: dict[str, types.ModuleType] = {}
@@ -752,7 +788,7 @@ def on_disk(net: Network) -> bool:
     loads it (about 0.2 s for pescara) rather than compiling it."""
     if not supported(net):
         return False
-    path = cache_dir() / f"{module_name(net)}.py"
+    path = _module_file(net)
     return path.exists() and _marker(path).exists()
 
 

@@ -323,8 +323,24 @@ def _autoscaled(patch: Patch, net: Network, assignments: dict[str, Any], res: di
                          advance=advance)
 
 
+PRELOAD = 2
+"""Generated kernels a worker loads when it starts (the most recently used ones)."""
+
+
 def warm() -> None:
-    """Load the compiled kernel in a fresh worker (numba's cache) before the first task."""
+    """Load the compiled kernel in a fresh worker (numba's cache) before the first task;
+    with the generated kernel chosen, also the :data:`PRELOAD` generated kernels used
+    last (:func:`beac.engine.codegen.preload`), so that a new service's first sweep of a
+    patch run lately does not load its kernel in every worker."""
     patch, net = compiled("fig06_mass_spring", None)
     run_point(patch, net, {}, 0.1)
+    try:
+        generated = codegen.kernel_choice() == "generated"
+    except ValueError:  # a bad $BEAC_KERNEL: each point reports it
+        return
+    if generated:
+        try:
+            codegen.preload(PRELOAD)
+        except OSError:  # no cache directory: nothing to preload
+            log.warning("no kernel cache to preload from", exc_info=True)
 

@@ -72,15 +72,19 @@ def main() -> None:
         b.close()
     fps = bench["frames"] / wall
 
-    def p95(xs: list[float]) -> float:
-        return float(sorted(xs)[int(0.95 * (len(xs) - 1))]) if xs else float("nan")
+    def p95(xs: list[float]) -> float | None:
+        """None when nothing was drawn (the recorder: the board is in its place)."""
+        return float(sorted(xs)[int(0.95 * (len(xs) - 1))]) if xs else None
+
+    def ms(x: float | None, digits: int = 1) -> str:
+        return f"{x:.{digits}f} ms" if x is not None else "not drawn"
     print(f"frames drawn per second  {fps:.1f}")
     print(f"longest frame            {bench['longest']:.1f} ms")
     print(f"JS heap                  {heap0:.1f} MB -> {heap1:.1f} MB")
     print(f"computer time reached    {t_comp:.1f} s in {wall:.1f} s of wall time")
-    print(f"redraw p95               plotter {p95(draws['xy']):.1f} ms, "
-          f"recorder {p95(draws['recorder']):.1f} ms")
-    print(f"board update p95         {p95(board):.2f} ms ({len(board)} updates kept)")
+    print(f"redraw p95               plotter {ms(p95(draws['xy']))}, "
+          f"recorder {ms(p95(draws['recorder']))}")
+    print(f"board update p95         {ms(p95(board), 2)} ({len(board)} updates kept)")
     result(fps=fps, long_frame_ms=bench["longest"], heap_growth_mb=heap1 - heap0,
            plotter_draw_ms_p95=p95(draws["xy"]), recorder_draw_ms_p95=p95(draws["recorder"]),
            board_update_ms_p95=p95(board),

@@ -785,7 +785,7 @@ def load(net: Network, *, subprocess_compile: bool = True) -> types.ModuleType:
 
 def on_disk(net: Network) -> bool:
     """True when ``net``'s generated kernel is compiled in the cache: :func:`load` then
-    loads it (about 0.2 s for pescara) rather than compiling it."""
+    loads it (0.1–0.2 s for pescara) rather than compiling it."""
     if not supported(net):
         return False
     path = _module_file(net)

@@ -13,8 +13,8 @@ written out too, for the patch's number of states, with the Dormand–Prince
 coefficients as literals (:func:`rk_source`); its stages call a second
 evaluation that computes the derivatives only (:func:`derivatives_source`); the
 scan of every guard at the end of a step is written out guard by guard
-(:func:`scan_source`); and the array lengths the structure fixes are constants in the code.  The
-generated module has the interpreter's entry points and argument lists, so
+(:func:`scan_source`); and the array lengths the structure fixes are constants in
+the code.  The generated module has the interpreter's entry points and argument lists, so
 :class:`~beac.engine.integrate.Simulation` runs its ``advance`` with the same
 buffers, and may change from one kernel to the other between two chunks.  A
 guard's cone is evaluated as the whole network (see :func:`evaluate_source`).
@@ -414,8 +414,8 @@ def scan_source(net: Network) -> str:
 
     There is no branch: an inactive guard is given the sign 0 (the interpreter gives it
     the value 0 as well), and its value, which nothing reads, is what it would be if
-    active.  Numba's compile time grows with the number of blocks, and branches made the
-    scan of pescara's 115 guards take 4 s to compile instead of 1 s.
+    active.  Numba's compile time grows with the number of blocks: with a branch per
+    guard, the scan of pescara's 115 guards took 4.1 s to compile instead of 2.9 s.
     """
     gd, ops = net.guards, net.ops
     lines = [
@@ -558,7 +558,7 @@ def rk_source(n: int) -> str:
         "def _dense(ops, args, seq, p, modes, relay_state, t0, h, y0, y1, f0, f1, K, F, v, "
         "raw, aux, dyt, dr, A, C, D, yt):",
         # the interpolant's three stages, written here: numba compiles a function once for
-        # each set of constant arguments, and a second _stages took a second to compile
+        # each set of constant arguments, so calling _stages here compiled a second copy
         *[ln for s in range(ns + 1, ne) for ln in [
             *stage(s, "    ", "yt"),
             "    evaluate_dy(p, yt, modes, relay_state, dyt)",
@@ -683,12 +683,13 @@ def _by_use(directory: Path) -> list[Path]:
 
 
 def _compiled_on_disk(path: Path) -> bool:
-    """Whether the module at ``path`` was compiled and numba's cache of it is there."""
-    return _marker(path).exists() and any(
+    """Whether the module at ``path`` is there, was compiled, and numba's cache of it is
+    there too (importing it then loads that cache instead of compiling)."""
+    return path.exists() and _marker(path).exists() and any(
         (path.parent / "__pycache__").glob(f"{path.stem}.*.nbi"))
 
 
-def preload(limit: int = 2) -> list[str]:
+def preload(limit: int) -> list[str]:
     """Load the ``limit`` most recently used kernels that are compiled in the cache, as a
     sweep worker does when it starts: the first batch of a sweep of a patch run lately
     then starts on its kernel without loading it (about 0.1 s of the worker's core for
@@ -786,10 +787,7 @@ def load(net: Network, *, subprocess_compile: bool = True) -> types.ModuleType:
 def on_disk(net: Network) -> bool:
     """True when ``net``'s generated kernel is compiled in the cache: :func:`load` then
     loads it (0.1–0.2 s for pescara) rather than compiling it."""
-    if not supported(net):
-        return False
-    path = _module_file(net)
-    return path.exists() and _marker(path).exists()
+    return supported(net) and _compiled_on_disk(_module_file(net))
 
 
 def loaded(net: Network) -> types.ModuleType | None:

@@ -70,7 +70,7 @@ lint: $(STAMP)
 # they no longer satisfy pyproject.toml; `make lock UPGRADE=1` takes the newest.
 lock: $(STAMP)
 	$(BIN)/python -m pip install -q 'uv>=0.9,<1'
-	printf 'setuptools>=68\nwheel\n' | $(BIN)/uv pip compile pyproject.toml - --universal \
+	printf 'setuptools>=77\nwheel\n' | $(BIN)/uv pip compile pyproject.toml - --universal \
 	  --python-version 3.11 --generate-hashes --quiet $(if $(UPGRADE),--upgrade) \
 	  -o requirements.lock
 

@@ -243,17 +243,22 @@ def run_point(patch: Patch, net: Network, assignments: dict[str, Any], until: fl
     return out
 
 
+def _generated_chosen() -> bool:
+    """Whether ``$BEAC_KERNEL`` asks for the generated kernel (a bad value: no, and each
+    point reports it)."""
+    try:
+        return codegen.kernel_choice() == "generated"
+    except ValueError:
+        return False
+
+
 def kernel_ready(net: Network) -> None:
     """With the generated kernel chosen (``BEAC_KERNEL``) and compiled on disk, load it
     now, before a batch's first point.  Otherwise the points would run on the interpreter
     while it loads in the background, and the load and the points would share the
     worker's core.  A kernel not yet compiled is left to the background, as for a
     session; a load that fails leaves the points on the interpreter."""
-    try:
-        choice = codegen.kernel_choice()
-    except ValueError:  # a bad $BEAC_KERNEL: each point reports it
-        return
-    if choice != "generated" or codegen.loaded(net) is not None or not codegen.on_disk(net):
+    if not _generated_chosen() or codegen.loaded(net) is not None or not codegen.on_disk(net):
         return
     try:
         codegen.load(net)
@@ -334,11 +339,7 @@ def warm() -> None:
     patch run lately does not load its kernel in every worker."""
     patch, net = compiled("fig06_mass_spring", None)
     run_point(patch, net, {}, 0.1)
-    try:
-        generated = codegen.kernel_choice() == "generated"
-    except ValueError:  # a bad $BEAC_KERNEL: each point reports it
-        return
-    if generated:
+    if _generated_chosen():
         try:
             codegen.preload(PRELOAD)
         except OSError:  # no cache directory: nothing to preload

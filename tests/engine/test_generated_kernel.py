@@ -401,6 +401,30 @@ def test_a_worker_preloads_the_kernels_used_last(monkeypatch: pytest.MonkeyPatch
     assert _same(_run(m, [1.0, 2.0]), _run(ref, [1.0, 2.0])) > 0
 
 
+def test_a_worker_warms_the_patches_of_the_kernels_it_preloads(
+        monkeypatch: pytest.MonkeyPatch, kernels: dict[str, ModuleType]) -> None:
+    """A preloaded kernel names the patch it was generated from; the worker compiles that
+    patch and runs it briefly, so a sweep's first batch finds both ready.  A kernel whose
+    patch is not in the library (an inline patch's, or one since removed) is skipped."""
+    from beac.jobs import points
+
+    pid = "fig09_isentropic"
+    generated(pid, kernels)
+    name = codegen.module_name(compile_patch(PATCHES[pid]))
+    assert codegen.patch_of(name) == pid
+    gone = "beac_kernel_ffffffffffffffffffffffff"
+    monkeypatch.setitem(codegen._loaded, gone, ModuleType(gone))
+    codegen._loaded[gone].PATCH_ID = "no_such_patch"            # type: ignore[attr-defined]
+    monkeypatch.setattr(codegen, "preload", lambda limit: [gone, name])
+    ran: list[tuple[str, float]] = []
+    real = points.run_point
+    monkeypatch.setattr(points, "run_point", lambda patch, net, a, until, **kw: (
+        ran.append((patch.id, until)), real(patch, net, a, until, **kw))[1])
+    monkeypatch.setenv(codegen.KERNEL_ENV, "generated")
+    points.warm()
+    assert ran == [("fig06_mass_spring", 0.1), (pid, points.WARM_RUN_S)]
+
+
 @pytest.mark.parametrize("choice", ["generated", "interpreter"])
 def test_a_sweep_worker_preloads_kernels_only_with_the_generated_kernel(
         choice: str, monkeypatch: pytest.MonkeyPatch) -> None:

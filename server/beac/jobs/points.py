@@ -330,18 +330,34 @@ def _autoscaled(patch: Patch, net: Network, assignments: dict[str, Any], res: di
 
 PRELOAD = 2
 """Generated kernels a worker loads when it starts (the most recently used ones)."""
+WARM_RUN_S = 1e-3
+"""Computer seconds of the short run that warms a preloaded kernel's patch."""
 
 
 def warm() -> None:
     """Load the compiled kernel in a fresh worker (numba's cache) before the first task;
     with the generated kernel chosen, also the :data:`PRELOAD` generated kernels used
-    last (:func:`beac.engine.codegen.preload`), so that a new service's first sweep of a
-    patch run lately does not load its kernel in every worker."""
+    last (:func:`beac.engine.codegen.preload`), each with its patch compiled and run for
+    :data:`WARM_RUN_S` (its first parameter vector, checked with units, is the slow one),
+    so that a new service's first sweep of a patch run lately does none of this in every
+    worker."""
     patch, net = compiled("fig06_mass_spring", None)
     run_point(patch, net, {}, 0.1)
-    if _generated_chosen():
+    if not _generated_chosen():
+        return
+    try:
+        names = codegen.preload(PRELOAD)
+    except OSError:  # no cache directory: nothing to preload
+        log.warning("no kernel cache to preload from", exc_info=True)
+        return
+    for name in names:
+        pid = codegen.patch_of(name)
+        if pid is None or pid == "inline":
+            continue                    # an inline patch's text is not kept
         try:
-            codegen.preload(PRELOAD)
-        except OSError:  # no cache directory: nothing to preload
-            log.warning("no kernel cache to preload from", exc_info=True)
+            patch, net = compiled(pid, None)
+            if codegen.module_name(net) == name:
+                run_point(patch, net, {}, WARM_RUN_S)
+        except BeacError:               # a patch since removed or changed
+            log.info("the patch '%s' of kernel %s is no longer runnable", pid, name)
 

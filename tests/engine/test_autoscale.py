@@ -109,3 +109,25 @@ def test_scale_bad_input_names_the_field() -> None:
                            "--headroom", "lots"], capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 2 and "--headroom" in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_a_channel_follows_the_scale_factor_a_setting_changes() -> None:
+    """A recorder channel's factor is its scale factor in its unit per volt: pescara's x
+    is alpha_x = 1/24 ft/V = 0.5 in/V as patched.  A machine whose settings change
+    alpha_x reads x with the new factor; one whose settings change only other values
+    (a sweep's fuel) keeps 0.5, however the machines before it were set."""
+    from beac.engine.compile import compile_patch
+    from beac.engine.machine import Machine
+    from beac.engine.patch import load_runnable
+
+    patch = load_runnable("pescara")
+    net = compile_patch(patch)
+    order = [{}, {"fuel_energy": "40000 ft*lbf"}, {"alpha_x": "0.05 ft/V"},
+             {"fuel_energy": "42000 ft*lbf"}, {"alpha_x": "0.1 ft/V", "P_b0": "300 psi"},
+             {"P_b0": "290 psi"}]
+    want = [0.5, 0.5, 0.6, 0.5, 1.2, 0.5]
+    got = [Machine(patch, network=net, assignments=a).channels["x"].factor for a in order]
+    assert got == pytest.approx(want, rel=1e-14)
+    # y is the same scale with the sign the patch gives it
+    assert Machine(patch, network=net, assignments=order[2]).channels["y"].factor == \
+        pytest.approx(-0.6, rel=1e-14)

@@ -35,21 +35,35 @@ def whole():
     return m, m.run_until(REAL_S * m.alpha_t)
 
 
-def test_a_sweep_point_keeps_the_events_its_metrics_read(whole) -> None:
+@pytest.mark.parametrize("fuel", [None, "50000 ft*lbf"])
+def test_a_sweep_point_keeps_the_events_its_metrics_read(whole, fuel: str | None) -> None:
     """With ``event_elements`` set, a chunk keeps exactly those elements' events, every
-    overload, and every glow-tube clip; every event still happens (same states)."""
-    m0, ch0 = whole
+    overload, and every glow-tube clip; every event still happens (same states).  At
+    50,000 ft·lb the engine pressure's amplifier clips at 51 V every cycle (section 15)."""
     keep = frozenset({"A7", "Rp"})
+    if fuel is None:
+        m0, ch0 = whole
+    else:
+        m0 = _machine()
+        m0.assign({"fuel_energy": fuel})
+        ch0 = m0.run_until(REAL_S * m0.alpha_t)
     m = _machine()
+    if fuel is not None:
+        m.assign({"fuel_energy": fuel})
     m.sim.event_elements = keep
     ch = m.run_until(REAL_S * m.alpha_t)
     sig = m.net.signal_index
+
+    def clip(e) -> bool:
+        return (e.kind.startswith("limit") and e.element in sig
+                and abs(e.signals[sig[e.element]]) >= LINEAR_RANGE_V)
+
     expected = [e for e in ch0.events
-                if e.element in keep or e.kind in ("overload", "overload_end")
-                or (e.kind.startswith("limit") and e.element in sig
-                    and abs(e.signals[sig[e.element]]) >= LINEAR_RANGE_V)]
+                if e.element in keep or e.kind in ("overload", "overload_end") or clip(e)]
     assert len(expected) < len(ch0.events)
     assert {e.element for e in expected} >= {"A7", "Rp"}
+    if fuel is not None:
+        assert any(clip(e) and e.element not in keep for e in expected)
     assert _rows(ch.events) == _rows(expected)
     for a, b in zip(ch.events, expected, strict=True):
         assert np.array_equal(a.signals, b.signals)

@@ -140,7 +140,7 @@ class Settings:
                         self.unclipped)
 
 
-@dataclass
+@dataclass(frozen=True)
 class Channel:
     name: str
     signal: int
@@ -174,6 +174,8 @@ class Network:
     _fillers: list[tuple[int, Fill, str]] = field(repr=False, default_factory=list)
     _pint_checked: bool = field(repr=False, default=False)
     _chan_kinds: dict[str, str] | None = field(repr=False, default=None)
+    _chan_reads: dict[str, frozenset[str]] = field(repr=False, default_factory=dict)
+    _chan_stated: dict[str, Channel] = field(repr=False, default_factory=dict)
     _ns_cache: tuple[tuple, Namespace] | None = field(repr=False, default=None)
     _plans: dict[tuple, _Plan] = field(repr=False, default_factory=dict)
     _event_tables: Any = field(repr=False, default=None)
@@ -472,7 +474,16 @@ class Network:
         kinds: dict[str, str] = {}
         out = {}
         for name, ch in self.patch.channels.items():
+            own = False
             if fast:
+                reads = self._chan_reads.get(name)
+                if reads is None:
+                    reads = self._chan_reads[name] = frozenset(names_in(str(ch.scale)))
+                # a scale that reads no value these settings change is the patch's own
+                own = not reads & ns.changed
+                if own and name in self._chan_stated:
+                    out[name] = self._chan_stated[name]
+                    continue
                 kind = self._chan_kinds[name]  # type: ignore[index]
                 raw = float_function(str(ch.scale))(fv)  # type: ignore[arg-type]
                 factor = raw if kind in ("V", "") else raw / _root_factor(kind)
@@ -485,6 +496,8 @@ class Network:
             factor *= ch.sign
             out[name] = Channel(name, self.signal_index[ch.signal], ch.signal, factor, ch.unit,
                                 ch.label)
+            if own:
+                self._chan_stated[name] = out[name]
         if not fast:
             self._chan_kinds = kinds
         return out

@@ -225,12 +225,11 @@ class _EventTables:
     kinds: tuple[str, ...]
     names: tuple[str, ...]
     kind_of: np.ndarray           # kernel code -> index in kinds
-    op_name: np.ndarray           # op, relay, watch index -> index in names
-    relay_name: np.ndarray
-    watch_name: np.ndarray
+    elem_of: np.ndarray           # (kernel code, the index it logs) -> index in names
     name_signal: np.ndarray       # index in names -> its signal (-1: none)
     kind_limit: np.ndarray        # kinds that are limiter or clip engagements
     kind_overload: np.ndarray
+    _rules: dict[frozenset[str], np.ndarray] = field(default_factory=dict, compare=False)
 
     @classmethod
     def of(cls, net: Network) -> _EventTables:
@@ -245,19 +244,40 @@ class _EventTables:
         names = tuple(dict.fromkeys([*net.op_index, *net.relay_index, *net.watch_index]))
         ni = {n: i for i, n in enumerate(names)}
 
-        def table(index: dict[str, int]) -> np.ndarray:
-            out = np.full(max(index.values(), default=-1) + 1, -1, np.int64)
+        # the kernel logs an op's index, a relay's (G_RELAY) or a watch's (G_WATCH)
+        width = 1 + max((i for ix in (net.op_index, net.relay_index, net.watch_index)
+                         for i in ix.values()), default=0)
+        elem_of = np.full((kind_of.size, width), -1, np.int64)
+        for code in range(kind_of.size):
+            index = {K.G_RELAY: net.relay_index, K.G_WATCH: net.watch_index}.get(
+                code, net.op_index)
             for name, i in index.items():
-                out[i] = ni[name]
-            return out
-
-        tables = cls(kinds, names, kind_of, table(net.op_index), table(net.relay_index),
-                     table(net.watch_index),
+                elem_of[code, i] = ni[name]
+        tables = cls(kinds, names, kind_of, elem_of,
                      np.array([net.signal_index.get(n, -1) for n in names], np.int64),
                      np.array([k.startswith("limit") for k in kinds], bool),
                      np.array([k in ("overload", "overload_end") for k in kinds], bool))
         net._event_tables = tables
         return tables
+
+    def keep_rule(self, keep: frozenset[str]) -> np.ndarray:
+        """Per (kernel code, index): 1 keeps the event, 0 drops it, ``2 + s`` keeps it when
+        signal ``s`` is past the linear range at it.  Kept: the events of the elements
+        ``keep``, every overload, and every glow-tube clip (a limit engaging past 50 V,
+        not a diode limiter's).  Worked out once per set of elements."""
+        rule = self._rules.get(keep)
+        if rule is not None:
+            return rule
+        named = np.array([n in keep for n in self.names], bool)
+        kind = self.kind_of[:, None]
+        elem = np.maximum(self.elem_of, 0)
+        real = (self.elem_of >= 0) & (kind >= 0)
+        sig = self.name_signal[elem]
+        wanted = real & (named[elem] | self.kind_overload[kind])
+        glow = real & ~wanted & self.kind_limit[kind] & (sig >= 0)
+        rule = np.where(wanted, 1, np.where(glow, 2 + sig, 0))
+        self._rules[keep] = rule
+        return rule
 
 
 class Simulation:
@@ -307,7 +327,6 @@ class Simulation:
         still happens."""
         self._op_names = {i: eid for eid, i in net.op_index.items()}
         self._tables = _EventTables.of(net)
-        self._keep_for: tuple[frozenset[str] | None, np.ndarray] | None = None
         self._restart(self.t, fresh=True)
 
     # -- state -------------------------------------------------------------------
@@ -492,26 +511,21 @@ class Simulation:
         if n == 0:
             return
         t = self._tables
-        code, idx, value = ev_i[:n, 0], ev_i[:n, 1], ev_i[:n, 2]
-        relay, watch = code == K.G_RELAY, code == K.G_WATCH
-        elem = t.op_name[np.where(relay | watch, 0, idx)]
-        elem[relay] = t.relay_name[idx[relay]]
-        elem[watch] = t.watch_name[idx[watch]]
-        kind = t.kind_of[code]
-        snaps = ev_v[:n]
+        code, idx = ev_i[:n, 0], ev_i[:n, 1]
         keep = self.event_elements
-        if keep is not None:
-            if self._keep_for is None or self._keep_for[0] is not keep:
-                self._keep_for = (keep, np.array([nm in keep for nm in t.names], bool))
-            wanted = self._keep_for[1][elem] | t.kind_overload[kind]
-            # a glow-tube clip (a limit at 51 V, not a diode limiter) is kept too
-            sig = t.name_signal[elem]
-            glow = (t.kind_limit[kind] & (sig >= 0)
-                    & (np.abs(snaps[np.arange(n), np.maximum(sig, 0)]) >= LINEAR_RANGE_V))
-            sel = np.flatnonzero(wanted | glow)
-            out.append((ev_t[sel], kind[sel], elem[sel], value[sel], snaps[sel]))
-        else:
-            out.append((ev_t[:n].copy(), kind, elem, value.copy(), snaps.copy()))
+        if keep is None:
+            out.append((ev_t[:n].copy(), t.kind_of[code], t.elem_of[code, idx],
+                        ev_i[:n, 2].copy(), ev_v[:n].copy()))
+            return
+        rule = t.keep_rule(keep)[code, idx]
+        kept = rule == 1
+        clip = np.flatnonzero(rule >= 2)
+        if clip.size:
+            kept[clip] = np.abs(ev_v[clip, rule[clip] - 2]) >= LINEAR_RANGE_V
+        sel = np.flatnonzero(kept)
+        code, idx = code[sel], idx[sel]
+        out.append((ev_t[sel], t.kind_of[code], t.elem_of[code, idx], ev_i[sel, 2],
+                    ev_v[sel]))
 
     def _event_log(self, parts: list[tuple[np.ndarray, ...]]) -> EventLog:
         if not parts:

@@ -129,6 +129,9 @@ def test_bad_controls_are_refused_with_the_field(client: TestClient) -> None:
                            ({"type": "mode", "id": 4, "mode": "RUN"}, "mode"),
                            ({"type": "speed", "id": 5, "speed": -3}, "speed"),
                            ({"type": "speed", "id": 6, "speed": "fast"}, "speed"),
+                           # a subnormal speed would hold the machine still for good
+                           ({"type": "speed", "id": 9, "speed": 1e-320}, "speed"),
+                           ({"type": "speed", "id": 10, "speed": 2e6}, "speed"),
                            ({"type": "patch", "id": 7, "patch": "../etc"}, "patch")]:
             ws.send_text(json.dumps(msg))
             err = _until(ws, lambda m: m["type"] == "error")

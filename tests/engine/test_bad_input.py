@@ -60,6 +60,11 @@ def test_the_reference_patch_is_good() -> None:
      "an integrator has no hardware error 'offset' (it has: drift)"),
     (GOOD.replace('ic = 1', 'ic = "5 s"'), "ic",
      "a number with a unit is a parameter: write it in [parameters]"),
+    # a gain of 1e308 passed every check and then overflowed the first step
+    (GOOD.replace('inputs = ["A1"]', 'inputs = [{ from = "A1", gain = 1e308 }]'),
+     "inputs[0].gain", "gain 1e+308 is more than 1e+06 in magnitude"),
+    (GOOD.replace('inputs = ["A1"]', 'inputs = [{ from = "A1", gain = "-2e6" }]'),
+     "inputs[0].gain", "gain -2e+06 is more than 1e+06 in magnitude"),
     (GOOD.replace('ic = 1', 'ic = 60'), "ic",
      "initial condition 60 V lies outside the glow tubes' clip [-51, 51] V"),
     (GOOD.replace('ic = 1', 'ic = 30\nlimit = { lo = -20, hi = 20 }'), "ic",

@@ -148,6 +148,34 @@ def test_a_run_report_from_the_api_has_the_fit_to_section_16(client: TestClient)
     assert float(rows["Stroke, in"][col]) == pytest.approx(17.5, rel=1e-3)
 
 
+_FIG06 = (Path(__file__).parents[2] / "patches" / "fig06_mass_spring.toml").read_text()
+
+
+@pytest.mark.parametrize("body, field, words", [
+    # a duration past the server's cap names that cap, not the engine's own (1e6 s)
+    ({"patch": "fig06_mass_spring", "until": 1e308}, "until",
+     "is more than the 20000 s a run may take"),
+    ({"patch": "fig06_mass_spring", "sample_dt": 1e-300}, "sample_dt",
+     "2e+301 samples is more than the"),
+    # a patch's own [run] options are checked before the run is queued, as the request's
+    ({"patch_text": _FIG06.replace("[run]\n", "[run]\nrtol = 1e-300\n")}, "rtol",
+     "rtol below 1e-14 is beyond double precision"),
+    ({"patch_text": _FIG06.replace('{ from = "A3", pot = "P2", gain = 10 }',
+                                   '{ from = "A3", pot = "P2", gain = 1e308 }')},
+     "inputs[1].gain", "gain 1e+308 is more than 1e+06 in magnitude"),
+])
+def test_bad_runs_are_refused_with_what_to_fix_and_nothing_is_queued(
+        client: TestClient, body: dict, field: str, words: str) -> None:
+    store = client.app.state.jobs.store  # type: ignore[attr-defined]
+    before = len(store.list(limit=10_000))
+    r = client.post("/api/runs", json=body)
+    assert r.status_code == 422, r.text
+    detail = r.json()["detail"]
+    assert any(field in ".".join(str(x) for x in d["loc"]) for d in detail), detail
+    assert any(words in d["msg"] for d in detail), detail
+    assert len(store.list(limit=10_000)) == before
+
+
 @pytest.mark.parametrize("body, status, field", [
     ({"patch": "pescara", "grid": {"fuel_nrg": {"start": 1, "stop": 2, "count": 2}}}, 422,
      "grid.fuel_nrg"),
@@ -162,6 +190,10 @@ def test_a_run_report_from_the_api_has_the_fit_to_section_16(client: TestClient)
                                                    "count": 100000},
                                    "P_b0": {"start": 250, "stop": 300, "count": 10000}}},
      422, "grid"),
+    ({"patch": "pescara", "grid": {"P_b0": {"start": 1e308, "stop": -1e308, "count": 3}}},
+     422, "grid.P_b0"),
+    ({"patch_text": _FIG06.replace("[run]\n", "[run]\nrtol = 1e-300\n"), "grid": {
+        "P1": {"start": 0.1, "stop": 0.2, "count": 2}}}, 422, "rtol"),
     ({"patch": "pescara", "points": []}, 422, "points"),
     ({"patch": "pescara", "points": [{"P14.1": 1.5}]}, 422, "points[0].P14.1"),
     ({"patch": "pescara", "grid": GRID, "until": 1e12}, 422, "until"),

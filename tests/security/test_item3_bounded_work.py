@@ -166,6 +166,23 @@ def test_60_long_polls_leave_healthz_alone(pool: ServerPool) -> None:
         httpx.delete(f"{srv.http}/api/runs/{jid}", timeout=10)
 
 
+def test_a_class_opening_one_patch_leaves_healthz_alone(pool: ServerPool) -> None:
+    """200 consoles asking for pescara's description at once: it is compiled once, not
+    200 times (about 30 ms each, 6 s of the server's core)."""
+    srv = pool.get()
+
+    async def gets() -> list[int]:
+        limits = httpx.Limits(max_connections=200)
+        async with httpx.AsyncClient(limits=limits, timeout=30) as client:
+            rs = await asyncio.gather(*(client.get(f"{srv.http}/api/patches/pescara")
+                                        for _ in range(200)), return_exceptions=True)
+        return [r.status_code if isinstance(r, httpx.Response) else 0 for r in rs]
+
+    with healthz_watch(srv):
+        codes = asyncio.run(gets())
+    assert codes.count(200) == 200, f"answered {sorted(set(codes))}"
+
+
 def test_cancel_stops_a_running_point(pool: ServerPool) -> None:
     srv = pool.get()
     jid = _submit(srv, LONG_RUN)

@@ -78,7 +78,10 @@ class RunResult:
 
 
 def duration_from(patch: Patch, until: float | None, until_real: float | None,
-                  alpha_t: float) -> float:
+                  alpha_t: float, *, cap: tuple[float, str] | None = None) -> float:
+    """The duration in computer seconds, from ``until``, ``until_real`` or the patch's
+    [run]; checked, and held to ``cap`` (seconds, and what the cap is, for the message)
+    when it is lower than the engine's own ``MAX_DURATION``."""
     if until is not None and until_real is not None:
         raise SettingError("give --until (computer time) or --until-real, not both",
                            field="until")
@@ -90,9 +93,11 @@ def duration_from(patch: Patch, until: float | None, until_real: float | None,
         raise SettingError(f"duration {until!r} is not a finite number", field="until")
     if until <= 0:
         raise SettingError(f"duration must be positive, got {until:g} s", field="until")
-    if until > MAX_DURATION:
+    limit, what = (cap if cap is not None and cap[0] < MAX_DURATION
+                   else (MAX_DURATION, " allowed"))
+    if until > limit:
         raise SettingError(f"duration {until:g} s of computer time is more than the "
-                           f"{MAX_DURATION:g} s allowed", field="until")
+                           f"{limit:g} s{what}", field="until")
     return float(until)
 
 

@@ -63,6 +63,11 @@ EVENT_BYTES = 96
 """What one queued event is counted as against a client's cap (its JSON size)."""
 MESSAGE_BYTES = 512
 """What one queued control message (hello, ack, error, state) is counted as."""
+MIN_SPEED = 1e-6
+"""Slowest speed a client may ask for (computer seconds per wall second): a microsecond
+of the BEAC's time a second (below it, a run would not visibly move in a lesson)."""
+MAX_SPEED = 1e6
+"""Fastest numeric speed (``max`` runs as fast as the server can)."""
 MAX_IN_FLIGHT = 8
 """At max speed, frames a reporting client may have been sent but not yet drawn."""
 EVENT_KINDS = ("relay", "overload", "limit_hi", "limit_lo", "limit_release", "divisor")
@@ -243,9 +248,10 @@ def _speed_value(speed: Any, machine: Machine) -> float:
             raise BeacError(f"speed must be 'beac', 'real', 'max' or a number, got {speed!r}",
                             field="speed") from None
     if isinstance(speed, bool) or not isinstance(speed, int | float) or not math.isfinite(speed) \
-            or speed <= 0 or speed > 1e6:
-        raise BeacError("speed must be a positive number of computer seconds per wall second "
-                        "(up to 1e6), or 'beac', 'real', 'max'", field="speed")
+            or not MIN_SPEED <= speed <= MAX_SPEED:
+        raise BeacError(f"speed must be a number of computer seconds per wall second from "
+                        f"{MIN_SPEED:g} to {MAX_SPEED:g}, or 'beac', 'real', 'max'",
+                        field="speed")
     return float(speed)
 
 

@@ -112,6 +112,11 @@ class _Plan(NamedTuple):
 UNCLIPPED_V = 1e12
 """The glow tube's place in the unclipped mode: a bound no signal reaches."""
 
+MAX_GAIN = 1e6
+"""Largest input gain in magnitude.  A BEAC input is a resistor ratio (0.1 to 10 in the
+library's circuits); a gain past a million is a slip, and past about 1e300 its products
+overflow double precision."""
+
 
 
 @dataclass
@@ -357,6 +362,12 @@ class Network:
             assert inp is not None
             unit = "1/s" if el is not None and TYPES[el.type].integrator else ""
             g = num(inp.gain, unit, eid, f"inputs[{i}].gain", "")
+            if not abs(g) <= MAX_GAIN:
+                raise PatchError(f"gain {g:.6g} is more than {MAX_GAIN:g} in magnitude: an "
+                                 "input gain is a resistor ratio (0.1 to 10 in the library's "
+                                 "circuits)",
+                                 source=self.patch.source, element=eid,
+                                 field=f"inputs[{i}].gain")
             return g * (pots[inp.pot] if inp.pot else 1.0)
         if kind == "pot":
             return pots[str(fld)]

@@ -24,6 +24,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from ..analysis.runs import duration_from
 from ..engine.compile import parse_assignments
 from ..engine.errors import BeacError, SettingError
+from ..engine.machine import options_for
 from ..engine.units import parse_unit
 from .points import DEFAULT_POINT_WALL_S, compiled
 
@@ -122,8 +123,14 @@ def _axis_values(name: str, ax: GridAxis) -> np.ndarray:
     if ax.scale == "log":
         if ax.start <= 0 or ax.stop <= 0:
             raise _fail("a log axis needs positive start and stop", f)
-        return np.geomspace(ax.start, ax.stop, ax.count)
-    return np.linspace(ax.start, ax.stop, ax.count)
+        vals = np.geomspace(ax.start, ax.stop, ax.count)
+    else:
+        with np.errstate(over="ignore", invalid="ignore"):
+            vals = np.linspace(ax.start, ax.stop, ax.count)
+    if not np.all(np.isfinite(vals)):
+        raise _fail("the values from start to stop overflow double precision: keep them "
+                    "within ±1e307", f)
+    return vals
 
 
 def _unit_of(net: Any, name: str, given: str | None) -> str:
@@ -153,11 +160,12 @@ def _patch_settings_duration(req: JobBase, lim: Limits, what: str
     patch, net = _patch(req)
     settings = parse_assignments(dict(req.settings), net)
     net.build_params(settings)
+    # the solver options a point will run with: the request's rtol or the patch's [run]
+    options_for(patch, rtol=req.rtol, atol=req.rtol)
     alpha_t = net.namespace(settings).alpha_t
-    until = duration_from(patch, req.until, req.until_real, alpha_t)
-    if until > lim.max_computer_s:
-        raise _fail(f"{until:g} s of computer time{what} is more than the "
-                    f"{lim.max_computer_s:g} s a run may take", "until")
+    until = duration_from(patch, req.until, req.until_real, alpha_t,
+                          cap=(lim.max_computer_s,
+                               " a point may take" if what else " a run may take"))
     return patch, net, settings, until
 
 
@@ -167,7 +175,7 @@ def validate_run(req: RunJobRequest, lim: Limits) -> Validated:
     if not (math.isfinite(dt) and dt > 0):
         raise _fail("sample_dt must be a positive number", "sample_dt")
     if until / dt > lim.max_samples:
-        raise _fail(f"{int(until / dt)} samples is more than the {lim.max_samples} a run may "
+        raise _fail(f"{until / dt:.4g} samples is more than the {lim.max_samples} a run may "
                     "compute: raise sample_dt", "sample_dt")
     chans = net.channels(settings)
     for name in req.outputs or []:

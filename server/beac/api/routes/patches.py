@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from functools import lru_cache
-from typing import Any
+from typing import Any, TypeVar
 
 from fastapi import APIRouter, HTTPException
 
@@ -13,12 +14,17 @@ from ...engine.patch import Patch, list_patches, load_runnable
 from ..schemas import errors
 
 router = APIRouter(tags=["patches"])
+T = TypeVar("T")
 
 
 def runnable(patch_id: str) -> Patch:
     """load_runnable, with an unknown or non-runnable id as 404."""
+    return _found(load_runnable, patch_id)
+
+
+def _found(load: Callable[[str], T], patch_id: str) -> T:
     try:
-        return load_runnable(patch_id)
+        return load(patch_id)
     except PatchError as exc:
         if exc.field == "patch":
             raise HTTPException(404, exc.message) from None
@@ -38,7 +44,15 @@ def patches() -> list[dict[str, str]]:
 
 @router.get("/api/patches/{patch_id}", responses=errors(404))
 def patch_detail(patch_id: str) -> dict[str, Any]:
-    p = runnable(patch_id)
+    return _found(_detail, patch_id)
+
+
+@lru_cache(maxsize=256)
+def _detail(patch_id: str) -> dict[str, Any]:
+    """One library patch described (kept: a patch costs about 30 ms to compile, and a
+    class opening the console asks for the same one at once; the library is read-only
+    while the server runs, as for the list)."""
+    p = load_runnable(patch_id)
     net = compile_patch(p)
     ns = net.namespace()
     pots = net.pot_values()

@@ -23,7 +23,7 @@ IdempotencyKey = Annotated[str | None, Header(alias="Idempotency-Key")]
 def _done_run(jobs: JobsDep, jid: str, owner: str | None) -> dict[str, Any]:
     job = find_job(jobs, jid, "run", owner)
     if job["status"] != "done":
-        raise HTTPException(409, f"run '{shown(jid, 40)}' is {job['status']}"
+        raise HTTPException(409, f"run {shown(jid, 40)} is {job['status']}"
                                  + (f": {job['error']}" if job["error"] else ""))
     result: dict[str, Any] = points(jobs, jid, owner)[0]["result"]
     return result

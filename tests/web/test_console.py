@@ -326,8 +326,34 @@ def test_one_screen_holds_the_plotter_the_recorder_and_the_selected_pot(
     if present:
         assert c.js("document.getElementById('xy').data[0].line.width") >= 4
         assert c.js("document.getElementById('xy').layout.font.size") >= 18
+    _axis_titles_fit(c)
     c.shot(f"layout-{w}x{h}-{'presentation' if present else 'normal'}")
+    if present and size[0] < 1700:
+        # the side panels and the board beside the plotter in large type: the plotter is
+        # small, and its axis titles break into two lines, or drop their "(1 V = ...)",
+        # rather than run past its edges
+        c.page.click("#drawer-toggle")
+        c.page.wait_for_timeout(800)
+        c.page.click("#tab-board")              # the board beside it, as in a lesson
+        c.page.wait_for_timeout(800)
+        _axis_titles_fit(c)
+        c.shot(f"layout-{w}x{h}-presentation-panels")
     c.check_clean()
+
+
+TITLES_JS = """() => { const box = document.getElementById('xy').getBoundingClientRect();
+  return [...document.querySelectorAll('#xy .xtitle, #xy .ytitle')].map((t) => {
+    const r = t.getBoundingClientRect();
+    return [t.textContent, r.left - box.left, r.top - box.top, box.right - r.right,
+            box.bottom - r.bottom]; }); }"""
+
+
+def _axis_titles_fit(c: Console) -> None:
+    """Both axis titles of the plotter are drawn whole, inside the plotter."""
+    titles = c.page.evaluate(TITLES_JS)
+    assert len(titles) == 2, titles
+    for t in titles:
+        assert min(t[1:]) >= -0.5, t
 
 
 def test_reset_starts_fresh_paper_and_keep_paper_overlays_each_run(
@@ -358,6 +384,10 @@ def test_reset_starts_fresh_paper_and_keep_paper_overlays_each_run(
     assert "end stop" in c.page.inner_text("#knob-why")
     assert len(c.js("window.beacConsole.acks")) == acks
     assert c.js("window.beacConsole.pots.P1") == pytest.approx(0.4)
+    # leaving the box puts the setting in force back and takes the refusal away
+    c.page.locator("#knob-num").blur()
+    assert c.page.inner_text("#knob-why") == ""
+    assert c.page.input_value("#knob-num") == "0.400"
     # keep paper: the next RESET keeps this run in its own colour, labelled with P1
     c.page.fill("#knob-num", "0.8")
     c.page.press("#knob-num", "Enter")

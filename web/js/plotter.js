@@ -167,16 +167,34 @@ export function redraw() {
                   name: o.label, line: { color: o.colour, width: s.line * 0.75 } });
   }
   const legend = traces.length > 1;
+  const top = legend ? s.font * 2.2 : 10;
+  // an axis title longer than its axis (a small plotter in large type) takes two lines
+  const xt = wrapped(axisTitle(cx, paper.physical), ui.plot.clientWidth - s.marginL - 16, s.font);
+  const yt = wrapped(axisTitle(cy, paper.physical), ui.plot.clientHeight - s.marginB - top, s.font);
   Plotly.react(ui.plot, traces, {
-    margin: { l: s.marginL, r: 16, t: legend ? s.font * 2.2 : 10, b: s.marginB },
+    margin: { l: s.marginL + (yt.lines - 1) * s.font * 1.2, r: 16, t: top,
+              b: s.marginB + (xt.lines - 1) * s.font * 1.2 },
     paper_bgcolor: "#fffdf7", plot_bgcolor: "#fffdf7", uirevision: `${cx.name}-${cy.name}-${paper.physical}`,
-    xaxis: { title: { text: axisTitle(cx, paper.physical) }, zeroline: true },
-    yaxis: { title: { text: axisTitle(cy, paper.physical) }, zeroline: true },
+    xaxis: { title: { text: xt.text }, zeroline: true },
+    yaxis: { title: { text: yt.text }, zeroline: true },
     showlegend: legend, legend: { orientation: "h", x: 0, y: 1.02, yanchor: "bottom" },
     font: { size: s.font },
   }, plotConfig);
   ui.plot.dataset.units = paper.physical ? "physical" : "volts";
   ui.plot.setAttribute("aria-label", `X–Y plotter: ${axisTitle(cy, paper.physical)} against ${axisTitle(cx, paper.physical)}`);
+}
+
+/** ``text`` as one line; or, when that is longer than ``room`` pixels at ``font`` px (a
+ * glyph is about 0.55 em wide), broken before its "(1 V = ...)"; or, when even that
+ * does not fit, without it (the axes menu still reads the plot in volts). */
+function wrapped(text, room, font) {
+  const fits = (t) => t.length * 0.55 * font <= room;
+  const cut = text.indexOf(" (");
+  if (cut < 0 || fits(text)) return { text, lines: 1 };
+  const head = text.slice(0, cut);
+  const tail = text.slice(cut + 1);
+  if (fits(head) && fits(tail)) return { text: `${head}<br>${tail}`, lines: 2 };
+  return { text: head, lines: 1 };
 }
 
 export function initPen() { setPen(true); }

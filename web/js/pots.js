@@ -152,6 +152,15 @@ function wireDial(nameOf, dial, num, status, why) {
     num.removeAttribute("aria-invalid");
     commit(Number(num.value));
   });
+  // leaving a refused box puts back the setting in force and takes the refusal away
+  num.addEventListener("blur", () => {
+    if (num.getAttribute("aria-invalid") !== "true") return;
+    num.removeAttribute("aria-invalid");
+    why.textContent = "";
+    status.classList.remove("refused");
+    const v = st.pots[nameOf()];
+    if (v !== undefined) num.value = v.toFixed(3);
+  });
 }
 
 function potRow(p) {

@@ -42,7 +42,8 @@ def cmd_patches(args: argparse.Namespace) -> int:
         return 0
     width = max((len(p.id) for p in patches), default=10)
     for p in patches:
-        fig = f"Fig. {p.figure}" if p.figure else ""
+        fig = (f"Fig. {p.figure}" if p.figure and p.figure[0].isdigit()
+               else p.figure or "")               # the fixes of the Conclusions
         print(f"{p.id:<{width}}  {fig:<14} {p.title}")
     return 0
 
@@ -58,12 +59,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         if data["message"]:
             print(f"  {data['message']}")
         for name, v in data["final"]["channels"].items():
-            print(f"  {name:>12} = {v['value']:.6g} {v['unit']}")
+            print(f"  {name:>12} = {v['value'] + 0.0:.6g} {v['unit']}")   # no -0
         for name, v in data["metrics"].items():
             print(f"  metric {name}: {json.dumps(v, default=str)}")
         if data["lamps"]:
             lit = ", ".join(f"{k} at {v:.4g} s" for k, v in data["lamps"].items())
-            print(f"  overload lamps lit: {lit}")
+            print(f"  overload lamps lit (computer time): {lit}")
         over = data["metrics"].get("overloads_in_cycles")
         if over:
             amps = ", ".join(f"{k} ({v['peak_v']:g} V{', clipped' if v['clipped'] else ''})"
@@ -278,6 +279,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
     from .api.settings import ServerSettings
     overrides = {k: v for k, v in (("host", args.host), ("port", args.port)) if v is not None}
     cfg = ServerSettings(**overrides)
+    print(f"beac: the console at http://{cfg.host}:{cfg.port}/ ; the job store in "
+          f"{Path(cfg.store_dir).expanduser()} (BEAC_STORE_DIR)", file=sys.stderr, flush=True)
     # float32 sample frames do not compress: per-message deflate would only burn CPU
     # a websocket message larger than the largest control is refused by uvicorn (1009)
     # before it is held in memory
@@ -387,7 +390,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="do not rescale runs that overload")
     f.add_argument("--json", action="store_true")
     f.set_defaults(func=cmd_fit)
-    s = sub.add_parser("serve", help="start the console server")
+    s = sub.add_parser("serve", help="start the console server",
+                       description="Start the console server.  Everything else it reads "
+                       "from BEAC_* environment variables (the job store's directory "
+                       "BEAC_STORE_DIR, workers, limits, keys, ...): each is listed with its "
+                       "default in server/beac/api/settings.py; it prints where the console "
+                       "opens and where its job store is.")
     s.add_argument("--host", help="address to bind (default 127.0.0.1, or BEAC_HOST)")
     s.add_argument("--port", type=int, help="port (default 8000, or BEAC_PORT)")
     s.set_defaults(func=cmd_serve)

@@ -224,6 +224,15 @@ def test_the_viewer_link_shows_the_same_traces_read_only(browser: Browser,
     common, a, b = np.intersect1d(np.round(t1, 6), np.round(t2, 6), return_indices=True)
     assert len(common) > 100 and np.array_equal(f1[a], f2[b])
     view.shot("viewer")
+    # the link wraps inside its panel (a session's link is one long word)
+    ctl.page.click("#tab-share")
+    inside = ctl.js("(() => { const a = document.getElementById('share').getBoundingClientRect();"
+                    " const p = document.getElementById('view-share').getBoundingClientRect();"
+                    " return [a.right, p.right]; })()")
+    assert inside[0] <= inside[1] + 0.5, inside
+    # the recorder's negative ticks carry a minus sign, as the plotter's do
+    ticks = ctl.js("document.getElementById('recorder').layout.yaxis.ticktext")
+    assert any(t.startswith("\u2212") for t in ticks) and not any("-" in t for t in ticks), ticks
     ctl.check_clean()
     view.check_clean()
 

@@ -179,8 +179,9 @@ function niceRange(lo, hi) {
 
 function tickText(v, step) {
   const x = Math.abs(v) < step * 1e-6 ? 0 : v;
-  if (step < 1e-4 || step >= 1e6) return x === 0 ? "0" : x.toExponential(1);
-  return x.toFixed(Math.max(0, -Math.floor(Math.log10(step) + 1e-9)));
+  const text = step < 1e-4 || step >= 1e6 ? (x === 0 ? "0" : x.toExponential(1))
+    : x.toFixed(Math.max(0, -Math.floor(Math.log10(step) + 1e-9)));
+  return text.replace(/-/g, "\u2212");       // a minus sign, as the plotter's ticks
 }
 
 /** Each band's name and unit, written level on the band (HTML over the plot: cheaper for

@@ -166,21 +166,40 @@ def test_60_long_polls_leave_healthz_alone(pool: ServerPool) -> None:
         httpx.delete(f"{srv.http}/api/runs/{jid}", timeout=10)
 
 
+def _burst(srv: Server, method: str, path: str, bodies: list[Any] | None, n: int = 200
+           ) -> list[int]:
+    async def go() -> list[int]:
+        limits = httpx.Limits(max_connections=n)
+        async with httpx.AsyncClient(limits=limits, timeout=60) as client:
+            rs = await asyncio.gather(*(client.request(method, f"{srv.http}{path}",
+                                                       json=None if bodies is None else b)
+                                        for b in (bodies or [None] * n)),
+                                      return_exceptions=True)
+        return [r.status_code if isinstance(r, httpx.Response) else 0 for r in rs]
+    return asyncio.run(go())
+
+
 def test_a_class_opening_one_patch_leaves_healthz_alone(pool: ServerPool) -> None:
     """200 consoles asking for pescara's description at once: it is compiled once, not
     200 times (about 30 ms each, 6 s of the server's core)."""
     srv = pool.get()
-
-    async def gets() -> list[int]:
-        limits = httpx.Limits(max_connections=200)
-        async with httpx.AsyncClient(limits=limits, timeout=30) as client:
-            rs = await asyncio.gather(*(client.get(f"{srv.http}/api/patches/pescara")
-                                        for _ in range(200)), return_exceptions=True)
-        return [r.status_code if isinstance(r, httpx.Response) else 0 for r in rs]
-
     with healthz_watch(srv):
-        codes = asyncio.run(gets())
+        codes = _burst(srv, "GET", "/api/patches/pescara", None)
     assert codes.count(200) == 200, f"answered {sorted(set(codes))}"
+
+
+def test_200_sessions_and_200_runs_at_once_leave_healthz_alone(pool: ServerPool) -> None:
+    """Past the caps (sessions per address, unfinished jobs) a request is refused before
+    its machine is built or its patch validated: the refusals cost next to nothing."""
+    srv = pool.get()
+    with healthz_watch(srv):
+        codes = _burst(srv, "POST", "/api/sessions", [{"patch": "pescara"}] * 200)
+    assert codes.count(201) >= 1 and set(codes) <= {201, 429, 503}, sorted(set(codes))
+    runs = [{"patch": "pescara", "until": 1, "settings": {"fuel_energy": f"{40000 + i} ft*lbf"}}
+            for i in range(200)]
+    with healthz_watch(srv):
+        codes = _burst(srv, "POST", "/api/runs", runs)
+    assert codes.count(202) >= 1 and set(codes) <= {202, 429}, sorted(set(codes))
 
 
 def test_cancel_stops_a_running_point(pool: ServerPool) -> None:

@@ -81,13 +81,20 @@ class SessionStore:
                 gone.append(self._drop(s))
         return gone
 
-    def add(self, machine: Machine, owner: str) -> Session | str:
-        """A new session, or the reason there is none."""
+    def full(self, owner: str) -> str | None:
+        """Why ``owner`` may not open another session now (None: it may)."""
         if len(self._sessions) >= self.max_sessions:
             return f"all {self.max_sessions} sessions are in use; try again later"
         if sum(1 for s in self._sessions.values() if s.owner == owner) >= self.per_address:
             return (f"this address already holds {self.per_address} sessions: close one (or "
                     f"let it expire after {self.idle_s:g} s) first")
+        return None
+
+    def add(self, machine: Machine, owner: str) -> Session | str:
+        """A new session, or the reason there is none."""
+        why = self.full(owner)
+        if why is not None:
+            return why
         s = Session(secrets.token_urlsafe(12), secrets.token_urlsafe(24),
                     secrets.token_urlsafe(12), machine, owner)
         self._sessions[s.id] = s

@@ -88,12 +88,13 @@ class JobService:
         of unfinished jobs, :class:`IdempotencyConflict` (409) for ``key`` reused by
         ``owner`` with another request (keys are per owner).
         """
+        known = key is not None and self.store.has_key(key, owner)
+        # at the cap, refused before the request is validated (which compiles the patch
+        # and builds its parameters): a flood of submissions costs a count each
+        self._check_room(known)
         v = validate_run(req, self.limits) if isinstance(req, RunJobRequest) \
             else validate_sweep(req, self.limits)
-        known = key is not None and self.store.has_key(key, owner)
-        if not known and self.store.count_active() >= self.max_active:
-            raise JobsBusy(f"{self.max_active} jobs are already queued or running (the cap): "
-                           "wait for one to finish or cancel one", field="jobs")
+        self._check_room(known)
         body = {**v.request, "until_computer_s": v.until}
         try:
             job, created = self.store.create(v.kind, body, v.hash, v.points, key, owner)
@@ -103,6 +104,11 @@ class JobService:
         if created:
             self.runner.wake()
         return job, created
+
+    def _check_room(self, known: bool) -> None:
+        if not known and self.store.count_active() >= self.max_active:
+            raise JobsBusy(f"{self.max_active} jobs are already queued or running (the cap): "
+                           "wait for one to finish or cancel one", field="jobs")
 
     def get(self, jid: str, owner: str | None = None, kind: str | None = None
             ) -> dict[str, Any] | None:

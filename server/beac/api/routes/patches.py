@@ -6,7 +6,9 @@ from collections.abc import Callable
 from functools import lru_cache
 from typing import Any, TypeVar
 
-from fastapi import APIRouter, HTTPException
+from fastapi import APIRouter, HTTPException, Response
+from fastapi.encoders import jsonable_encoder
+from fastapi.responses import JSONResponse
 
 from ...engine.compile import compile_patch
 from ...engine.errors import PatchError
@@ -19,10 +21,11 @@ T = TypeVar("T")
 
 def runnable(patch_id: str) -> Patch:
     """load_runnable, with an unknown or non-runnable id as 404."""
-    return _found(load_runnable, patch_id)
+    return found(load_runnable, patch_id)
 
 
-def _found(load: Callable[[str], T], patch_id: str) -> T:
+def found(load: Callable[[str], T], patch_id: str) -> T:
+    """``load(patch_id)``, with an unknown or non-runnable id as 404."""
     try:
         return load(patch_id)
     except PatchError as exc:
@@ -42,16 +45,24 @@ def patches() -> list[dict[str, str]]:
     return _listing()
 
 
-@router.get("/api/patches/{patch_id}", responses=errors(404))
-def patch_detail(patch_id: str) -> dict[str, Any]:
-    return _found(_detail, patch_id)
+@router.get("/api/patches/{patch_id}", responses=errors(404),
+            response_class=JSONResponse)
+async def patch_detail(patch_id: str) -> Response:
+    # on the event loop: a described patch is bytes kept (microseconds), and the first
+    # request of each patch compiles it once (about 30 ms), where 200 threads of a class
+    # opening the console at once would each compile it, taking turns at the GIL
+    return Response(found(_detail_json, patch_id), media_type="application/json")
 
 
 @lru_cache(maxsize=256)
+def _detail_json(patch_id: str) -> bytes:
+    return JSONResponse(jsonable_encoder(_detail(patch_id))).body
+
+
 def _detail(patch_id: str) -> dict[str, Any]:
-    """One library patch described (kept: a patch costs about 30 ms to compile, and a
-    class opening the console asks for the same one at once; the library is read-only
-    while the server runs, as for the list)."""
+    """One library patch described (kept as JSON by :func:`_detail_json`: a patch costs
+    about 30 ms to compile; the library is read-only while the server runs, as for the
+    list)."""
     p = load_runnable(patch_id)
     net = compile_patch(p)
     ns = net.namespace()

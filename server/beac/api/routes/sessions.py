@@ -17,6 +17,7 @@ from fastapi import APIRouter, HTTPException, WebSocket
 from fastapi.responses import JSONResponse
 
 from ...engine.machine import Machine
+from ...jobs.points import compiled
 from ...jobs.spec import RunJobRequest
 from ..deps import (
     AddressDep,
@@ -32,7 +33,7 @@ from ..guards import client_address
 from ..schemas import SessionCreated, SessionRequest, SettingsChange, errors
 from ..stream import WS_FORBIDDEN, WS_TOO_MANY, WS_UNKNOWN, Doorman, Live, serve_client
 from .jobs import submit
-from .patches import runnable
+from .patches import found
 
 router = APIRouter(tags=["sessions"])
 
@@ -63,7 +64,13 @@ async def create_session(req: SessionRequest, sessions: SessionsDep, rate: Sessi
         return JSONResponse({"detail": "too many new sessions from this address: try again "
                              "in a minute"}, status_code=429,
                             headers={"Retry-After": str(math.ceil(bucket.retry_after()))})
-    m = await asyncio.to_thread(lambda: Machine(runnable(req.patch), assignments=req.settings,
+    why = sessions.full(address)
+    if why is not None:                 # before the machine is built, not after
+        raise HTTPException(503, why)
+    # the library patch's compiled network is shared (the batch runs' cache): a session
+    # costs its own settings and buffers, not a compile (about 30 ms of pescara's)
+    patch, net = found(lambda pid: compiled(pid, None), req.patch)
+    m = await asyncio.to_thread(lambda: Machine(patch, network=net, assignments=req.settings,
                                                  mode="RESET"))
     s = sessions.add(m, address)
     if isinstance(s, str):

@@ -18,7 +18,6 @@ from pathlib import Path
 import pytest
 
 from beac.analysis.runs import RunResult, run_patch
-from beac.api.routes.patches import patch_detail
 from beac.report import board as boardfig
 from beac.report import document
 from beac.report.render import find_chromium
@@ -63,8 +62,7 @@ def check_board(run: RunResult, rep: document.Report, page: str) -> list[ET.Elem
     data = run.to_json()
     svgs = board_svgs(page)
     assert svgs, "no patch board figure in the report"
-    detail = patch_detail(run.machine.patch.id)
-    want = {e["id"] for e in detail["elements"]}
+    want = set(run.machine.patch.elements)       # the elements the console lists
     drawn: set[str] = set()
     for svg in svgs:
         ids = Counter(g.get("data-element") for g in elements(svg))

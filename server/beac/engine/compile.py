@@ -118,7 +118,6 @@ library's circuits); a gain past a million is a slip, and past about 1e300 its p
 overflow double precision."""
 
 
-
 @dataclass
 class Settings:
     """Run-time settings: what a user may change without editing the patch.

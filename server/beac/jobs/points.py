@@ -358,6 +358,6 @@ def warm() -> None:
             patch, net = compiled(pid, None)
             if codegen.module_name(net) == name:
                 run_point(patch, net, {}, WARM_RUN_S)
-        except BeacError:               # a patch since removed or changed
-            log.info("the patch '%s' of kernel %s is no longer runnable", pid, name)
+        except Exception:   # a patch since removed or changed: warming never stops a worker
+            log.info("warming the patch '%s' of kernel %s failed", pid, name, exc_info=True)
 

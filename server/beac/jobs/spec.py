@@ -153,10 +153,11 @@ def request_hash(kind: str, body: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps([kind, body], sort_keys=True).encode()).hexdigest()
 
 
-def _patch_settings_duration(req: JobBase, lim: Limits, what: str
+def _patch_settings_duration(req: JobBase, lim: Limits, who: str
                               ) -> tuple[Any, Any, Any, float]:
     """The patch, its compiled network, the request's settings (checked: values, ranges,
-    units) and the duration in computer seconds (checked against the cap)."""
+    units) and the duration in computer seconds (checked against the cap of ``who``: a run
+    or a point)."""
     patch, net = _patch(req)
     settings = parse_assignments(dict(req.settings), net)
     net.build_params(settings)
@@ -164,13 +165,12 @@ def _patch_settings_duration(req: JobBase, lim: Limits, what: str
     options_for(patch, rtol=req.rtol, atol=req.rtol)
     alpha_t = net.namespace(settings).alpha_t
     until = duration_from(patch, req.until, req.until_real, alpha_t,
-                          cap=(lim.max_computer_s,
-                               " a point may take" if what else " a run may take"))
+                          cap=(lim.max_computer_s, f" a {who} may take"))
     return patch, net, settings, until
 
 
 def validate_run(req: RunJobRequest, lim: Limits) -> Validated:
-    patch, net, settings, until = _patch_settings_duration(req, lim, "")
+    patch, net, settings, until = _patch_settings_duration(req, lim, "run")
     dt = req.sample_dt if req.sample_dt is not None else float(patch.run.get("sample_dt", 0.01))
     if not (math.isfinite(dt) and dt > 0):
         raise _fail("sample_dt must be a positive number", "sample_dt")
@@ -232,7 +232,7 @@ def points_to_check(points: list[dict[str, Any]], cap: int = MAX_FULL_CHECKS) ->
 
 
 def validate_sweep(req: SweepRequest, lim: Limits) -> Validated:
-    _, net, _, until = _patch_settings_duration(req, lim, " per point")
+    _, net, _, until = _patch_settings_duration(req, lim, "point")
     fixed = dict(req.settings)
     if (req.grid is None) == (req.points is None):
         raise _fail("give either 'grid' or 'points'", "grid")

@@ -340,6 +340,25 @@ def test_a_kernel_of_another_generator_is_not_loaded(monkeypatch: pytest.MonkeyP
     assert codegen.structure_key(compile_patch(PATCHES["fig06_mass_spring"])) != key
 
 
+def test_the_shared_functions_call_nothing_the_generated_module_defines(
+        kernels: dict[str, ModuleType]) -> None:
+    """A generated module imports the functions of ``codegen.SHARED`` from the interpreter
+    rather than compiling copies: there they are the interpreter's own objects, and none
+    of them calls a function the module defines for itself (it would run the
+    interpreter's instead, unseen by the bit-for-bit comparison when they agree)."""
+    mod = generated("fig06_mass_spring", kernels)
+    own = {name for name, obj in vars(mod).items()
+           if hasattr(obj, "py_func") and obj.py_func.__module__ == mod.__name__}
+    assert {"evaluate", "scan", "_stages", "_resolve", "advance"} <= own
+    for name in codegen.SHARED:
+        assert getattr(mod, name) is getattr(K, name)
+        assert name not in own
+        called = set(getattr(K, name).py_func.__code__.co_names)
+        assert not called & own, f"{name} calls {sorted(called & own)}"
+    for name in {"fire", "guards"}:   # the module's own functions reach the shared ones
+        assert any(name in getattr(mod, f).py_func.__code__.co_names for f in own)
+
+
 @pytest.mark.parametrize("compiled_on_disk", [True, False])
 def test_a_sweep_worker_loads_a_kernel_compiled_on_disk_before_its_first_point(
         compiled_on_disk: bool, monkeypatch: pytest.MonkeyPatch,

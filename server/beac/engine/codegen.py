@@ -14,7 +14,10 @@ coefficients as literals (:func:`rk_source`); its stages call a second
 evaluation that computes the derivatives only (:func:`derivatives_source`); the
 scan of every guard at the end of a step is written out guard by guard
 (:func:`scan_source`); and the array lengths the structure fixes are constants in
-the code.  The generated module has the interpreter's entry points and argument lists, so
+the code.  The kernel's functions that none of this changes (:data:`SHARED`: the
+firing of a switching, the event log, a single guard's value) are imported from the
+interpreter, compiled once for every patch.  The generated module has the
+interpreter's entry points and argument lists, so
 :class:`~beac.engine.integrate.Simulation` runs its ``advance`` with the same
 buffers, and may change from one kernel to the other between two chunks.  A
 guard's cone is evaluated as the whole network (see :func:`evaluate_source`).
@@ -482,7 +485,30 @@ def scan_source(net: Network) -> str:
             raise AssertionError(f"guard kind {kind}")
     if gd.shape[0] == 0:
         w("    pass")
-    return "\n".join(lines)
+    return "\n".join(lines[:3] + _read_once(lines[3:]))
+
+
+_READ = re.compile(r"\b(modes|relay_state|lamp_on|p|raw|y|draw|v|aux)\[(\d+)\]")
+
+
+def _read_once(body: list[str]) -> list[str]:
+    """``body`` (assignments to ``gval`` and ``gexp``, which read no array they write) with
+    each array element it reads at a constant index read once, into a local, first.
+
+    The values are the same, so the numbers are too; numba lowers a local's use in a
+    fraction of the time it takes to lower an array's element (pescara's scan reads 371
+    elements, 165 of them distinct: its share of the cold compile went from 2.8 s to
+    2.0 s)."""
+    names: dict[str, str] = {}
+
+    def local(m: re.Match[str]) -> str:
+        return names.setdefault(m.group(0), f"{m.group(1)}_{m.group(2)}")
+
+    out = []
+    for line in body:
+        lhs, eq, rhs = line.partition(" = ")
+        out.append(lhs + eq + _READ.sub(local, rhs) if eq else line)
+    return [f"    {name} = {element}" for element, name in names.items()] + out
 
 
 def _coef(c: float) -> str:
@@ -599,6 +625,27 @@ def _replace_function(src: str, name: str, new: str) -> str:
     return src[:a] + new + src[b:]
 
 
+SHARED = ("guards", "_set_relay", "_log", "fire", "_snapshot", "_keep_start", "_step_factor",
+          "scratch")
+"""The kernel's functions a generated module imports from :mod:`beac.engine.kernel`
+instead of defining its own copies: none of them calls a function the generator
+replaces, and none runs often enough in a step for array lengths written in as
+constants to matter.  Numba compiles them once, into the interpreter's own cache
+(which a server fills when it starts), rather than once for every patch: about 2.2 s of
+pescara's cold compile of 17 s, and the kernel runs as fast (the calls are linked in as
+before)."""
+
+
+def _drop_function(src: str, name: str) -> str:
+    """``src`` without the kernel function ``name`` (decorator to the next one)."""
+    for deco in ("@njit(cache=True, _nrt=False)", "@njit(cache=True)"):
+        a = src.find(f"{deco}\ndef {name}(")
+        if a >= 0:
+            b = src.index("\n\n\n", a)
+            return src[:a] + src[b + 3:]
+    raise ValueError(f"the kernel has no function {name!r} to share")
+
+
 def module_source(net: Network) -> str:
     """The whole generated module: the kernel with its ``evaluate``, its Runge–Kutta
     arithmetic and its scan of all the guards replaced."""
@@ -612,6 +659,10 @@ def module_source(net: Network) -> str:
     tail = _replace_function(tail, "scan", scan_source(net))
     head, tail = (x.replace("scan(gd, ops, ", "scan(") for x in (head, tail))
     assert "evaluate(ops" not in head + tail, "a call of evaluate the generator does not know"
+    for name in SHARED:
+        tail = _drop_function(tail, name)
+    head += (f"from beac.engine.kernel import {', '.join(SHARED)}  # noqa: E402  "
+             "(shared: see codegen.SHARED)\n\n\n")
     # the array lengths the structure fixes, as constants: the compiler unrolls the loops
     # over the states and writes the copies out
     for expr, size in _sizes(net).items():

@@ -630,10 +630,10 @@ SHARED = ("guards", "_set_relay", "_log", "fire", "_snapshot", "_keep_start", "_
 """The kernel's functions a generated module imports from :mod:`beac.engine.kernel`
 instead of defining its own copies: none of them calls a function the generator
 replaces, and none runs often enough in a step for array lengths written in as
-constants to matter.  Numba compiles them once, into the interpreter's own cache
-(which a server fills when it starts), rather than once for every patch: about 2.2 s of
-pescara's cold compile of 17 s, and the kernel runs as fast (the calls are linked in as
-before)."""
+constants to matter.  Numba compiles them once, into the interpreter's own cache (filled
+by the first run of anything, on the interpreter), rather than once for every patch:
+about 2.2 s of pescara's cold compile of 17 s, and the kernel runs as fast (the calls
+are linked in as before)."""
 
 
 def _drop_function(src: str, name: str) -> str:

@@ -1163,7 +1163,7 @@ def _advance_point(st, wk, t, h, t_cut, t_new, factor, relay_cut):
             fs[F_H] = h
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def advance(net, tab, st, out, t_end, sample_dt, rtol, atol, max_step):
     """Advance the machine until its solution covers ``t_end``.
 
@@ -1174,6 +1174,10 @@ def advance(net, tab, st, out, t_end, sample_dt, rtol, atol, max_step):
     dense segment (:func:`_keep_segment`), locates the earliest crossing in it
     (:func:`_locate`), samples it (:func:`_sample`) and moves on to its end or to the
     crossing (:func:`_advance_point`).
+
+    It runs without Python's global lock: a server's event loop goes on serving while a
+    session's chunk is computed in a thread, and two sessions compute on two cores.  The
+    arrays are the caller's alone while it runs (a session's changes wait for its chunk).
     """
     ops, gd, relays = net[0], net[3], net[4]
     (y, f, modes, relay_state, pend_t, pend_target, lamp_on, lamp_t, fs, is_, seg_y0, seg_F,

@@ -198,18 +198,21 @@ def overloads_since(machine: Any, chunk: Any, t0: float) -> dict[str, dict[str, 
     net = machine.net
     alpha_t = machine.alpha_t
     amps = net.lamp_index
+    log = chunk.events
     out: dict[str, dict[str, Any]] = {}
     outside: dict[str, float] = {}          # amplifier -> start of its excursion
-    for e in chunk.events.select(kind=("overload", "overload_end"), element=amps):
-        if e.kind == "overload":
-            outside.setdefault(e.element, e.t)
+    # read from the log's arrays: an overloaded point logs an excursion or two a cycle
+    ov = log.select(kind=("overload", "overload_end"), element=amps)
+    for t, kind, el in zip(ov.times.tolist(), ov.kinds, ov.elements, strict=True):
+        if kind == "overload":
+            outside.setdefault(el, t)
         else:
-            start = outside.pop(e.element, chunk.t0)   # outside since the chunk began
-            if e.t >= t0:
-                _note(out, e.element, max(start, t0) / alpha_t)
-    # a limiter that engaged with its output past 50 V: the glow tubes clipped it (read
-    # from the log's arrays; a limiter engages twice a cycle, a clip is rare)
-    lim = chunk.events.select(kind=("limit_hi", "limit_lo"), element=amps)
+            start = outside.pop(el, chunk.t0)   # outside since the chunk began
+            if t >= t0:
+                _note(out, el, max(start, t0) / alpha_t)
+    # a limiter that engaged with its output past 50 V: the glow tubes clipped it (a
+    # limiter engages twice a cycle, a clip is rare)
+    lim = log.select(kind=("limit_hi", "limit_lo"), element=amps)
     if len(lim):
         names = lim.elements
         col = np.array([net.signal_index[e] for e in names], np.int64)
@@ -227,13 +230,13 @@ def overloads_since(machine: Any, chunk: Any, t0: float) -> dict[str, dict[str, 
             _note(out, el, max(t_lit, t0) / alpha_t)
     times, values = chunk.times, chunk.values
     sel = times >= t0 if times.size else np.zeros(0, bool)
+    late = log.times >= t0
     for el, rec in out.items():
         sig = net.signal_index[el]
         peak = LINEAR_RANGE_V
         if sel.any():
             peak = max(peak, float(np.max(np.abs(values[sel, sig]))))
-        mine = chunk.events.select(element=el)
-        at = mine.signals[mine.times >= t0, sig]
+        at = log.signals[late & log.mask(element=el), sig]
         if at.size:
             peak = max(peak, float(np.max(np.abs(at))))
         rec["peak_v"] = round(peak, 3)

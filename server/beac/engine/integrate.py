@@ -115,6 +115,12 @@ class EventLog(Sequence[Event]):
         names = self._names
         return [names[e] for e in self._elem.tolist()]
 
+    @property
+    def kinds(self) -> list[str]:
+        """Each event's kind (without building the events)."""
+        kinds = self._kinds
+        return [kinds[c] for c in self._code.tolist()]
+
     def _events(self) -> list[Event]:
         if self._built is None:
             kinds, names = self._kinds, self._names

@@ -104,12 +104,13 @@ def cycle_metrics(revs: list[Reversal], *, c_in: float, b_in: float, x_p_in: flo
         if not halted and not unclipped and out["overloads_in_cycles"]:
             out["state"] = "overloaded"
         return out
+    # a handful of numbers each: plain floats (numpy's call costs more than the sums)
     last = cycles[-CYCLES:]
-    periods = np.array([b.t_real - a.t_real for a, _, b in last])
-    strokes = np.array([0.5 * (a.x_in + b.x_in) - i.x_in for a, i, b in last])
+    periods = [b.t_real - a.t_real for a, _, b in last]
+    strokes = [0.5 * (a.x_in + b.x_in) - i.x_in for a, i, b in last]
     x_max = last[-1][2].x_in
     x_min = last[-1][1].x_in
-    period = float(np.mean(periods))
+    period = sum(periods) / len(periods)
     out.update({
         "frequency_cpm": 60.0 / period,
         "stroke_in": float(x_max - x_min),
@@ -125,10 +126,11 @@ def cycle_metrics(revs: list[Reversal], *, c_in: float, b_in: float, x_p_in: flo
     out["analysed_from_real_s"] = float(window_start)
     out["overloads_in_cycles"] = in_window
     out["overloaded_amplifiers"] = ", ".join(in_window)
-    steady = bool(len(last) >= 2 and np.ptp(periods) <= STEADY_TOL * period
-                  and np.ptp(strokes) <= STEADY_TOL * np.mean(strokes))
-    all_strokes = np.array([0.5 * (a.x_in + b.x_in) - i.x_in for a, i, b in cycles[-6:]])
-    shrinking = bool(len(all_strokes) >= 4 and np.all(np.diff(all_strokes) < 0)
+    steady = bool(len(last) >= 2 and max(periods) - min(periods) <= STEADY_TOL * period
+                  and max(strokes) - min(strokes) <= STEADY_TOL * sum(strokes) / len(strokes))
+    all_strokes = [0.5 * (a.x_in + b.x_in) - i.x_in for a, i, b in cycles[-6:]]
+    shrinking = bool(len(all_strokes) >= 4
+                     and all(b < a for a, b in zip(all_strokes, all_strokes[1:], strict=False))
                      and all_strokes[-1] < all_strokes[0] * (1 - 10 * STEADY_TOL))
     stalled = t_end_real is not None and (t_end_real - revs[-1].t_real) > 3 * period
     if halted or x_min <= 0.0:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -34,7 +35,7 @@ class RunResult:
 
     def metrics(self) -> dict[str, Any]:
         m = self.machine
-        chans = {n: self.channel(n) for n in m.channels}
+        chans = _Channels(self)
         units = {n: c.unit for n, c in m.channels.items()}
         return _metrics.compute(m.patch.metrics, self.times, chans, units, self.chunk.events,
                                 m.alpha_t, m.patch.source, run=self)
@@ -114,3 +115,23 @@ def run_patch(patch: Patch | str, assignments: dict[str, Any] | None = None, *,
     t_end = duration_from(m.patch, until, until_real, m.alpha_t)
     chunk = m.run_until(t_end)
     return RunResult(m, chunk, t_end)
+
+
+class _Channels(Mapping[str, np.ndarray]):
+    """A run's channels in physical units, each worked out when a metric reads it (a
+    sweep point's free-piston metrics read events only)."""
+
+    def __init__(self, run: RunResult) -> None:
+        self._run = run
+        self._names = run.machine.channels
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name not in self._names:
+            raise KeyError(name)
+        return self._run.channel(name)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._names)
+
+    def __len__(self) -> int:
+        return len(self._names)

@@ -19,6 +19,7 @@ import time
 from collections.abc import Iterable, Iterator, Sequence
 from concurrent.futures import Future
 from dataclasses import dataclass, field
+from functools import lru_cache
 from types import ModuleType
 
 import numpy as np
@@ -51,6 +52,15 @@ class Event:
 
     def to_dict(self) -> dict[str, object]:
         return {"t": self.t, "kind": self.kind, "element": self.element, "value": self.value}
+
+
+@lru_cache(maxsize=256)
+def _hits(table: tuple[str, ...], wanted: frozenset[str]) -> np.ndarray:
+    """Which names of a log's table are ``wanted`` (kept: a sweep's metrics ask each
+    point's log the same questions)."""
+    hit = np.array([x in wanted for x in table], bool)
+    hit.flags.writeable = False
+    return hit
 
 
 class EventLog(Sequence[Event]):
@@ -160,8 +170,7 @@ class EventLog(Sequence[Event]):
                                  (element, self._names, self._elem)):
             if want is None:
                 continue
-            wanted = {want} if isinstance(want, str) else set(want)
-            hit = np.array([x in wanted for x in table], bool)
+            hit = _hits(table, frozenset((want,) if isinstance(want, str) else want))
             keep &= hit[col] if hit.size else False
         return keep
 

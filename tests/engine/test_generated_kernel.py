@@ -95,6 +95,58 @@ def test_every_patch_gives_the_interpreters_results_bit_for_bit(
     EVENTS[pid] = n_ev
 
 
+GUARD_KINDS = {getattr(K, name): name for name in (
+    "G_AMP_HI", "G_AMP_LO", "G_LAMP_HI", "G_LAMP_LO", "G_INT_HI", "G_INT_LO", "G_INT_REL",
+    "G_CMP", "G_QX", "G_QY", "G_FG_LO", "G_FG_HI", "G_DIV", "G_WATCH")}
+PROBED: dict[str, int] = {}
+
+
+@pytest.mark.parametrize("pid", sorted(PATCHES))
+def test_a_probe_gives_every_active_guard_the_interpreters_value(
+        pid: str, kernels: dict[str, ModuleType]) -> None:
+    """Root location probes one guard at a time.  The generated ``_guard_at`` evaluates
+    the whole network and reads the guard's value from a table of the guards' terms; the
+    interpreter's evaluates the guard's cone and reads the guard and op tables.  On the
+    dense segments of a run, as patched and with every hardware error on (which makes the
+    multipliers' quadrant guards active), each guard active there has the same value
+    through both, bit for bit: location probes no other."""
+    mod = generated(pid, kernels)
+    net = compile_patch(PATCHES[pid])
+    n, n_g = net.n_states, len(net.guards)
+    T = float(PATCHES[pid].run.get("until", 10.0)) * 0.2
+    for first in ({}, {"errors": "on"}):
+        m = Machine(PATCHES[pid], assignments=first, kernel="interpreter")
+        for k in range(1, 13):
+            m.run_until(T * k / 12)
+            b = m.sim.b
+            if b.is_[K.I_SEG_OK] != 1:
+                continue
+            t0, h = float(b.fs[K.F_SEG_T0]), float(b.fs[K.F_SEG_H])
+            for x in (0.37, 0.81):
+                tq = t0 + x * h
+                bufs = [(np.zeros(n), np.zeros(net.n_signals), np.zeros(net.n_signals),
+                         np.zeros(len(net.ops)), np.zeros(n), np.zeros(n), np.zeros(n_g),
+                         np.zeros(n_g, np.int64)) for _ in range(2)]
+                for j in range(n_g):
+                    got = [kern._guard_at(tq, j, net.guards, net.ops, net.args, net.seq,
+                                          m.sim.p, t0, h, b.seg_y0, b.seg_F, b.seg_modes,
+                                          b.seg_relays, b.lamp_on, *buf)
+                           for kern, buf in zip((K, mod), bufs, strict=True)]
+                    if bufs[0][7][j] == 0:          # inactive there: never probed
+                        continue
+                    assert got[0] == got[1], (pid, first, j, got)
+                    kind = GUARD_KINDS[int(net.guards[j, 0])]
+                    PROBED[kind] = PROBED.get(kind, 0) + 1
+
+
+def test_the_probes_covered_every_kind_of_guard() -> None:
+    if not PROBED:
+        pytest.fail("run the whole module: the probes of every patch come first")
+    kinds = {GUARD_KINDS[int(kd)] for p in PATCHES.values()
+             for kd in compile_patch(p).guards[:, 0].tolist()}
+    assert kinds <= set(PROBED), f"never active where probed: {sorted(kinds - set(PROBED))}"
+
+
 def test_the_comparison_covered_switchings() -> None:
     """The runs above went through events (limiters, relays, comparators, lamps) in most
     patches, so event location and resolution were compared, not only smooth steps."""

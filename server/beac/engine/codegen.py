@@ -13,10 +13,12 @@ written out too, for the patch's number of states, with the Dormand–Prince
 coefficients as literals (:func:`rk_source`); its stages call a second
 evaluation that computes the derivatives only (:func:`derivatives_source`); the
 scan of every guard at the end of a step is written out guard by guard
-(:func:`scan_source`); and the array lengths the structure fixes are constants in
-the code.  The kernel's functions that none of this changes (:data:`SHARED`: the
-firing of a switching, the event log, a single guard's value) are imported from the
-interpreter, compiled once for every patch.  The generated module has the
+(:func:`scan_source`), and a single guard's value, as root location probes it, is read
+from a table of the guards' terms (:func:`guard_at_source`); and the array lengths the
+structure fixes are constants in the code.  The kernel's functions that none of this
+changes (:data:`SHARED`: the firing of a switching, the event log, the guards' values by
+the tables, which a restart reads) are imported from the interpreter, compiled once for
+every patch.  The generated module has the
 interpreter's entry points and argument lists, so
 :class:`~beac.engine.integrate.Simulation` runs its ``advance`` with the same
 buffers, and may change from one kernel to the other between two chunks.  A
@@ -63,7 +65,7 @@ import time
 import types
 from concurrent.futures import Future
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -74,7 +76,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-VERSION = "3"
+VERSION = "4"
 """Part of every cache key, with the kernel's source and this module's (a change to
 either gives new keys by itself; this names the generated code's layout in its header)."""
 
@@ -412,80 +414,176 @@ def scan_source(net: Network) -> str:
     guard's value is the interpreter's expression of the same operands, so the two give
     the same numbers bit for bit.  The end of every step and every round of a
     switching's cascade scan all the guards, and the tables' lookups were most of a
-    scan's cost.  (A single guard, as root location probes it, is still the kernel's
-    loop over one entry.)
+    scan's cost.  (A single guard, as root location probes it: :func:`guard_at_source`.)
 
     There is no branch: an inactive guard is given the sign 0 (the interpreter gives it
     the value 0 as well), and its value, which nothing reads, is what it would be if
     active.  Numba's compile time grows with the number of blocks: with a branch per
     guard, the scan of pescara's 115 guards took 4.1 s to compile instead of 2.9 s.
     """
-    gd, ops = net.guards, net.ops
     lines = [
         "@njit(cache=True, _nrt=False)",
         "def scan(p, y, v, raw, aux, draw, modes, relay_state, lamp_on, gval, gexp):",
         '    """Every guard of one patch, written out (see beac.engine.codegen)."""',
     ]
     w = lines.append
+    for j, t in enumerate(_guard_terms(net)):
+        w(f"    gval[{j}] = {t.value}")
+        sign = t.sign if t.sign.lstrip("-").isdigit() else f"({t.sign})"
+        w(f"    gexp[{j}] = {t.sign}" if t.active is None else
+          f"    gexp[{j}] = {sign} * ({t.active})")
+    if net.guards.shape[0] == 0:
+        w("    pass")
+    return "\n".join(lines[:3] + _read_once(lines[3:]))
 
-    def guard(j: int, val: str, sign: str, active: str | None = None) -> None:
-        """Guard ``j``: ``val`` with the sign ``sign``, or sign 0 where ``active`` fails."""
-        w(f"    gval[{j}] = {val}")
-        if active is None:
-            w(f"    gexp[{j}] = {sign}")
-        else:
-            w(f"    gexp[{j}] = {sign if sign.lstrip('-').isdigit() else f'({sign})'} * ({active})")
+
+class _Term(NamedTuple):
+    """A guard's value ``array[index] [* modes[times]] - minus`` (``minus``: a slot of
+    ``p``, that slot plus a mode, or a constant), its expected sign and (None: always)
+    when it is active, as expressions of what an evaluation fills."""
+
+    array: str                  # y, raw, aux, draw or v
+    index: int
+    times: int | None           # a mode's slot
+    minus_p: int | None         # a slot of p ...
+    minus_p_mode: int | None    # ... plus this mode's value
+    minus: float                # or a constant
+    sign: str
+    active: str | None
+
+    @property
+    def value(self) -> str:
+        val = f"{self.array}[{self.index}]"
+        if self.times is not None:
+            val += f" * modes[{self.times}]"
+        if self.minus_p is not None:
+            plus = f" + modes[{self.minus_p_mode}]" if self.minus_p_mode is not None else ""
+            return f"{val} - p[{self.minus_p}{plus}]"
+        if self.minus:
+            return f"{val} - {self.minus!r}" if self.minus > 0 else f"{val} + {-self.minus!r}"
+        return val
+
+
+def _guard_terms(net: Network) -> list[_Term]:
+    """Each guard as the interpreter's :func:`~beac.engine.kernel.guards` computes it,
+    case by case."""
+    gd, ops = net.guards, net.ops
+    terms: list[_Term] = []
+
+    def guard(array: str, index: int, sign: str, active: str | None = None, *,
+              times: int | None = None, minus_p: int | None = None,
+              minus_p_mode: int | None = None, minus: float = 0.0) -> None:
+        terms.append(_Term(array, index, times, minus_p, minus_p_mode, minus, sign, active))
 
     for j in range(gd.shape[0]):
         kind, i, f2, f3 = (int(x) for x in gd[j, :4])
         row = [int(x) for x in ops[i]]
         out, pb = row[K.C_OUT], row[K.C_PAR]
-        mode = f"modes[{row[K.C_MODE]}]"
+        m = row[K.C_MODE]
+        mode = f"modes[{m}]"
         if kind == K.G_AMP_HI:          # 1 if m == 1 else -1
-            guard(j, f"raw[{out}] - p[{pb + f2}]", f"2 * ({mode} == 1) - 1")
+            guard("raw", out, f"2 * ({mode} == 1) - 1", minus_p=pb + f2)
         elif kind == K.G_AMP_LO:        # -1 if m == -1 else 1
-            guard(j, f"raw[{out}] - p[{pb + f2}]", f"1 - 2 * ({mode} == -1)")
+            guard("raw", out, f"1 - 2 * ({mode} == -1)", minus_p=pb + f2)
         elif kind in (K.G_LAMP_HI, K.G_LAMP_LO):
             ls = f"lamp_on[{row[K.C_LAMP]}]"
             if kind == K.G_LAMP_HI:     # while not below: 1 if above else -1
-                guard(j, f"raw[{out}] - {K.LINEAR!r}", f"2 * ({ls} == {K.LAMP_ABOVE}) - 1",
-                      f"{ls} != {K.LAMP_BELOW}")
+                guard("raw", out, f"2 * ({ls} == {K.LAMP_ABOVE}) - 1", f"{ls} != {K.LAMP_BELOW}",
+                      minus=K.LINEAR)
             else:                       # while not above: -1 if below else 1
-                guard(j, f"raw[{out}] + {K.LINEAR!r}", f"1 - 2 * ({ls} == {K.LAMP_BELOW})",
-                      f"{ls} != {K.LAMP_ABOVE}")
+                guard("raw", out, f"1 - 2 * ({ls} == {K.LAMP_BELOW})", f"{ls} != {K.LAMP_ABOVE}",
+                      minus=-K.LINEAR)
         elif kind in (K.G_INT_HI, K.G_INT_LO, K.G_INT_REL):
             rr, st = row[K.C_X1], row[K.C_STATE]
             free = f"(relay_state[{rr}] != {row[K.C_X2]}) & " if rr >= 0 else ""
             if kind == K.G_INT_REL:     # while free and limited
-                guard(j, f"draw[{st}] * {mode}", "1", f"{free}({mode} != 0)")
+                guard("draw", st, "1", f"{free}({mode} != 0)", times=m)
             elif kind == K.G_INT_HI:    # while free and inside
-                guard(j, f"y[{st}] - p[{pb + K.INT_HI}]", "-1", f"{free}({mode} == 0)")
+                guard("y", st, "-1", f"{free}({mode} == 0)", minus_p=pb + K.INT_HI)
             else:
-                guard(j, f"y[{st}] - p[{pb + K.INT_LO}]", "1", f"{free}({mode} == 0)")
+                guard("y", st, "1", f"{free}({mode} == 0)", minus_p=pb + K.INT_LO)
         elif kind == K.G_CMP:
-            guard(j, f"aux[{i}]", f"modes[{row[K.C_X1]}]")
+            guard("aux", i, f"modes[{row[K.C_X1]}]")
         elif kind in (K.G_QX, K.G_QY):  # while the quadrant gains differ
             g = pb + K.MUL_GAIN
             differ = " | ".join(f"(p[{g + k}] != p[{g}])" for k in (1, 2, 3))
             bit, src = (1, row[K.C_X1]) if kind == K.G_QX else (2, row[K.C_X2])
-            guard(j, f"v[{src}]", f"1 - 2 * ((modes[{row[K.C_X3]}] & {bit}) != 0)", differ)
+            guard("v", src, f"1 - 2 * ((modes[{row[K.C_X3]}] & {bit}) != 0)", differ)
         elif kind in (K.G_FG_LO, K.G_FG_HI):
             seg = f"modes[{row[K.C_X3]}]"
             xs0 = pb + K.FG_POINTS
             if kind == K.G_FG_LO:       # above the first segment
-                guard(j, f"v[{row[K.C_X1]}] - p[{xs0} + {seg}]", "1", f"{seg} > 0")
+                guard("v", row[K.C_X1], "1", f"{seg} > 0", minus_p=xs0,
+                      minus_p_mode=row[K.C_X3])
             else:                       # below the last
-                guard(j, f"v[{row[K.C_X1]}] - p[{xs0 + 1} + {seg}]", "-1",
-                      f"{seg} < {row[K.C_X2] - 2}")
+                guard("v", row[K.C_X1], "-1", f"{seg} < {row[K.C_X2] - 2}", minus_p=xs0 + 1,
+                      minus_p_mode=row[K.C_X3])
         elif kind == K.G_DIV:
-            guard(j, f"aux[{i}]", "-1")
+            guard("aux", i, "-1")
         elif kind == K.G_WATCH:
-            guard(j, f"v[{f2}]", f"modes[{f3}]")
+            guard("v", f2, f"modes[{f3}]")
         else:  # pragma: no cover
             raise AssertionError(f"guard kind {kind}")
-    if gd.shape[0] == 0:
-        w("    pass")
-    return "\n".join(lines[:3] + _read_once(lines[3:]))
+    return terms
+
+
+_ARRAYS = ("y", "raw", "aux", "draw", "v")
+"""The arrays a guard reads its operand from, by their codes in :func:`guard_at_source`."""
+
+
+def guard_at_source(net: Network) -> str:
+    """``_guard_at``: one guard's value inside the dense segment, as root location probes
+    it (about five probes a crossing, seventy in a cycle of pescara).
+
+    The interpreter's ``_guard_at`` calls three functions: the interpolation, the
+    evaluation of the guard's cone and :func:`~beac.engine.kernel.guards` for the one
+    guard, which reads its kind and operands from the tables.  Each numba call passes
+    every array as seven or nine words, and those calls cost more than their work.  Here
+    the whole network is evaluated (the generated ``evaluate``, as for the scan) and the
+    guard's value is read from a table of its terms (:class:`_Term`) written into the
+    module, with no call: the interpreter's expression of the same operands, so the same
+    numbers bit for bit (an active guard's: location probes no other).  Pescara's probe
+    took 90 to 118 ns and takes 50 to 60; the table costs no compile time to speak of,
+    where a branch per guard cost 1.5 s.
+    """
+    terms = _guard_terms(net)
+    table = [[_ARRAYS.index(t.array), t.index, -1 if t.times is None else t.times,
+              -1 if t.minus_p is None else t.minus_p,
+              -1 if t.minus_p_mode is None else t.minus_p_mode] for t in terms] or [[0] * 5]
+    consts = [t.minus for t in terms] or [0.0]
+    return "\n".join([
+        f"_GUARD_TERMS = np.array({table!r}, np.int64)",
+        f"_GUARD_MINUS = np.array({consts!r})",
+        "",
+        "",
+        "@njit(cache=True, _nrt=False)",
+        "def _guard_at(tq, j, gd, ops, args, seq, p, t0, h, y0, F, modes, relay_state, lamp_on, "
+        "yq, v,",
+        "              raw, aux, dyt, dr, gv, ge):",
+        '    """Guard ``j``\'s value at ``tq`` on the dense segment (see beac.engine.codegen)."""',
+        "    interp(tq, t0, h, y0, F, yq)",
+        "    evaluate(p, yq, modes, relay_state, v, raw, aux, dyt, dr, False)",
+        "    a = _GUARD_TERMS[j, 0]",
+        "    i = _GUARD_TERMS[j, 1]",
+        "    if a == 0:",
+        "        val = yq[i]",
+        "    elif a == 1:",
+        "        val = raw[i]",
+        "    elif a == 2:",
+        "        val = aux[i]",
+        "    elif a == 3:",
+        "        val = dr[i]",
+        "    else:",
+        "        val = v[i]",
+        "    m = _GUARD_TERMS[j, 2]",
+        "    if m >= 0:",
+        "        val = val * modes[m]",
+        "    k = _GUARD_TERMS[j, 3]",
+        "    if k >= 0:",
+        "        mk = _GUARD_TERMS[j, 4]",
+        "        return val - p[k + modes[mk]] if mk >= 0 else val - p[k]",
+        "    return val - _GUARD_MINUS[j]",
+    ])
 
 
 _READ = re.compile(r"\b(modes|relay_state|lamp_on|p|raw|y|draw|v|aux)\[(\d+)\]")
@@ -657,6 +755,7 @@ def module_source(net: Network) -> str:
         tail = _replace_function(tail, name, new)
     head, tail = (_CALL.sub("evaluate(", x) for x in (head, tail))
     tail = _replace_function(tail, "scan", scan_source(net))
+    tail = _replace_function(tail, "_guard_at", guard_at_source(net))
     head, tail = (x.replace("scan(gd, ops, ", "scan(") for x in (head, tail))
     assert "evaluate(ops" not in head + tail, "a call of evaluate the generator does not know"
     for name in SHARED:

@@ -543,8 +543,9 @@ def guard_at_source(net: Network) -> str:
     guard's value is read from a table of its terms (:class:`_Term`) written into the
     module, with no call: the interpreter's expression of the same operands, so the same
     numbers bit for bit (an active guard's: location probes no other).  Pescara's probe
-    took 90 to 118 ns and takes 50 to 60; the table costs no compile time to speak of,
-    where a branch per guard cost 1.5 s.
+    took 90 to 118 ns and takes about 50, and the table adds no compile time to speak of.
+    (The network written out once more, into locals, with a branch per guard returning
+    its value, made the probe only a little faster, and cost 2.8 s more of compile.)
     """
     terms = _guard_terms(net)
     table = [[_ARRAYS.index(t.array), t.index, -1 if t.times is None else t.times,

@@ -13,7 +13,7 @@ and Dask LocalCluster with one and with two worker processes; and the project's
 sweep again with ``autoscale`` (``autoscale_overhead``: its time over the plain one's).
 
 (b) and (c) run on a sample of the points (they are slow); rates are points
-per wall second; each sweep figure is the best of two sweeps.
+per wall second; each figure is the best of two sweeps or loops.
 Usage: ``python bench/sweep.py [--points 400]``.
 """
 
@@ -132,20 +132,28 @@ def main() -> None:
         states[s] = states.get(s, 0) + 1
     sample = pts[:: max(1, len(pts) // args.sample)][: args.sample]
 
-    t0 = time.perf_counter()
-    for p in sample:
-        run_patch("pescara", p["params"], until_real=UNTIL_REAL, rtol=e_rtol)
-    rate_b = len(sample) / (time.perf_counter() - t0)
+    def loop_rate(run_one, items) -> float:
+        """Points per second of a loop over ``items``, the best of REPEAT loops (like the
+        sweeps: a loop that shares the cores with a compile left over from the autoscaled
+        sweeps would understate the rate, and a baseline so measured overstate the
+        speedup)."""
+        best = math.inf
+        for _ in range(REPEAT):
+            t0 = time.perf_counter()
+            for item in items:
+                run_one(item)
+            best = min(best, time.perf_counter() - t0)
+        return len(items) / best
+
+    rate_b = loop_rate(lambda p: run_patch("pescara", p["params"], until_real=UNTIL_REAL,
+                                           rtol=e_rtol), sample)
 
     datas = []
     for p in sample:
         m = Machine("pescara", mode="RESET")
         m.assign(p["params"])
         datas.append(FreePistonData.from_namespace(m.net.namespace(m.settings)))
-    t0 = time.perf_counter()
-    for d in datas:
-        run_reference(d, UNTIL_REAL, rtol=b_rtol)
-    rate_c = len(datas) / (time.perf_counter() - t0)
+    rate_c = loop_rate(lambda d: run_reference(d, UNTIL_REAL, rtol=b_rtol), datas)
 
     from distributed import LocalCluster
     dask_rates = {}

@@ -127,12 +127,13 @@ def test_a_probe_gives_every_active_guard_the_interpreters_value(
                 bufs = [(np.zeros(n), np.zeros(net.n_signals), np.zeros(net.n_signals),
                          np.zeros(len(net.ops)), np.zeros(n), np.zeros(n), np.zeros(n_g),
                          np.zeros(n_g, np.int64)) for _ in range(2)]
+                signs = bufs[0][-1]         # the interpreter's: 0 for an inactive guard
                 for j in range(n_g):
                     got = [kern._guard_at(tq, j, net.guards, net.ops, net.args, net.seq,
                                           m.sim.p, t0, h, b.seg_y0, b.seg_F, b.seg_modes,
                                           b.seg_relays, b.lamp_on, *buf)
                            for kern, buf in zip((K, mod), bufs, strict=True)]
-                    if bufs[0][7][j] == 0:          # inactive there: never probed
+                    if signs[j] == 0:               # inactive there: never probed
                         continue
                     assert got[0] == got[1], (pid, first, j, got)
                     kind = GUARD_KINDS[int(net.guards[j, 0])]

@@ -541,8 +541,9 @@ def guard_at_source(net: Network) -> str:
     every array as seven or nine words, and those calls cost more than their work.  Here
     the whole network is evaluated (the generated ``evaluate``, as for the scan) and the
     guard's value is read from a table of its terms (:class:`_Term`) written into the
-    module, with no call: the interpreter's expression of the same operands, so the same
-    numbers bit for bit (an active guard's: location probes no other).  Pescara's probe
+    module, with no call for the guard: the interpreter's expression of the same
+    operands, so the same numbers bit for bit (an active guard's: location probes no
+    other).  Pescara's probe
     took 90 to 118 ns and takes about 50, and the table adds no compile time to speak of.
     (The network written out once more, into locals, with a branch per guard returning
     its value, made the probe only a little faster, and cost 2.8 s more of compile.)

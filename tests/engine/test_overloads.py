@@ -14,6 +14,7 @@ import pytest
 
 from beac.analysis.reference import FreePistonData, run_reference
 from beac.analysis.runs import run_patch
+from beac.engine.integrate import SolverOptions
 from beac.engine.machine import Machine
 from beac.jobs.points import compiled, run_point
 
@@ -73,11 +74,19 @@ def test_44000_is_steady_with_no_amplifier_overloaded_in_its_cycles() -> None:
 
 
 def test_50000_is_overloaded_not_transient() -> None:
-    m = run_patch("pescara", {"fuel_energy": "50000 ft*lbf"}, until_real=12).metrics()
+    run = run_patch("pescara", {"fuel_energy": "50000 ft*lbf"}, until_real=12)
+    m = run.metrics()
     assert m["state"] == "overloaded"
     assert {"A1", "A3", "A14"} <= set(m["overloads_in_cycles"])
-    # the engine pressure sits on the glow tube: 51 V at 60 psi/V
-    assert m["peak_engine_pressure_psia"] == pytest.approx(51 * 60.0)
+    # the engine pressure sits on the glow tube (51 V at 60 psi/V): clipped there at inner
+    # dead centres, and in the cycles analysed past the linear range (50 V) and never past
+    # the tube.  (Clipped, the cycles do not repeat: which of them reach the tube depends
+    # on rounding, so the last three need not.)
+    pe = run.machine.channels["P_E"]
+    idc = [abs(e.signals[pe.signal]) for e in run.chunk.events
+           if e.element == "Av" and e.kind == "comparator" and e.value > 0]
+    assert max(idc) == pytest.approx(51.0, abs=1e-9)
+    assert 50 * 60.0 < m["peak_engine_pressure_psia"] <= 51 * 60.0 * (1 + 1e-12)
 
 
 def test_a_piston_at_its_head_is_runaway_and_unclipped_it_is_the_references_cycle() -> None:
@@ -124,3 +133,55 @@ def test_unclipped_mass_spring_follows_the_closed_form_past_50_V() -> None:
     assert len(ev) == starts - int(outside[0]) and starts > 4
     with pytest.raises(Exception, match="outside the glow tubes' clip \\[-51, 51\\] V"):
         run_patch("fig06_mass_spring", {"xi0": "5 ft"}, until=1.0)
+
+
+def test_an_overload_lamp_costs_no_step() -> None:
+    """A lamp's crossing changes no derivative, so it is logged where it lies, inside the
+    step, and the step goes on.  Fig. 6 is linear: released from 3 ft instead of 1 ft it
+    runs the same solution three times larger, its three amplifiers past ±50 V (unclipped:
+    the lamps light, nothing clips), and the step sizes the error norm picks scale with it
+    (atol is negligible beside rtol × volts).  So the two runs take the same steps and
+    their watch crossings (ξ = 0) come at the same times, while the larger one logs every
+    excursion past 50 V, each at a time where the output is 50 V."""
+    opts = {"rtol": 1e-8, "atol": 1e-12, "sample_dt": 0.5}
+    runs = []
+    for xi0 in ("1 ft", "3 ft"):
+        m = Machine("fig06_mass_spring", options=SolverOptions(**opts),
+                    assignments={"xi0": xi0, "unclipped": "on"})
+        runs.append((m, m.run_until(20.0)))
+    (small, a), (large, b) = runs
+    assert a.status == b.status == "ok"
+    lamp = [e for e in b.events if e.kind in ("overload", "overload_end")]
+    assert not [e for e in a.events if e.kind in ("overload", "overload_end")]
+    assert len(lamp) >= 18 and {e.element for e in lamp} == {"A1", "A2", "A3"}
+    for e in lamp:
+        assert abs(e.signals[large.net.signal_index[e.element]]) == pytest.approx(50.0, rel=1e-9)
+    assert large.sim.stats["steps"] == small.sim.stats["steps"]
+    assert large.sim.stats["rejected"] == small.sim.stats["rejected"]
+    zeros_a = [e.t for e in a.events if e.kind == "watch"]
+    zeros_b = [e.t for e in b.events if e.kind == "watch"]
+    assert len(zeros_a) == len(zeros_b) == 40
+    assert np.max(np.abs(np.subtract(zeros_a, zeros_b))) < 1e-10
+    assert np.max(np.abs(b.state - 3 * a.state)) < 1e-7 * np.max(np.abs(b.state))
+
+
+def test_lamp_crossings_are_the_same_however_the_run_is_cut_into_chunks() -> None:
+    """A lamp crossing located in a step that reaches past the chunk's end is logged by the
+    next chunk, before anything else: events (times, snapshots) and states are those of
+    one call, bit for bit, with chunk ends put just before and after every crossing."""
+    T = 300.0
+    set48 = {"fuel_energy": "48000 ft*lbf"}
+    m1 = Machine("pescara", assignments=set48)
+    one = m1.run_until(T)
+    lit = [e.t for e in one.events if e.kind in ("overload", "overload_end")]
+    assert len(lit) > 50
+    cuts = sorted({*np.linspace(T / 200, T, 200).tolist(),
+                   *(t + d for t in lit for d in (-1e-9, 1e-9))} - {T}) + [T]
+    m = Machine("pescara", assignments=set48)
+    parts = [m.run_until(t) for t in cuts]
+    evs = [e for c in parts for e in c.events]
+    assert [(e.t, e.kind, e.element) for e in evs] == [(e.t, e.kind, e.element)
+                                                       for e in one.events]
+    assert all(np.array_equal(a.signals, b.signals) for a, b in zip(evs, one.events,
+                                                                    strict=True))
+    assert np.array_equal(m.sim.state, m1.sim.state)

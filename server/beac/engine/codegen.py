@@ -76,7 +76,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-VERSION = "4"
+VERSION = "5"
 """Part of every cache key, with the kernel's source and this module's (a change to
 either gives new keys by itself; this names the generated code's layout in its header)."""
 

@@ -229,6 +229,7 @@ class _Buffers:
     seg_modes: np.ndarray
     seg_relays: np.ndarray
     pend_g: np.ndarray
+    pass_t: np.ndarray
     extra: dict[str, float] = field(default_factory=dict)
 
 
@@ -331,7 +332,8 @@ class Simulation:
             seg_y0=np.zeros(n),
             seg_F=np.zeros((7, n)), seg_modes=np.zeros(nm, np.int64),
             seg_relays=np.zeros(nr, np.int64),
-            pend_g=np.zeros(len(net.guards) + nr + 1, np.int64))
+            pend_g=np.zeros(len(net.guards) + nr + 1, np.int64),
+            pass_t=np.full(len(net.guards), np.inf))
         self.t = float(t0)
         self.halted: str | None = None
         self.kernel_seconds = 0.0
@@ -368,6 +370,8 @@ class Simulation:
         b.fs[K.F_LAST_EV] = -np.inf
         b.pend_t[:] = np.inf
         b.is_[K.I_NPEND] = 0
+        b.pass_t[:] = np.inf            # crossings of the trajectory left behind
+        b.is_[K.I_NPASS] = 0
         b.is_[K.I_SEG_OK] = 0
         dt = self.options.sample_dt
         b.is_[K.I_NEXT_K] = 0 if fresh and t == 0.0 else int(math.floor(t / dt + 1e-9)) + 1
@@ -490,7 +494,8 @@ class Simulation:
         net_b = (net.ops, net.args, net.seq, net.guards, net.relays, self.p)
         tab = (K.DOP_A, K.DOP_B, K.DOP_C, K.DOP_E3, K.DOP_E5, K.DOP_D)
         state = (b.y, b.f, b.modes, b.relay_state, b.pend_t, b.pend_target, b.lamp_on, b.lamp_t,
-                 b.fs, b.is_, b.seg_y0, b.seg_F, b.seg_modes, b.seg_relays, b.pend_g)
+                 b.fs, b.is_, b.seg_y0, b.seg_F, b.seg_modes, b.seg_relays, b.pend_g,
+                 b.pass_t)
         out = (out_t, out_v, ev_t, ev_i, ev_v)
         status = "ok"
         message = ""

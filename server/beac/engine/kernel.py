@@ -20,7 +20,8 @@ Design, following PathSim's three event phases and SciPy's ``OdeSolver``:
   rounding units of computer time, starting from the guards' values at the
   step's start (kept from the scan that ended the step before); each probe
   evaluates only the guard's cone (the ops its value reads), and the step is
-  truncated there.
+  truncated there.  An overload lamp's crossing changes no derivative: it is
+  located and logged inside the step, which goes on as taken (``_fire_passive``).
 * **resolve**: the guard's element changes mode (state jumps: a limiter holds
   its bound exactly, an IC relay puts its integrator at its IC); every guard is
   then re-checked at that instant so cascades settle before the next step.  The
@@ -165,7 +166,8 @@ I_CHATTER = 6
 I_HALT_EL = 7  # op index that halted the run
 I_NOUT = 8     # samples written by the present call
 I_NEV = 9      # events logged by the present call
-N_IS = 10
+I_NPASS = 10   # passive crossings located in the dense segment and not yet logged
+N_IS = 11
 
 LINEAR = 50.0
 SAFETY = 0.9
@@ -826,13 +828,16 @@ def _samples(lim, k_next, sample_dt, t0, h, y0, F, ops, args, seq, p, modes, rel
 #   net = (ops, args, seq, gd, relays, p)                 the compiled network and settings
 #   tab = (A, B, C, E3, E5, D)                            the Dormand–Prince tableau
 #   st  = (y, f, modes, relay_state, pend_t, pend_target, lamp_on, lamp_t, fs, is_,
-#          seg_y0, seg_F, seg_modes, seg_relays, pend_g)  the machine's solver state
+#          seg_y0, seg_F, seg_modes, seg_relays, pend_g, pass_t)
+#                                                         the machine's solver state
 #   out = (out_t, out_v, ev_t, ev_i, ev_v)                what one call returns
 #   wk  = (v, raw, aux, dyt, dr, yq, K, ytmp, ynew, gnew, gexp, gv1, ge1, snap,
-#          gstart, gok)                                   scratch
+#          gstart, gok, t_act)                            scratch
 # ``gstart`` holds every guard's value at the present step's start while ``gok[0]`` is 1
 # (the scan that ended the step before it, or a switching's settled cascade): root
-# location starts from it instead of probing the step's start again.
+# location starts from it instead of probing the step's start again.  ``pass_t`` holds
+# the times of the passive crossings (overload lamps) located in the dense
+# segment and not yet logged (``is_[I_NPASS]`` of them; inf elsewhere).
 # The counts of samples and events a call has written are ``is_[I_NOUT]`` and
 # ``is_[I_NEV]``.  None of the phases allocates, and they compile without reference
 # counting, so a bundle costs nothing to pass.
@@ -843,7 +848,7 @@ def scratch(n, n_sig, n_ops, n_g):
     return (np.zeros(n_sig), np.zeros(n_sig), np.zeros(n_ops), np.zeros(n), np.zeros(n),
             np.zeros(n), np.zeros((N_STAGES_EXT, n)), np.zeros(n), np.zeros(n),
             np.zeros(n_g), np.zeros(n_g, np.int64), np.zeros(n_g), np.zeros(n_g, np.int64),
-            np.zeros(n_sig), np.zeros(n_g), np.zeros(1, np.int64))
+            np.zeros(n_sig), np.zeros(n_g), np.zeros(1, np.int64), np.zeros(n_g))
 
 
 @njit(cache=True, _nrt=False)
@@ -888,8 +893,8 @@ def _resolve(net, st, wk, out, sample_dt):
     call must stop."""
     ops, args, seq, gd, relays, p = net
     (y, f, modes, relay_state, pend_t, pend_target, lamp_on, lamp_t, fs, is_, seg_y0, seg_F,
-     seg_modes, seg_relays, pend_g) = st
-    v, raw, aux, dyt, dr, yq, K, ytmp, ynew, gnew, gexp, gv1, ge1, snap, gstart, gok = wk
+     seg_modes, seg_relays, pend_g, pass_t) = st
+    v, raw, aux, dyt, dr, yq, K, ytmp, ynew, gnew, gexp, gv1, ge1, snap, gstart, gok, t_act = wk
     ev_t, ev_i, ev_v = out[2], out[3], out[4]
     n_g = gd.shape[0]
     te = fs[F_PEND_T]
@@ -986,8 +991,8 @@ def _try_step(net, tab, st, wk, rtol, atol, max_step):
     ops, args, seq, gd, relays, p = net
     A, B, C, E3, E5, D = tab
     (y, f, modes, relay_state, pend_t, pend_target, lamp_on, lamp_t, fs, is_, seg_y0, seg_F,
-     seg_modes, seg_relays, pend_g) = st
-    v, raw, aux, dyt, dr, yq, K, ytmp, ynew, gnew, gexp, gv1, ge1, snap, gstart, gok = wk
+     seg_modes, seg_relays, pend_g, pass_t) = st
+    v, raw, aux, dyt, dr, yq, K, ytmp, ynew, gnew, gexp, gv1, ge1, snap, gstart, gok, t_act = wk
     n = y.shape[0]
     t = fs[F_T]
     h = min(fs[F_H], max_step)
@@ -1081,7 +1086,7 @@ def _keep_segment(net, tab, st, wk, t, h, dense):
     ops, args, seq, gd, relays, p = net
     A, C, D = tab[0], tab[2], tab[5]
     (y, f, modes, relay_state, pend_t, pend_target, lamp_on, lamp_t, fs, is_, seg_y0, seg_F,
-     seg_modes, seg_relays, pend_g) = st
+     seg_modes, seg_relays, pend_g, pass_t) = st
     v, raw, aux, dyt, dr, yq, K, ytmp, ynew = wk[:9]
     for i in range(y.shape[0]):
         seg_y0[i] = y[i]
@@ -1098,46 +1103,147 @@ def _keep_segment(net, tab, st, wk, t, h, dense):
 
 
 @njit(cache=True, _nrt=False)
+def _passive(kind):
+    """A guard whose crossing changes no derivative and no mode: an overload lamp's (it
+    lights, or goes inside the range again, and is logged).  Its crossing is logged where
+    it lies, inside the step, which is not cut there (see :func:`_fire_passive`): the
+    steps of a run that overloads are the steps it would take without its lamps.
+
+    A watch changes nothing either, but cutting the steps at its crossings is what holds a
+    decayed solution's phase below atol (Fig. 6's zero crossings every half period, half
+    an hour on), so its crossings stay switchings."""
+    return kind == G_LAMP_HI or kind == G_LAMP_LO
+
+
+@njit(cache=True, _nrt=False)
+def _lamp_sign(gd, j, ops, lamp_on):
+    """The side lamp guard ``j`` is expected on, as :func:`guards` gives it (0: the
+    guard is inactive)."""
+    kind = gd[j, 0]
+    ls = lamp_on[ops[gd[j, 1], C_LAMP]]
+    if kind == G_LAMP_HI:
+        if ls == LAMP_BELOW:
+            return 0
+        return 1 if ls == LAMP_ABOVE else -1
+    if ls == LAMP_ABOVE:
+        return 0
+    return -1 if ls == LAMP_BELOW else 1
+
+
+@njit(cache=True, _nrt=False)
 def _locate(net, st, wk, t, h, t_new):
-    """The earliest crossing inside the step (each crossed guard located on the
-    interpolant); the guards that cross then become pending.  Returns its time."""
+    """The earliest crossing of an active guard inside the step (each crossed guard
+    located on the interpolant); the guards that cross then become pending.  The passive
+    guards that cross before it are located too, their times kept in ``pass_t``.
+    Returns the active crossing's time (inf: none)."""
     ops, args, seq, gd, relays, p = net
-    y, modes, relay_state, lamp_on, is_, seg_F, pend_g = st[0], st[2], st[3], st[6], st[9], \
-        st[11], st[14]
+    y, modes, relay_state, lamp_on, is_, seg_F, pend_g, pass_t = st[0], st[2], st[3], \
+        st[6], st[9], st[11], st[14], st[15]
     v, raw, aux, dr, yq, ytmp, gnew, gexp, gv1, ge1 = (wk[0], wk[1], wk[2], wk[4], wk[5],
                                                        wk[7], wk[9], wk[10], wk[11], wk[12])
     gstart, known = wk[14], wk[15][0] == 1
     n_g = gd.shape[0]
     t_first = np.inf
+    t_act = wk[16]
     for j in range(n_g):
         e = gexp[j]
-        if gnew[j] * e < 0.0:
-            t_hi = t_new
-            g_hi = gnew[j]
-            if t_first < np.inf:
-                # a crossing already found: this guard matters only if it has crossed by
-                # then, and then its root lies in [t, t_first]
-                g_hi = _guard_at(t_first, j, gd, ops, args, seq, p, t, h, y, seg_F, modes,
-                                 relay_state, lamp_on, yq, v, raw, aux, ytmp, dr, gv1, ge1)
-                if g_hi * e >= 0.0:
-                    gnew[j] = np.inf
-                    continue
-                t_hi = t_first
-            tj = locate(j, e, t, t_hi, gstart[j] if known else np.nan, g_hi, gd, ops, args, seq,
-                        p, t, h, y, seg_F, modes, relay_state, lamp_on, yq, v, raw, aux, ytmp, dr,
-                        gv1, ge1)
-            gnew[j] = tj  # reuse the buffer: crossing time of guard j
-            if tj < t_first:
-                t_first = tj
-        else:
-            gnew[j] = np.inf
+        t_act[j] = np.inf
+        if _passive(gd[j, 0]) or gnew[j] * e >= 0.0:
+            continue
+        t_hi = t_new
+        g_hi = gnew[j]
+        if t_first < np.inf:
+            # a crossing already found: this guard matters only if it has crossed by
+            # then, and then its root lies in [t, t_first]
+            g_hi = _guard_at(t_first, j, gd, ops, args, seq, p, t, h, y, seg_F, modes,
+                             relay_state, lamp_on, yq, v, raw, aux, ytmp, dr, gv1, ge1)
+            if g_hi * e >= 0.0:
+                continue
+            t_hi = t_first
+        tj = locate(j, e, t, t_hi, gstart[j] if known else np.nan, g_hi, gd, ops, args, seq,
+                    p, t, h, y, seg_F, modes, relay_state, lamp_on, yq, v, raw, aux, ytmp, dr,
+                    gv1, ge1)
+        t_act[j] = tj
+        if tj < t_first:
+            t_first = tj
     tol = 1e-12 * max(1.0, abs(t_first))
     is_[I_NPEND] = 0
-    for j in range(n_g):
-        if gnew[j] <= t_first + tol:
+    for j in range(n_g if t_first < np.inf else 0):
+        if t_act[j] <= t_first + tol:
             pend_g[is_[I_NPEND]] = j
             is_[I_NPEND] += 1
+    # the passive crossings up to the step's end or the active crossing
+    is_[I_NPASS] = 0
+    t_hi = min(t_first, t_new)
+    for j in range(n_g):
+        pass_t[j] = np.inf
+        e = gexp[j]
+        if not _passive(gd[j, 0]) or gnew[j] * e >= 0.0:
+            continue
+        g_hi = gnew[j]
+        if t_hi < t_new:
+            g_hi = _guard_at(t_hi, j, gd, ops, args, seq, p, t, h, y, seg_F, modes,
+                             relay_state, lamp_on, yq, v, raw, aux, ytmp, dr, gv1, ge1)
+            if g_hi * e >= 0.0:
+                continue
+        pass_t[j] = locate(j, e, t, t_hi, gstart[j] if known else np.nan, g_hi, gd, ops, args,
+                           seq, p, t, h, y, seg_F, modes, relay_state, lamp_on, yq, v, raw,
+                           aux, ytmp, dr, gv1, ge1)
+        is_[I_NPASS] += 1
     return t_first
+
+
+@njit(cache=True, _nrt=False)
+def _fire_passive(net, st, wk, out, limit):
+    """Log the passive crossings located in the dense segment up to ``limit``, in time
+    order, each with the signals at its time; the step goes on as taken.
+
+    A lamp lit here may go out again before the segment ends: after each crossing the
+    lamp's two guards are checked again at the segment's end, and a second crossing is
+    located in the rest of the segment.  What lies past
+    ``limit`` (the call's end) stays in ``pass_t`` for the next call, which logs it
+    first, so a run gives the same events however it is cut into calls."""
+    ops, args, seq, gd, relays, p = net
+    (y, f, modes, relay_state, pend_t, pend_target, lamp_on, lamp_t, fs, is_, seg_y0, seg_F,
+     seg_modes, seg_relays, pend_g, pass_t) = st
+    v, raw, aux, dr, yq, ytmp, gv1, ge1 = wk[0], wk[1], wk[2], wk[4], wk[5], wk[7], wk[11], \
+        wk[12]
+    ev_t, ev_i, ev_v = out[2], out[3], out[4]
+    n_g = gd.shape[0]
+    t0, h, t_hi = fs[F_SEG_T0], fs[F_SEG_H], fs[F_SEG_END]
+    while is_[I_NPASS] > 0 and is_[I_NEV] < ev_t.shape[0] - 2:
+        jb = -1
+        tb = np.inf
+        for j in range(n_g):
+            if pass_t[j] < tb:
+                tb = pass_t[j]
+                jb = j
+        if jb < 0 or tb > limit:
+            break
+        pass_t[jb] = np.inf
+        is_[I_NPASS] -= 1
+        interp(tb, t0, h, seg_y0, seg_F, yq)
+        evaluate(ops, args, seq, 0, FULL, p, yq, seg_modes, seg_relays, v, raw, aux, ytmp, dr,
+                 False)
+        n0 = is_[I_NEV]
+        for sidx in range(ev_v.shape[1]):
+            ev_v[n0, sidx] = v[sidx]
+        is_[I_NEV], _ = fire(gd, jb, tb, ops, p, relays, y, modes, relay_state, pend_t,
+                             pend_target, lamp_on, lamp_t, ev_t, ev_i, n0)
+        # the lamp's two guards may cross again before t_hi
+        for k in range(n_g):
+            if gd[k, 1] != gd[jb, 1] or not _passive(gd[k, 0]) or pass_t[k] < np.inf:
+                continue
+            e = _lamp_sign(gd, k, ops, lamp_on)
+            if e == 0:
+                continue
+            g_hi = _guard_at(t_hi, k, gd, ops, args, seq, p, t0, h, seg_y0, seg_F, seg_modes,
+                             seg_relays, lamp_on, yq, v, raw, aux, ytmp, dr, gv1, ge1)
+            if g_hi * e < 0.0 and tb < t_hi:
+                pass_t[k] = locate(k, e, tb, t_hi, np.nan, g_hi, gd, ops, args, seq, p, t0, h,
+                                   seg_y0, seg_F, seg_modes, seg_relays, lamp_on, yq, v, raw,
+                                   aux, ytmp, dr, gv1, ge1)
+                is_[I_NPASS] += 1
 
 
 @njit(cache=True, _nrt=False)
@@ -1181,7 +1287,7 @@ def advance(net, tab, st, out, t_end, sample_dt, rtol, atol, max_step):
     """
     ops, gd, relays = net[0], net[3], net[4]
     (y, f, modes, relay_state, pend_t, pend_target, lamp_on, lamp_t, fs, is_, seg_y0, seg_F,
-     seg_modes, seg_relays, pend_g) = st
+     seg_modes, seg_relays, pend_g, pass_t) = st
     out_t, ev_t = out[0], out[2]
     wk = scratch(y.shape[0], out[1].shape[1], ops.shape[0], gd.shape[0])
     is_[I_NOUT] = 0
@@ -1195,6 +1301,9 @@ def advance(net, tab, st, out, t_end, sample_dt, rtol, atol, max_step):
             and not _sample(min(fs[F_SEG_END], t_end), seg_modes, seg_relays, net, st, wk,
                             out, sample_dt)):
         return is_[I_NOUT], is_[I_NEV], ST_SAMPLES_FULL
+    # and the passive crossings it owes, as the call that took it would have logged them
+    if is_[I_NPASS] > 0 and is_[I_SEG_OK] == 1:
+        _fire_passive(net, st, wk, out, min(fs[F_SEG_END], t_end))
 
     while True:
         # an event located by the previous step (or call); one past t_end waits for the
@@ -1210,6 +1319,12 @@ def advance(net, tab, st, out, t_end, sample_dt, rtol, atol, max_step):
             return is_[I_NOUT], is_[I_NEV], ST_EVENTS_FULL
         if is_[I_NOUT] >= cap_out:
             return is_[I_NOUT], is_[I_NEV], ST_SAMPLES_FULL
+        if is_[I_NPASS] > 0:
+            # passive crossings located just past the segment's end (rounding): the next
+            # step finds them again
+            for j in range(pass_t.shape[0]):
+                pass_t[j] = np.inf
+            is_[I_NPASS] = 0
         t = fs[F_T]
         status, h, factor, relay_cut, t_relay = _try_step(net, tab, st, wk, rtol, atol,
                                                           max_step)
@@ -1222,9 +1337,11 @@ def advance(net, tab, st, out, t_end, sample_dt, rtol, atol, max_step):
         dense = (any_cross or t_new >= t_end
                  or (sample_dt > 0.0 and is_[I_NEXT_K] * sample_dt <= t_new))
         _keep_segment(net, tab, st, wk, t, h, dense)
-        t_cut = _locate(net, st, wk, t, h, t_new) if any_cross else t_new
+        t_first = _locate(net, st, wk, t, h, t_new) if any_cross else np.inf
+        active = t_first < np.inf
+        t_cut = t_first if active else t_new
         if relay_cut and t_cut >= t_relay:
-            if not any_cross:
+            if not active:
                 is_[I_NPEND] = 0
                 t_cut = t_relay
             for r in range(relays.shape[0]):
@@ -1237,6 +1354,8 @@ def advance(net, tab, st, out, t_end, sample_dt, rtol, atol, max_step):
             _sample(min(t_cut, t_end), modes, relay_state, net, st, wk, out, sample_dt)
         _advance_point(st, wk, t, h, t_cut, t_new, factor, relay_cut)
         _keep_start(wk, is_[I_NPEND] == 0, wk[9])
+        if is_[I_NPASS] > 0:
+            _fire_passive(net, st, wk, out, min(t_cut, t_end))
 
 
 @njit(cache=True)
@@ -1295,7 +1414,7 @@ def warm(everything=True):
     bundles = (typeof((zi2, zi2, zi1, zi2, zi2, z1)),                       # net
                typeof((DOP_A, DOP_B, DOP_C, DOP_E3, DOP_E5, DOP_D)),         # tab
                typeof((z1, z1, zi1, zi1, z1, zi1, zi1, z1, z1, zi1, z1, z2, zi1, zi1,
-                       zi1)),                                                # st
+                       zi1, z1)),                                            # st
                typeof((z1, z2, z1, zi2, z2)))                               # out
     advance.compile(bundles + (f, f, f, f, f))
     if not everything:

@@ -7,6 +7,7 @@ import pytest
 from beac.analysis.runs import run_patch
 from beac.engine.compile import compile_patch
 from beac.engine.errors import BeacError, PatchError, SettingError
+from beac.engine.integrate import SolverOptions
 from beac.engine.machine import Machine
 from beac.engine.patch import PATCH_DIR, loads_patch
 
@@ -126,6 +127,22 @@ def test_bad_durations_are_refused_before_running(kw: dict, words: str) -> None:
     with pytest.raises(SettingError, match=words) as exc:
         run_patch("fig06_mass_spring", **kw)
     assert exc.value.field == "until"
+
+
+@pytest.mark.parametrize("atol", [1e-300, 1e-20])
+def test_an_atol_below_rounding_is_refused(atol: float) -> None:
+    """atol is held to what double precision resolves, as rtol is, whether it comes from
+    the solver's options or from a patch's own [run] (an inline patch sent to the API).
+    On Fig. 6, whose ξ' starts at zero, 1e-300 raised ZeroDivisionError in the first
+    step's estimate and 1e-20 halted the run at t = 0."""
+    with pytest.raises(SettingError, match="atol below 1e-14 V") as exc:
+        Machine("fig06_mass_spring", options=SolverOptions(rtol=1e-8, atol=atol))
+    assert exc.value.field == "atol"
+    patch = loads_patch(GOOD + f"[run]\natol = {atol!r}\n", source="bad.toml",
+                        base=PATCH_DIR)
+    with pytest.raises(SettingError, match="atol below 1e-14 V") as exc:
+        Machine(patch)
+    assert exc.value.field == "atol"
 
 
 def test_too_many_samples_is_refused() -> None:

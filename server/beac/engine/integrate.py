@@ -210,6 +210,11 @@ class SolverOptions:
             raise SettingError("max_step must be positive", field="max_step")
         if self.rtol < 1e-14:
             raise SettingError("rtol below 1e-14 is beyond double precision", field="rtol")
+        if self.atol < 1e-14:
+            # (1e-300 divided by zero in the first step's estimate; 1e-20 asks a state
+            # at zero for steps below rounding, and the run halts at its start)
+            raise SettingError("atol below 1e-14 V is beyond double precision (a 50 V "
+                               "signal rounds to 1e-14 V)", field="atol")
 
 
 @dataclass

@@ -203,25 +203,27 @@ def overloads_since(machine: Any, chunk: Any, t0: float) -> dict[str, dict[str, 
     log = chunk.events
     out: dict[str, dict[str, Any]] = {}
     outside: dict[str, float] = {}          # amplifier -> start of its excursion
-    # read from the log's arrays: an overloaded point logs an excursion or two a cycle
-    ov = log.select(kind=("overload", "overload_end"), element=amps)
-    for t, kind, el in zip(ov.times.tolist(), ov.kinds, ov.elements, strict=True):
-        if kind == "overload":
-            outside.setdefault(el, t)
-        else:
-            start = outside.pop(el, chunk.t0)   # outside since the chunk began
-            if t >= t0:
-                _note(out, el, max(start, t0) / alpha_t)
-    # a limiter that engaged with its output past 50 V: the glow tubes clipped it (a
-    # limiter engages twice a cycle, a clip is rare)
-    lim = log.select(kind=("limit_hi", "limit_lo"), element=amps)
-    if len(lim):
-        names = lim.elements
-        col = np.array([net.signal_index[e] for e in names], np.int64)
-        at = lim.signals[np.arange(len(lim)), col]
-        for k in np.flatnonzero((lim.times >= t0) & (lim.values != 0)
-                                & (np.abs(at) >= LINEAR_RANGE_V)).tolist():
-            rec = _note(out, names[k], float(lim.times[k]) / alpha_t)
+    # read from the log's arrays: an overloaded point logs an excursion or two a cycle, a
+    # point inside the range none (its log holds the metrics' own elements' events)
+    on_amp = log.mask(element=amps)
+    if on_amp.any():
+        ov = np.flatnonzero(on_amp & log.mask(kind=("overload", "overload_end")))
+        ends = log.mask(kind="overload_end")[ov].tolist()
+        for t, end, el in zip(log.times[ov].tolist(), ends, log.elements_at(ov), strict=True):
+            if not end:
+                outside.setdefault(el, t)
+            else:
+                start = outside.pop(el, chunk.t0)   # outside since the chunk began
+                if t >= t0:
+                    _note(out, el, max(start, t0) / alpha_t)
+        # a limiter that engaged with its output past 50 V: the glow tubes clipped it (a
+        # limiter engages twice a cycle, a clip is rare)
+        lim = np.flatnonzero(on_amp & log.mask(kind=("limit_hi", "limit_lo"))
+                             & (log.times >= t0) & (log.values != 0))
+        names = log.elements_at(lim)
+        at = log.signals[lim, [net.signal_index[e] for e in names]]
+        for k in np.flatnonzero(np.abs(at) >= LINEAR_RANGE_V).tolist():
+            rec = _note(out, names[k], float(log.times[lim[k]]) / alpha_t)
             rec["clipped"] = True
             rec["clips"] += 1
     for el, start in outside.items():        # still outside at the end of the run
@@ -246,9 +248,12 @@ def overloads_since(machine: Any, chunk: Any, t0: float) -> dict[str, dict[str, 
 
 
 def _note(out: dict[str, dict[str, Any]], el: str, t_real: float) -> dict[str, Any]:
-    rec = out.setdefault(el, {"peak_v": LINEAR_RANGE_V, "clipped": False, "clips": 0,
-                              "first_real_s": t_real})
-    rec["first_real_s"] = min(rec["first_real_s"], t_real)
+    rec = out.get(el)
+    if rec is None:
+        rec = out[el] = {"peak_v": LINEAR_RANGE_V, "clipped": False, "clips": 0,
+                         "first_real_s": t_real}
+    elif t_real < rec["first_real_s"]:
+        rec["first_real_s"] = t_real
     return rec
 
 

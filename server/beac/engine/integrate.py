@@ -125,6 +125,12 @@ class EventLog(Sequence[Event]):
         names = self._names
         return [names[e] for e in self._elem.tolist()]
 
+    def elements_at(self, idx: np.ndarray) -> list[str]:
+        """The elements of the events at the indices ``idx`` (a selection without a new
+        log)."""
+        names = self._names
+        return [names[e] for e in self._elem[idx].tolist()]
+
     @property
     def kinds(self) -> list[str]:
         """Each event's kind (without building the events)."""
@@ -165,14 +171,15 @@ class EventLog(Sequence[Event]):
     def mask(self, *, kind: str | Iterable[str] | None = None,
              element: str | Iterable[str] | None = None) -> np.ndarray:
         """Which events are of these kinds and elements (either may be left out)."""
-        keep = np.ones(len(self), bool)
+        keep: np.ndarray | None = None
         for want, table, col in ((kind, self._kinds, self._code),
                                  (element, self._names, self._elem)):
             if want is None:
                 continue
             hit = _hits(table, frozenset((want,) if isinstance(want, str) else want))
-            keep &= hit[col] if hit.size else False
-        return keep
+            part = hit[col] if hit.size else np.zeros(len(self), bool)
+            keep = part if keep is None else keep & part
+        return np.ones(len(self), bool) if keep is None else keep
 
     def select(self, *, kind: str | Iterable[str] | None = None,
                element: str | Iterable[str] | None = None) -> EventLog:
@@ -347,7 +354,6 @@ class Simulation:
         """When set, chunks keep only the events of these elements (and every overload
         and glow-tube clip): a sweep point keeps what its metrics read.  Every event
         still happens."""
-        self._op_names = {i: eid for eid, i in net.op_index.items()}
         self._tables = _EventTables.of(net)
         self._restart(self.t, fresh=True)
 
@@ -569,7 +575,8 @@ class Simulation:
     def _halt_message(self, st: int) -> str:
         t = float(self.b.fs[K.F_T])
         if st == K.ST_HALT_DIVISOR:
-            el = self._op_names.get(int(self.b.is_[K.I_HALT_EL]), "?")
+            i = int(self.b.is_[K.I_HALT_EL])
+            el = next((eid for eid, k in self.net.op_index.items() if k == i), "?")
             return (f"the divisor of {el} reached zero at t = {t:.6g} s: the divider's loop "
                     "turned unstable (its divisor must stay negative, Fig. 9 note 4)")
         if st == K.ST_HALT_STEP:

@@ -114,7 +114,7 @@ def _stated(patch: Patch) -> _Stated:
     and reading the forty quantities of the Pescara patch was a tenth of a point's time);
     the quantities are shared, never changed in place."""
     sections = (patch.parameters, patch.scale)
-    key = tuple((name, repr(spec.value)) for section in sections for name, spec in section.items())
+    key = tuple((name, spec.value) for section in sections for name, spec in section.items())
     kept = patch.__dict__.get("_stated")
     if kept is not None and kept[0] == key:
         return kept[1]

@@ -1131,41 +1131,47 @@ def _lamp_sign(gd, j, ops, lamp_on):
 
 
 @njit(cache=True, _nrt=False)
+def _crossing(net, st, wk, j, t, h, t_hi, probe):
+    """Guard ``j``'s crossing inside the step, located on the interpolant in
+    ``[t, t_hi]``; with ``probe`` (``t_hi`` before the step's end) only if the guard has
+    crossed by ``t_hi`` (inf: it has not)."""
+    ops, args, seq, gd, relays, p = net
+    y, modes, relay_state, lamp_on, seg_F = st[0], st[2], st[3], st[6], st[11]
+    v, raw, aux, dr, yq, ytmp, gnew, gexp, gv1, ge1 = (wk[0], wk[1], wk[2], wk[4], wk[5],
+                                                       wk[7], wk[9], wk[10], wk[11], wk[12])
+    e = gexp[j]
+    g_hi = gnew[j]
+    if probe:
+        g_hi = _guard_at(t_hi, j, gd, ops, args, seq, p, t, h, y, seg_F, modes, relay_state,
+                         lamp_on, yq, v, raw, aux, ytmp, dr, gv1, ge1)
+        if g_hi * e >= 0.0:
+            return np.inf
+    return locate(j, e, t, t_hi, wk[14][j] if wk[15][0] == 1 else np.nan, g_hi, gd, ops,
+                  args, seq, p, t, h, y, seg_F, modes, relay_state, lamp_on, yq, v, raw, aux,
+                  ytmp, dr, gv1, ge1)
+
+
+@njit(cache=True, _nrt=False)
 def _locate(net, st, wk, t, h, t_new):
     """The earliest crossing of an active guard inside the step (each crossed guard
     located on the interpolant); the guards that cross then become pending.  The passive
     guards that cross before it are located too, their times kept in ``pass_t``.
     Returns the active crossing's time (inf: none)."""
-    ops, args, seq, gd, relays, p = net
-    y, modes, relay_state, lamp_on, is_, seg_F, pend_g, pass_t = st[0], st[2], st[3], \
-        st[6], st[9], st[11], st[14], st[15]
-    v, raw, aux, dr, yq, ytmp, gnew, gexp, gv1, ge1 = (wk[0], wk[1], wk[2], wk[4], wk[5],
-                                                       wk[7], wk[9], wk[10], wk[11], wk[12])
-    gstart, known = wk[14], wk[15][0] == 1
+    gd = net[3]
+    is_, pend_g, pass_t = st[9], st[14], st[15]
+    gnew, gexp, t_act = wk[9], wk[10], wk[16]
     n_g = gd.shape[0]
     t_first = np.inf
-    t_act = wk[16]
     for j in range(n_g):
-        e = gexp[j]
         t_act[j] = np.inf
-        if _passive(gd[j, 0]) or gnew[j] * e >= 0.0:
+        if _passive(gd[j, 0]) or gnew[j] * gexp[j] >= 0.0:
             continue
-        t_hi = t_new
-        g_hi = gnew[j]
-        if t_first < np.inf:
-            # a crossing already found: this guard matters only if it has crossed by
-            # then, and then its root lies in [t, t_first]
-            g_hi = _guard_at(t_first, j, gd, ops, args, seq, p, t, h, y, seg_F, modes,
-                             relay_state, lamp_on, yq, v, raw, aux, ytmp, dr, gv1, ge1)
-            if g_hi * e >= 0.0:
-                continue
-            t_hi = t_first
-        tj = locate(j, e, t, t_hi, gstart[j] if known else np.nan, g_hi, gd, ops, args, seq,
-                    p, t, h, y, seg_F, modes, relay_state, lamp_on, yq, v, raw, aux, ytmp, dr,
-                    gv1, ge1)
-        t_act[j] = tj
-        if tj < t_first:
-            t_first = tj
+        # a crossing already found: this guard matters only if it has crossed by then,
+        # and then its root lies in [t, t_first]
+        found = t_first < np.inf
+        t_act[j] = _crossing(net, st, wk, j, t, h, t_first if found else t_new, found)
+        if t_act[j] < t_first:
+            t_first = t_act[j]
     tol = 1e-12 * max(1.0, abs(t_first))
     is_[I_NPEND] = 0
     for j in range(n_g if t_first < np.inf else 0):
@@ -1177,19 +1183,11 @@ def _locate(net, st, wk, t, h, t_new):
     t_hi = min(t_first, t_new)
     for j in range(n_g):
         pass_t[j] = np.inf
-        e = gexp[j]
-        if not _passive(gd[j, 0]) or gnew[j] * e >= 0.0:
+        if not _passive(gd[j, 0]) or gnew[j] * gexp[j] >= 0.0:
             continue
-        g_hi = gnew[j]
-        if t_hi < t_new:
-            g_hi = _guard_at(t_hi, j, gd, ops, args, seq, p, t, h, y, seg_F, modes,
-                             relay_state, lamp_on, yq, v, raw, aux, ytmp, dr, gv1, ge1)
-            if g_hi * e >= 0.0:
-                continue
-        pass_t[j] = locate(j, e, t, t_hi, gstart[j] if known else np.nan, g_hi, gd, ops, args,
-                           seq, p, t, h, y, seg_F, modes, relay_state, lamp_on, yq, v, raw,
-                           aux, ytmp, dr, gv1, ge1)
-        is_[I_NPASS] += 1
+        pass_t[j] = _crossing(net, st, wk, j, t, h, t_hi, t_hi < t_new)
+        if pass_t[j] < np.inf:
+            is_[I_NPASS] += 1
     return t_first
 
 

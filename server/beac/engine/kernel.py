@@ -1116,21 +1116,6 @@ def _passive(kind):
 
 
 @njit(cache=True, _nrt=False)
-def _lamp_sign(gd, j, ops, lamp_on):
-    """The side lamp guard ``j`` is expected on, as :func:`guards` gives it (0: the
-    guard is inactive)."""
-    kind = gd[j, 0]
-    ls = lamp_on[ops[gd[j, 1], C_LAMP]]
-    if kind == G_LAMP_HI:
-        if ls == LAMP_BELOW:
-            return 0
-        return 1 if ls == LAMP_ABOVE else -1
-    if ls == LAMP_ABOVE:
-        return 0
-    return -1 if ls == LAMP_BELOW else 1
-
-
-@njit(cache=True, _nrt=False)
 def _crossing(net, st, wk, j, t, h, t_hi, probe):
     """Guard ``j``'s crossing inside the step, located on the interpolant in
     ``[t, t_hi]``; with ``probe`` (``t_hi`` before the step's end) only if the guard has
@@ -1228,16 +1213,19 @@ def _fire_passive(net, st, wk, out, limit):
             ev_v[n0, sidx] = v[sidx]
         is_[I_NEV], _ = fire(gd, jb, tb, ops, p, relays, y, modes, relay_state, pend_t,
                              pend_target, lamp_on, lamp_t, ev_t, ev_i, n0)
-        # the lamp's two guards may cross again before t_hi
-        for k in range(n_g):
+        # the lamp's two guards may cross again before t_hi (the sides they now expect
+        # follow from the lamp alone: guards() gives them, whatever the values it reads)
+        for k in range(n_g if tb < t_hi else 0):
             if gd[k, 1] != gd[jb, 1] or not _passive(gd[k, 0]) or pass_t[k] < np.inf:
                 continue
-            e = _lamp_sign(gd, k, ops, lamp_on)
+            guards(k, k + 1, gd, ops, p, y, v, raw, aux, dr, modes, relay_state, lamp_on, gv1,
+                   ge1)
+            e = ge1[k]
             if e == 0:
                 continue
             g_hi = _guard_at(t_hi, k, gd, ops, args, seq, p, t0, h, seg_y0, seg_F, seg_modes,
                              seg_relays, lamp_on, yq, v, raw, aux, ytmp, dr, gv1, ge1)
-            if g_hi * e < 0.0 and tb < t_hi:
+            if g_hi * e < 0.0:
                 pass_t[k] = locate(k, e, tb, t_hi, np.nan, g_hi, gd, ops, args, seq, p, t0, h,
                                    seg_y0, seg_F, seg_modes, seg_relays, lamp_on, yq, v, raw,
                                    aux, ytmp, dr, gv1, ge1)

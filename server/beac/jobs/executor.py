@@ -29,6 +29,9 @@ def default_workers() -> int:
 
 class LocalExecutor:
     name = "local"
+    task_cost_s = 1.5e-3
+    """Wall seconds a task costs beside its points: its dispatch, pickling and storing,
+    about 1.5 ms (measured on a 400-point sweep of pescara)."""
 
     def __init__(self, workers: int | None = None) -> None:
         self.workers = workers or default_workers()
@@ -51,6 +54,9 @@ class LocalExecutor:
 
 class DaskExecutor:
     name = "dask"
+    task_cost_s = 5e-3
+    """As :attr:`LocalExecutor.task_cost_s`, with Dask's own part, the scheduler's and the
+    client's round trips: about 5 ms of the server's CPU a task on a LocalCluster."""
 
     def __init__(self, address: str, timeout: float = 10.0) -> None:
         try:

@@ -91,11 +91,16 @@ class CancelCheck:
     local pool (the worker reads the job's status from the store, read-only) or
     ``{"dask_event": NAME}`` for a Dask cluster (an Event the service sets on cancel,
     since Dask workers may not share the server's filesystem).
+
+    The first question waits ``CANCEL_POLL_S`` too: a batch begins just after it was
+    handed out, when the runner has already dropped the batches of a cancelled job that
+    had not started, so asking then would cost a round trip (to the Dask scheduler, for
+    a cluster) and rarely find a cancel.
     """
 
     def __init__(self, source: dict[str, Any] | None) -> None:
         self.source = source or {}
-        self._next = 0.0
+        self._next = time.monotonic() + CANCEL_POLL_S
         self._event: Any = None
 
     def __call__(self) -> bool:

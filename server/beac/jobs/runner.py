@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from .points import DEFAULT_POINT_WALL_S
+from .points import DEFAULT_POINT_WALL_S, patch_key
 from .store import FINAL, JobStore
 
 log = logging.getLogger("beac.jobs")
@@ -28,7 +28,20 @@ log = logging.getLogger("beac.jobs")
 MAX_CRASHES = 3
 """Times a point may take its worker down before it is marked failed."""
 MAX_BATCH = 32
-"""Points per task at most (a task of pescara points takes ~20-40 ms a point)."""
+"""Points per task at most while a job's cost per point is not yet known."""
+MAX_TASK_S = 2.0
+"""Wall seconds of points one task carries at most, once their cost is known: a sweep's
+progress is stored at least this often per worker, and a worker that dies loses no more."""
+RATES = 64
+"""Patches (with their tolerance) whose cost per point the runner keeps."""
+TASK_COST_SHARE = 0.05
+"""The share of a task's time its executor's cost per task may take at most: a task
+carries at least ``task_cost_s / TASK_COST_SHARE`` seconds of points."""
+
+
+def _patch_of(req: dict[str, Any]) -> str:
+    """What a point's cost is kept by: the patch and the tolerance it runs at."""
+    return f"{patch_key(req.get('patch'), req.get('patch_text'))} rtol={req.get('rtol')}"
 
 
 class JobRunner:
@@ -43,6 +56,9 @@ class JobRunner:
         self._inflight: dict[str, set[int]] = {}
         self._tasks = 0
         self._crashes: dict[tuple[str, int], int] = {}
+        # wall seconds a point takes per computer second, by patch and tolerance (the
+        # last batch's; the RATES patches used last)
+        self._rates: dict[str, float] = {}
         self._stop = False
         self._thread: threading.Thread | None = None
 
@@ -111,8 +127,7 @@ class JobRunner:
                 self.store.set_status(jid, "running")
             req = job["request"]
             run = job["kind"] == "run"
-            per = 1 if run else max(1, min(MAX_BATCH, math.ceil(
-                job["n_pending"] / (4 * ex.workers))))
+            per = 1 if run else self._batch_size(req, job["n_pending"], ex)
             pend = [(i, p) for i, p in self.store.pending(jid, len(inflight) + free * per)
                     if i not in inflight]
             if not pend and not inflight:
@@ -138,14 +153,49 @@ class JobRunner:
                 try:
                     fut = ex.submit(task)
                 except Exception as exc:
-                    self._finish(jid, idxs, None, exc)
+                    self._finish(jid, idxs, None, exc, req)
                     continue
                 with self._cv:
                     self._futures.setdefault(jid, set()).add(fut)
-                fut.add_done_callback(lambda f, j=jid, s=idxs: self._finish(j, s, f, None))
+                fut.add_done_callback(
+                    lambda f, j=jid, s=idxs, r=req: self._finish(j, s, f, None, r))
         return submitted
 
-    def _finish(self, jid: str, idxs: set[int], fut: Any, err: BaseException | None) -> None:
+    def _batch_size(self, req: dict[str, Any], n_pending: int, ex: Any) -> int:
+        """Points per task of a sweep with ``n_pending`` points left.
+
+        Guided self-scheduling: a quarter of each worker's share of what is left, so that
+        the tasks shrink as the sweep ends and the workers finish together.  Once the
+        patch's cost per point is known (from its last batch), a task carries at least
+        enough points that the executor's own cost per task (``task_cost_s``: pickling,
+        the store, and for Dask the scheduler's round trips) is ``TASK_COST_SHARE`` of it,
+        and at most ``MAX_TASK_S`` of them; before that, at most ``MAX_BATCH`` points.
+        """
+        guided = math.ceil(n_pending / (4 * ex.workers))
+        rate = self._rates.get(_patch_of(req))
+        if rate is None:
+            return max(1, min(MAX_BATCH, guided))
+        point_s = max(rate * float(req["until_computer_s"]), 1e-6)
+        least = math.ceil(getattr(ex, "task_cost_s", 0.0) / TASK_COST_SHARE / point_s)
+        most = max(1, int(MAX_TASK_S / point_s))
+        return max(1, min(most, max(least, guided)))
+
+    def _learn(self, req: dict[str, Any], results: list[tuple[int, str, dict[str, Any]]]
+               ) -> None:
+        """Keep the wall seconds per computer second of a batch's finished points."""
+        until = float(req["until_computer_s"])
+        spent = [float(r["seconds"]) for _, status, r in results
+                 if status == "done" and isinstance(r.get("seconds"), (int, float))]
+        if spent and until > 0:
+            key = _patch_of(req)
+            with self._cv:
+                self._rates.pop(key, None)
+                self._rates[key] = sum(spent) / len(spent) / until
+                while len(self._rates) > RATES:
+                    del self._rates[next(iter(self._rates))]
+
+    def _finish(self, jid: str, idxs: set[int], fut: Any, err: BaseException | None,
+                req: dict[str, Any]) -> None:
         results: list[tuple[int, str, dict[str, Any]]]
         with self._cv:
             futs = self._futures.get(jid)
@@ -165,6 +215,7 @@ class JobRunner:
             if err is not None:
                 raise err
             results = list(fut.result())
+            self._learn(req, results)
         except Exception as exc:
             broken = type(exc).__name__ in ("BrokenProcessPool", "KilledWorker")
             if broken:

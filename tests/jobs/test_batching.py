@@ -1,0 +1,135 @@
+"""How the job runner cuts a sweep into tasks (``JobRunner._batch_size``).
+
+An executor that records the tasks it is given and answers each at once: every point
+says it took ``POINT_S`` wall seconds.  What the tasks must satisfy comes from what they
+are for, not from the rule that sizes them:
+
+* a task's points cost at least ``task_cost_s / TASK_COST_SHARE`` (the executor's own cost
+  per task is at most that share of the task), except the sweep's last few tasks when
+  fewer points are left;
+* a task's points cost at most ``MAX_TASK_S`` (progress is stored that often per worker);
+* before any point's cost is known, a task holds at most ``MAX_BATCH`` points;
+* every point is run once and stored once.
+"""
+
+from __future__ import annotations
+
+import threading
+from concurrent.futures import Future
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from beac.jobs import runner as R
+from beac.jobs.store import JobStore
+
+
+class RecordingExecutor:
+    """Runs no engine: each point of a task is 'done' having taken ``point_s`` seconds."""
+
+    name = "recording"
+
+    def __init__(self, workers: int, task_cost_s: float, point_s: float) -> None:
+        self.workers = workers
+        self.task_cost_s = task_cost_s
+        self.point_s = point_s
+        self.tasks: list[list[int]] = []
+        self._lock = threading.Lock()
+
+    def submit(self, task: dict[str, Any]) -> Future:
+        fut: Future = Future()
+        with self._lock:
+            self.tasks.append([i for i, _ in task["points"]])
+        # answered from another thread, as a pool's callbacks are
+        threading.Timer(0.001, fut.set_result, ([
+            (i, "done", {"state": "ok", "seconds": self.point_s}) for i, _ in task["points"]],
+        )).start()
+        return fut
+
+    def cancel_source(self, jid: str, store_path: Path) -> dict[str, Any]:
+        return {}
+
+    def cancel(self, jid: str) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def sweep(tmp_path: Path, n: int, ex: RecordingExecutor, until: float = 320.0
+          ) -> tuple[JobStore, dict[str, Any]]:
+    store = JobStore(tmp_path)
+    job, _ = store.create("sweep", {"patch": "pescara", "until_computer_s": until},
+                          "h", [{"fuel_energy": 30000.0 + i} for i in range(n)])
+    runner = R.JobRunner(store, lambda: ex)
+    runner.start()
+    try:
+        done = runner.wait(job["id"], 60.0)
+    finally:
+        runner.stop()
+    assert done is not None and done["status"] == "done", done
+    return store, job
+
+
+@pytest.mark.parametrize("workers, task_cost_s, point_s, n", [
+    (2, 5e-3, 2.4e-3, 400),     # a Dask cluster, pescara's points of 30 cycles
+    (2, 1.5e-3, 2.4e-3, 400),   # the local pool, the same points
+    (4, 5e-3, 1e-4, 3000),      # cheap points: tasks far above MAX_BATCH
+])
+def test_a_task_carries_twenty_times_its_own_cost(tmp_path: Path, workers: int,
+                                                   task_cost_s: float, point_s: float,
+                                                   n: int) -> None:
+    ex = RecordingExecutor(workers, task_cost_s, point_s)
+    store, job = sweep(tmp_path, n, ex)
+    ran = sorted(i for t in ex.tasks for i in t)
+    assert ran == list(range(n))                      # every point once
+    rows = store.points(job["id"])
+    assert [r["status"] for r in rows] == ["done"] * n
+    least = task_cost_s / 0.05                          # the executor's cost ≤ 5 % of a task
+    first_wave = 2 * workers                            # sized before any cost was known
+    assert all(len(t) <= R.MAX_BATCH for t in ex.tasks[:first_wave])
+    assert len(ex.tasks) > first_wave, ex.tasks
+    left = n
+    for k, t in enumerate(ex.tasks):
+        left -= len(t)
+        if k >= first_wave and left > 0:                # sized from the cost, not the last
+            assert len(t) * point_s >= least * (1 - 1e-9), (len(t), ex.tasks)
+        assert len(t) * point_s <= R.MAX_TASK_S
+    # far fewer tasks than one per point: the Dask case is 400 points in about ten tasks
+    assert len(ex.tasks) <= first_wave + n * point_s / least + 2 * workers
+
+
+def test_slow_points_are_stored_every_couple_of_seconds(tmp_path: Path) -> None:
+    """Points of a second each: once that is known, a task holds two of them at most (it
+    held up to MAX_BATCH = 32, half a minute of work, before the cost was measured)."""
+    ex = RecordingExecutor(2, 5e-3, 1.0)
+    sweep(tmp_path, 200, ex)
+    assert ex.tasks[0] == list(range(25))               # 200 / (4 × 2 workers)
+    assert max(len(t) for t in ex.tasks[4:]) == 2      # MAX_TASK_S = 2 s of points
+
+
+def test_the_next_sweep_of_a_patch_starts_with_its_known_cost(tmp_path: Path) -> None:
+    """A second sweep of the same patch and tolerance sizes its first tasks from the cost
+    the first sweep measured, and a patch with its own cost is kept apart."""
+    ex = RecordingExecutor(2, 5e-3, 2.4e-3)
+    store = JobStore(tmp_path)
+    runner = R.JobRunner(store, lambda: ex)
+    runner.start()
+    try:
+        for _ in range(2):
+            job, _ = store.create("sweep", {"patch": "pescara", "until_computer_s": 320.0},
+                                  "h", [{"fuel_energy": 3e4 + i} for i in range(400)])
+            ex.tasks.clear()
+            assert runner.wait(job["id"], 60.0)["status"] == "done"
+        second = list(ex.tasks)
+        job, _ = store.create("sweep", {"patch": "pescara", "until_computer_s": 320.0,
+                                        "rtol": 1e-8}, "h2",
+                              [{"fuel_energy": 3e4 + i} for i in range(400)])
+        ex.tasks.clear()
+        assert runner.wait(job["id"], 60.0)["status"] == "done"
+        other = list(ex.tasks)
+    finally:
+        runner.stop()
+    assert len(second[0]) == 50                         # 400 / (4 × 2), not MAX_BATCH
+    assert len(other[0]) == R.MAX_BATCH                 # another tolerance: not yet known

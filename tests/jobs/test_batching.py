@@ -15,6 +15,7 @@ are for, not from the rule that sizes them:
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from concurrent.futures import Future
 from pathlib import Path
 from typing import Any
@@ -30,10 +31,12 @@ class RecordingExecutor:
 
     name = "recording"
 
-    def __init__(self, workers: int, task_cost_s: float, point_s: float) -> None:
+    def __init__(self, workers: int, task_cost_s: float, point_s: float,
+                 cost: Callable[[int], float] | None = None) -> None:
         self.workers = workers
         self.task_cost_s = task_cost_s
         self.point_s = point_s
+        self.cost = cost or (lambda idx: point_s)
         self.tasks: list[list[int]] = []
         self._lock = threading.Lock()
 
@@ -43,7 +46,7 @@ class RecordingExecutor:
             self.tasks.append([i for i, _ in task["points"]])
         # answered from another thread, as a pool's callbacks are
         threading.Timer(0.001, fut.set_result, ([
-            (i, "done", {"state": "ok", "seconds": self.point_s}) for i, _ in task["points"]],
+            (i, "done", {"state": "ok", "seconds": self.cost(i)}) for i, _ in task["points"]],
         )).start()
         return fut
 
@@ -107,6 +110,15 @@ def test_slow_points_are_stored_every_couple_of_seconds(tmp_path: Path) -> None:
     sweep(tmp_path, 200, ex)
     assert ex.tasks[0] == list(range(25))               # 200 / (4 × 2 workers)
     assert max(len(t) for t in ex.tasks[4:]) == 2      # MAX_TASK_S = 2 s of points
+
+
+def test_a_task_of_points_of_unequal_cost_is_bounded_by_its_dearest(tmp_path: Path) -> None:
+    """Every other point halts at once (10 ms) and the rest run (1 s): by the mean cost a
+    task could take three points, two of them dear; it takes two, 2 s at most."""
+    ex = RecordingExecutor(2, 5e-3, 0.0, cost=lambda i: 1.0 if i % 2 else 0.01)
+    sweep(tmp_path, 120, ex)
+    later = ex.tasks[4:]
+    assert later and all(sum(ex.cost(i) for i in t) <= R.MAX_TASK_S for t in later)
 
 
 def test_the_next_sweep_of_a_patch_starts_with_its_known_cost(tmp_path: Path) -> None:

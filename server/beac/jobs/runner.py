@@ -56,9 +56,9 @@ class JobRunner:
         self._inflight: dict[str, set[int]] = {}
         self._tasks = 0
         self._crashes: dict[tuple[str, int], int] = {}
-        # wall seconds a point takes per computer second, by patch and tolerance (the
-        # last batch's; the RATES patches used last)
-        self._rates: dict[str, float] = {}
+        # wall seconds a point takes per computer second, by patch and tolerance: the mean
+        # and the largest of the last batch (of the RATES patches used last)
+        self._rates: dict[str, tuple[float, float]] = {}
         self._stop = False
         self._thread: threading.Thread | None = None
 
@@ -169,20 +169,27 @@ class JobRunner:
         patch's cost per point is known (from its last batch), a task carries at least
         enough points that the executor's own cost per task (``task_cost_s``: pickling,
         the store, and for Dask the scheduler's round trips) is ``TASK_COST_SHARE`` of it,
-        and at most ``MAX_TASK_S`` of them; before that, at most ``MAX_BATCH`` points.
+        and at most ``MAX_TASK_S`` of them at the last batch's dearest point (the bound
+        wins); before that, at most ``MAX_BATCH`` points.  Where the cost per point jumps
+        from one batch to the next (a region of points that halt at once, then points that
+        run), a task can outlast ``MAX_TASK_S`` by that jump, once.
         """
         guided = math.ceil(n_pending / (4 * ex.workers))
-        rate = self._rates.get(_patch_of(req))
-        if rate is None:
+        rates = self._rates.get(_patch_of(req))
+        if rates is None:
             return max(1, min(MAX_BATCH, guided))
-        point_s = max(rate * float(req["until_computer_s"]), 1e-6)
-        least = math.ceil(getattr(ex, "task_cost_s", 0.0) / TASK_COST_SHARE / point_s)
-        most = max(1, int(MAX_TASK_S / point_s))
+        until = float(req["until_computer_s"])
+        mean_s, max_s = (max(r * until, 1e-6) for r in rates)
+        least = math.ceil(getattr(ex, "task_cost_s", 0.0) / TASK_COST_SHARE / mean_s)
+        most = max(1, int(MAX_TASK_S / max_s))
         return max(1, min(most, max(least, guided)))
 
     def _learn(self, req: dict[str, Any], results: list[tuple[int, str, dict[str, Any]]]
                ) -> None:
-        """Keep the wall seconds per computer second of a batch's finished points."""
+        """Keep the wall seconds per computer second of a batch's finished points: their
+        mean (what the executor's cost per task is weighed against) and their largest
+        (what a task's time is bounded with: a sweep's points differ in cost, a point that
+        halts early costing a fraction of one that runs)."""
         until = float(req["until_computer_s"])
         spent = [float(r["seconds"]) for _, status, r in results
                  if status == "done" and isinstance(r.get("seconds"), (int, float))]
@@ -190,7 +197,7 @@ class JobRunner:
             key = _patch_of(req)
             with self._cv:
                 self._rates.pop(key, None)
-                self._rates[key] = sum(spent) / len(spent) / until
+                self._rates[key] = (sum(spent) / len(spent) / until, max(spent) / until)
                 while len(self._rates) > RATES:
                     del self._rates[next(iter(self._rates))]
 

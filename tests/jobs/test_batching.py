@@ -123,7 +123,7 @@ def test_a_task_of_points_of_unequal_cost_is_bounded_by_its_dearest(tmp_path: Pa
 
 def test_the_next_sweep_of_a_patch_starts_with_its_known_cost(tmp_path: Path) -> None:
     """A second sweep of the same patch and tolerance sizes its first tasks from the cost
-    the first sweep measured, and a patch with its own cost is kept apart."""
+    the first sweep measured; another tolerance or duration is another kind of point."""
     ex = RecordingExecutor(2, 5e-3, 2.4e-3)
     store = JobStore(tmp_path)
     runner = R.JobRunner(store, lambda: ex)
@@ -141,7 +141,13 @@ def test_the_next_sweep_of_a_patch_starts_with_its_known_cost(tmp_path: Path) ->
         ex.tasks.clear()
         assert runner.wait(job["id"], 60.0)["status"] == "done"
         other = list(ex.tasks)
+        job, _ = store.create("sweep", {"patch": "pescara", "until_computer_s": 3.2},
+                              "h3", [{"fuel_energy": 3e4 + i} for i in range(400)])
+        ex.tasks.clear()
+        assert runner.wait(job["id"], 60.0)["status"] == "done"
+        shorter = list(ex.tasks)
     finally:
         runner.stop()
     assert len(second[0]) == 50                         # 400 / (4 × 2), not MAX_BATCH
     assert len(other[0]) == R.MAX_BATCH                 # another tolerance: not yet known
+    assert len(shorter[0]) == R.MAX_BATCH               # another duration: not yet known

@@ -32,16 +32,19 @@ MAX_BATCH = 32
 MAX_TASK_S = 2.0
 """Wall seconds of points one task carries at most, once their cost is known: a sweep's
 progress is stored at least this often per worker, and a worker that dies loses no more."""
-RATES = 64
-"""Patches (with their tolerance) whose cost per point the runner keeps."""
+COSTS = 64
+"""Kinds of point (patch, duration, tolerance) whose cost the runner keeps."""
 TASK_COST_SHARE = 0.05
 """The share of a task's time its executor's cost per task may take at most: a task
 carries at least ``task_cost_s / TASK_COST_SHARE`` seconds of points."""
 
 
-def _patch_of(req: dict[str, Any]) -> str:
-    """What a point's cost is kept by: the patch and the tolerance it runs at."""
-    return f"{patch_key(req.get('patch'), req.get('patch_text'))} rtol={req.get('rtol')}"
+def _kind_of(req: dict[str, Any]) -> str:
+    """What a point's cost is kept by: its patch, how long it runs, at what tolerance, and
+    whether it is rescaled when it overloads."""
+    return (f"{patch_key(req.get('patch'), req.get('patch_text'))} "
+            f"until={req['until_computer_s']!r} rtol={req.get('rtol')!r} "
+            f"autoscale={bool(req.get('autoscale'))}")
 
 
 class JobRunner:
@@ -56,9 +59,9 @@ class JobRunner:
         self._inflight: dict[str, set[int]] = {}
         self._tasks = 0
         self._crashes: dict[tuple[str, int], int] = {}
-        # wall seconds a point takes per computer second, by patch and tolerance: the mean
-        # and the largest of the last batch (of the RATES patches used last)
-        self._rates: dict[str, tuple[float, float]] = {}
+        # wall seconds a point takes, by kind of point: the mean and the largest of the
+        # last batch (of the COSTS kinds run last)
+        self._costs: dict[str, tuple[float, float]] = {}
         self._stop = False
         self._thread: threading.Thread | None = None
 
@@ -166,7 +169,8 @@ class JobRunner:
 
         Guided self-scheduling: a quarter of each worker's share of what is left, so that
         the tasks shrink as the sweep ends and the workers finish together.  Once the
-        patch's cost per point is known (from its last batch), a task carries at least
+        cost of such a point is known (from the last batch of points of the same patch,
+        duration and tolerance, in this sweep or an earlier one), a task carries at least
         enough points that the executor's own cost per task (``task_cost_s``: pickling,
         the store, and for Dask the scheduler's round trips) is ``TASK_COST_SHARE`` of it,
         and at most ``MAX_TASK_S`` of them at the last batch's dearest point (the bound
@@ -175,31 +179,29 @@ class JobRunner:
         run), a task can outlast ``MAX_TASK_S`` by that jump, once.
         """
         guided = math.ceil(n_pending / (4 * ex.workers))
-        rates = self._rates.get(_patch_of(req))
-        if rates is None:
+        cost = self._costs.get(_kind_of(req))
+        if cost is None:
             return max(1, min(MAX_BATCH, guided))
-        until = float(req["until_computer_s"])
-        mean_s, max_s = (max(r * until, 1e-6) for r in rates)
+        mean_s, max_s = (max(c, 1e-6) for c in cost)
         least = math.ceil(getattr(ex, "task_cost_s", 0.0) / TASK_COST_SHARE / mean_s)
         most = max(1, int(MAX_TASK_S / max_s))
         return max(1, min(most, max(least, guided)))
 
     def _learn(self, req: dict[str, Any], results: list[tuple[int, str, dict[str, Any]]]
                ) -> None:
-        """Keep the wall seconds per computer second of a batch's finished points: their
-        mean (what the executor's cost per task is weighed against) and their largest
-        (what a task's time is bounded with: a sweep's points differ in cost, a point that
-        halts early costing a fraction of one that runs)."""
-        until = float(req["until_computer_s"])
+        """Keep the wall seconds of a batch's finished points: their mean (what the
+        executor's cost per task is weighed against) and their largest (what a task's time
+        is bounded with: a sweep's points differ in cost, a point that halts early costing
+        a fraction of one that runs)."""
         spent = [float(r["seconds"]) for _, status, r in results
                  if status == "done" and isinstance(r.get("seconds"), (int, float))]
-        if spent and until > 0:
-            key = _patch_of(req)
+        if spent:
+            key = _kind_of(req)
             with self._cv:
-                self._rates.pop(key, None)
-                self._rates[key] = (sum(spent) / len(spent) / until, max(spent) / until)
-                while len(self._rates) > RATES:
-                    del self._rates[next(iter(self._rates))]
+                self._costs.pop(key, None)
+                self._costs[key] = (sum(spent) / len(spent), max(spent))
+                while len(self._costs) > COSTS:
+                    del self._costs[next(iter(self._costs))]
 
     def _finish(self, jid: str, idxs: set[int], fut: Any, err: BaseException | None,
                 req: dict[str, Any]) -> None:

@@ -38,16 +38,24 @@ class RecordingExecutor:
         self.point_s = point_s
         self.cost = cost or (lambda idx: point_s)
         self.tasks: list[list[int]] = []
+        self.returned: list[float] = []     # seconds of points each task ran
         self._lock = threading.Lock()
 
     def submit(self, task: dict[str, Any]) -> Future:
         fut: Future = Future()
+        # as run_batch does: past the task's budget, the points not begun go back
+        done: list[tuple[int, str, dict[str, Any]]] = []
+        spent = 0.0
+        for i, _ in task["points"]:
+            if done and task.get("budget_s") is not None and spent > task["budget_s"]:
+                break
+            spent += self.cost(i)
+            done.append((i, "done", {"state": "ok", "seconds": self.cost(i)}))
         with self._lock:
             self.tasks.append([i for i, _ in task["points"]])
+            self.returned.append(spent)
         # answered from another thread, as a pool's callbacks are
-        threading.Timer(0.001, fut.set_result, ([
-            (i, "done", {"state": "ok", "seconds": self.cost(i)}) for i, _ in task["points"]],
-        )).start()
+        threading.Timer(0.001, fut.set_result, (done,)).start()
         return fut
 
     def cancel_source(self, jid: str, store_path: Path) -> dict[str, Any]:
@@ -119,6 +127,20 @@ def test_a_task_of_points_of_unequal_cost_is_bounded_by_its_dearest(tmp_path: Pa
     sweep(tmp_path, 120, ex)
     later = ex.tasks[4:]
     assert later and all(sum(ex.cost(i) for i in t) <= R.MAX_TASK_S for t in later)
+
+
+def test_a_task_sized_from_cheap_points_hands_back_what_it_has_not_begun(
+        tmp_path: Path) -> None:
+    """200 points that halt at once (0.1 ms), then 300 that run (0.7 s): the tasks sized
+    from the cheap ones hold hundreds of points, hours of work.  Each stops after
+    MAX_TASK_S and one more point, and every point is still run and stored once."""
+    ex = RecordingExecutor(2, 1.5e-3, 0.0, cost=lambda i: 1e-4 if i < 200 else 0.7)
+    store, job = sweep(tmp_path, 500, ex)
+    assert max(len(t) for t in ex.tasks) > 100          # sized from the cheap points
+    assert max(ex.returned) <= R.MAX_TASK_S + 0.7
+    rows = store.points(job["id"])
+    assert [r["idx"] for r in rows] == list(range(500))
+    assert all(r["status"] == "done" for r in rows)
 
 
 def test_the_next_sweep_of_a_patch_starts_with_its_known_cost(tmp_path: Path) -> None:

@@ -377,3 +377,16 @@ def test_a_batch_sizes_a_point_s_first_slice_from_the_last_point_and_gets_its_nu
         assert res["steps"] == alone["steps"], idx
         for k in KEYS:
             assert res["metrics"][k] == alone["metrics"][k], (idx, k)
+
+
+def test_a_batch_past_its_budget_hands_back_the_points_it_has_not_begun() -> None:
+    """``budget_s`` is checked between points: past it, the batch returns the points it
+    finished (at least one), each with the numbers it has when run in a whole batch."""
+    points = [(i, {"fuel_energy": 40000.0 + 1000.0 * i}) for i in range(4)]
+    task = {"patch": "pescara", "until": 100.0, "points": points}
+    whole = P.run_batch(task)
+    first = P.run_batch({**task, "budget_s": 0.0})
+    assert [i for i, _, _ in whole] == [0, 1, 2, 3]
+    assert [i for i, _, _ in first] == [0]
+    assert first[0][2]["metrics"] == whole[0][2]["metrics"]
+    assert len(P.run_batch({**task, "budget_s": 60.0})) == 4

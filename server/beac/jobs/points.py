@@ -277,6 +277,9 @@ def run_batch(task: dict[str, Any]) -> list[tuple[int, str, dict[str, Any]]]:
 
     A point past the task's ``wall_s`` is stored as failed with what to change; once
     the job is cancelled the batch stops and returns what it has (the store drops it).
+    Past the task's ``budget_s`` of wall time (counted from its start, checked between
+    points) the batch returns the points it has finished: the others are still pending
+    in the store, and the runner hands them out again.
     """
     patch, net = compiled(task.get("patch"), task.get("patch_text"))
     kernel_ready(net)
@@ -286,8 +289,11 @@ def run_batch(task: dict[str, Any]) -> list[tuple[int, str, dict[str, Any]]]:
     out: list[tuple[int, str, dict[str, Any]]] = []
     until = float(task["until"])
     rate = None        # wall seconds per computer second of the last point that ran
+    budget = task.get("budget_s")
+    begun = time.perf_counter()
     for idx, params in task["points"]:
-        if cancelled():
+        if cancelled() or (budget is not None and out
+                           and time.perf_counter() - begun > budget):
             break
         started = time.perf_counter()
         try:

@@ -30,8 +30,10 @@ MAX_CRASHES = 3
 MAX_BATCH = 32
 """Points per task at most while a job's cost per point is not yet known."""
 MAX_TASK_S = 2.0
-"""Wall seconds of points one task carries at most, once their cost is known: a sweep's
-progress is stored at least this often per worker, and a worker that dies loses no more."""
+"""Wall seconds of points a task is sized to carry at most, once their cost is known, and
+the time after which a task hands back the points it has not begun (points cost what
+they cost, known or not): a sweep's progress is stored about this often per worker, and
+a worker that dies loses little more."""
 COSTS = 64
 """Kinds of point (patch, duration, tolerance) whose cost the runner keeps."""
 TASK_COST_SHARE = 0.05
@@ -146,6 +148,7 @@ class JobRunner:
                         "rtol": req.get("rtol"), "points": batch, "arrays": run,
                         "wall_s": self.point_wall_s,
                         "cancel": ex.cancel_source(jid, self.store.path),
+                        "budget_s": None if run else MAX_TASK_S,
                         "autoscale": bool(req.get("autoscale"))}
                 idxs = {i for i, _ in batch}
                 with self._cv:
@@ -176,7 +179,9 @@ class JobRunner:
         and at most ``MAX_TASK_S`` of them at the last batch's dearest point (the bound
         wins); before that, at most ``MAX_BATCH`` points.  Where the cost per point jumps
         from one batch to the next (a region of points that halt at once, then points that
-        run), a task can outlast ``MAX_TASK_S`` by that jump, once.
+        run), a task sized from the cheap ones would be far too long: it stops itself after
+        ``MAX_TASK_S`` (``budget_s``, see :func:`beac.jobs.points.run_batch`) and its
+        other points go out again.
         """
         guided = math.ceil(n_pending / (4 * ex.workers))
         cost = self._costs.get(_kind_of(req))

@@ -340,3 +340,15 @@ def test_delete_cancels_a_sweep_and_freezes_its_table(client: TestClient) -> Non
     assert a["status"] == b["status"] == "cancelled"
     assert a["n_done"] == b["n_done"] < 200                 # nothing more is queued
     assert client.delete("/api/sweeps/nope").status_code == 404
+
+
+@pytest.mark.parametrize("path, detail", [
+    ("/api/sweeps/doesnotexist", "no sweep 'doesnotexist'"),
+    ("/api/runs/doesnotexist", "no run 'doesnotexist'"),
+    ("/api/sweeps/doesnotexist/plots/map.png", "no sweep 'doesnotexist'"),
+    ("/api/sweeps/" + "z" * 300, "no sweep '" + "z" * 40 + "...' (300 characters)"),
+])
+def test_an_unknown_job_is_named_once_quoted(client: TestClient, path: str,
+                                             detail: str) -> None:
+    r = client.get(path)
+    assert r.status_code == 404 and r.json()["detail"] == detail

@@ -54,6 +54,15 @@ CASES: dict[str, tuple[str, bytes]] = {
     "surrogate in a render name": ("/api/render/svg", b'{"kind": "xy", "x": {"name": '
                                    b'"\\ud800", "per_volt": 0, "volts": [1]}, "y": {"name": '
                                    b'"y", "volts": [1]}}'),
+    # NaN and Infinity (Python's JSON reader takes them) where validation refuses them:
+    # echoed back, they must not break the error's own JSON
+    "NaN as a sweep's rtol": ("/api/sweeps", b'{%s, "until": 1, "rtol": NaN, "grid": {"m": '
+                              b'{"start": 1, "stop": 2, "count": 2}}}' % FIG06.encode()),
+    "Infinity as a grid count": ("/api/sweeps", b'{%s, "until": 1, "grid": {"m": {"start": '
+                                 b'1, "stop": 2, "count": Infinity}}}' % FIG06.encode()),
+    "NaN as a patch id": ("/api/sessions", b'{"patch": NaN}'),
+    "NaN in a run's outputs": ("/api/runs", b'{%s, "outputs": [NaN]}' % FIG06.encode()),
+    "-Infinity in an unknown field": ("/api/runs", b'{%s, "zzz": -Infinity}' % FIG06.encode()),
     # a 503 for bad client data: a scale the plot cannot draw
     "denormal per_volt": ("/api/render/svg", b'{"kind": "xy", "x": {"name": "x", "per_volt": '
                           b'1e-320, "volts": [1, 2]}, "y": {"name": "y", "volts": [1, 2]}}'),

@@ -14,6 +14,7 @@ import asyncio
 import contextlib
 import json
 import logging
+import math
 import os
 import threading
 from collections.abc import AsyncIterator
@@ -51,8 +52,11 @@ class AsciiJSON(JSONResponse):
 
 
 def _short(value: Any, limit: int = 80) -> Any:
-    """A value as it may be echoed: scalars and short strings as they are, anything
-    else as the start of its repr and its length."""
+    """A value as it may be echoed: scalars and short strings as they are (NaN and the
+    infinities, which JSON cannot hold, as their names), anything else as the start of
+    its repr and its length."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return "NaN" if math.isnan(value) else ("Infinity" if value > 0 else "-Infinity")
     if value is None or isinstance(value, bool | float):
         return value
     if isinstance(value, int):

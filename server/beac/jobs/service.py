@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 from typing import Any, Literal
 
-from ..engine.errors import BeacError
+from ..engine.errors import BeacError, shown
 from .executor import make_executor
 from .renders import (
     DEFAULT_MAX_QUEUED_RENDERS,
@@ -159,7 +159,7 @@ class JobService:
     def _done_run(self, jid: str, owner: str | None) -> dict[str, Any]:
         job = self.get(jid, owner, "run")
         if job is None:
-            raise JobNotFound(f"no run '{jid}'")
+            raise JobNotFound(f"no run {shown(jid, 40)}")
         if job["status"] != "done":
             raise JobNotDone(f"run '{jid}' is {job['status']}"
                              + (f": {job['error']}" if job["error"] else ""))
@@ -198,7 +198,7 @@ class JobService:
         """
         job = self.get(jid, owner, "sweep")
         if job is None:
-            raise JobNotFound(f"no sweep '{jid}'")
+            raise JobNotFound(f"no sweep {shown(jid, 40)}")
         pts = self.store.points(jid, owner)
         return await self.renders.call(work_sweep_map, job, pts, metric, fmt,
                                        filename=f"sweep-{jid}-map.{fmt}",

@@ -40,7 +40,7 @@ def find_job(service: JobService, jid: str, kind: str, owner: str | None) -> dic
     """The job ``jid`` of this kind that ``owner`` may see, or 404."""
     job = service.get(jid, owner, kind)
     if job is None:
-        raise HTTPException(404, f"no {kind} '{shown(jid, 40)}'")
+        raise HTTPException(404, f"no {kind} {shown(jid, 40)}")
     return job
 
 
@@ -49,7 +49,7 @@ async def wait_job(service: JobService, jid: str, kind: str, owner: str | None,
     """The job, after waiting up to ``wait`` seconds for it to finish."""
     job = await service.wait(jid, wait, owner, kind) if wait else service.get(jid, owner, kind)
     if job is None:
-        raise HTTPException(404, f"no {kind} '{shown(jid, 40)}'")
+        raise HTTPException(404, f"no {kind} {shown(jid, 40)}")
     return job
 
 
@@ -72,12 +72,12 @@ async def submit(service: JobService, req: RunJobRequest | SweepRequest, key: st
 def cancel(service: JobService, jid: str, kind: str, owner: str | None) -> dict[str, Any]:
     job = service.cancel(jid, owner, kind)
     if job is None:
-        raise HTTPException(404, f"no {kind} '{shown(jid, 40)}'")
+        raise HTTPException(404, f"no {kind} {shown(jid, 40)}")
     return job_view(job, f"/api/{kind}s")
 
 
 def points(service: JobService, jid: str, owner: str | None) -> list[dict[str, Any]]:
     pts = service.points(jid, owner)
     if pts is None:
-        raise HTTPException(404, f"no job '{shown(jid, 40)}'")
+        raise HTTPException(404, f"no job {shown(jid, 40)}")
     return pts

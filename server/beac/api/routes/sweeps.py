@@ -49,7 +49,7 @@ async def get_sweep(jid: str, jobs: JobsDep, owner: OwnerDep,
         view.update(columns=cols, units=tables.units(job, pts), table=rows)
         if along is not None:
             if along not in tables.swept_names(job, pts):
-                raise HTTPException(422, f"'{shown(along, 40)}' is not swept in this sweep")
+                raise HTTPException(422, f"{shown(along, 40)} is not swept in this sweep")
             view["steady_ranges"] = tables.steady_ranges(job, pts, along)
         return view
     return await asyncio.to_thread(build)

@@ -120,13 +120,16 @@ def test_slow_points_are_stored_every_couple_of_seconds(tmp_path: Path) -> None:
     assert max(len(t) for t in ex.tasks[4:]) == 2      # MAX_TASK_S = 2 s of points
 
 
-def test_a_task_of_points_of_unequal_cost_is_bounded_by_its_dearest(tmp_path: Path) -> None:
-    """Every other point halts at once (10 ms) and the rest run (1 s): by the mean cost a
-    task could take three points, two of them dear; it takes two, 2 s at most."""
-    ex = RecordingExecutor(2, 5e-3, 0.0, cost=lambda i: 1.0 if i % 2 else 0.01)
-    sweep(tmp_path, 120, ex)
-    later = ex.tasks[4:]
-    assert later and all(sum(ex.cost(i) for i in t) <= R.MAX_TASK_S for t in later)
+def test_a_task_of_points_of_unequal_cost_is_sized_by_its_dearest(tmp_path: Path) -> None:
+    """A batch came back with points that halted at once (10 ms) and points that ran (1 s):
+    by their mean a task could take three points, two of them dear (over 2 s); sized by
+    the dearest it takes two."""
+    ex = RecordingExecutor(2, 5e-3, 0.0)
+    runner = R.JobRunner(JobStore(tmp_path), lambda: ex)
+    req = {"patch": "pescara", "until_computer_s": 320.0}
+    runner._learn(req, [(0, "done", {"seconds": 0.01}), (1, "done", {"seconds": 1.0}),
+                        (2, "failed", {"error": "a point that failed is not a cost"})])
+    assert runner._batch_size(req, 120, ex) == 2
 
 
 def test_a_task_sized_from_cheap_points_hands_back_what_it_has_not_begun(

@@ -352,3 +352,22 @@ def test_an_unknown_job_is_named_once_quoted(client: TestClient, path: str,
                                              detail: str) -> None:
     r = client.get(path)
     assert r.status_code == 404 and r.json()["detail"] == detail
+
+
+def test_explicit_points_are_stored_once_as_rows(client: TestClient) -> None:
+    """A sweep of explicit points keeps them as its table's rows, not again in its
+    request (read at every poll and in every listing); a retry with the same points is
+    still the same job."""
+    pts = [{"fuel_energy": 40000.0 + 10.0 * i} for i in range(300)]
+    body = {"patch": "pescara", "until_real": 0.05, "points": pts}
+    r = client.post("/api/sweeps", json=body, headers={"Idempotency-Key": "explicit-300"})
+    assert r.status_code == 202, r.text
+    job = r.json()
+    assert "points" not in job["request"] and job["n_points"] == 300
+    again = client.post("/api/sweeps", json=body, headers={"Idempotency-Key": "explicit-300"})
+    assert again.status_code == 200 and again.json()["id"] == job["id"]
+    done = client.get(f"/api/sweeps/{job['id']}", params={"wait": 60}).json()
+    assert done["status"] == "done"
+    assert [row["fuel_energy"] for row in done["table"]] == [p["fuel_energy"] for p in pts]
+    listed = next(j for j in client.get("/api/sweeps").json() if j["id"] == job["id"])
+    assert "points" not in listed["request"]

@@ -95,7 +95,10 @@ class JobService:
         v = validate_run(req, self.limits) if isinstance(req, RunJobRequest) \
             else validate_sweep(req, self.limits)
         self._check_room(known)
-        body = {**v.request, "until_computer_s": v.until}
+        # explicit points are stored once, as the job's rows (with their params), not again
+        # in its request: a request is read whenever the job is (each dispatch, each poll)
+        body = {**{k: x for k, x in v.request.items() if k != "points"},
+                "until_computer_s": v.until}
         try:
             job, created = self.store.create(v.kind, body, v.hash, v.points, key, owner)
         except KeyError:
@@ -199,7 +202,7 @@ class JobService:
         job = self.get(jid, owner, "sweep")
         if job is None:
             raise JobNotFound(f"no sweep {shown(jid, 40)}")
-        pts = self.store.points(jid, owner)
+        pts = await asyncio.to_thread(self.store.points, jid, owner)   # 20,000 rows: a while
         return await self.renders.call(work_sweep_map, job, pts, metric, fmt,
                                        filename=f"sweep-{jid}-map.{fmt}",
                                        what=f"the map of sweep '{jid}'")

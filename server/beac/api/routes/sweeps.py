@@ -13,7 +13,7 @@ from ...jobs import tables
 from ...jobs.spec import SweepRequest
 from ..deps import JobsDep, OwnerDep
 from ..schemas import errors
-from .jobs import cancel, find_job, job_view, points, submit, wait_job
+from .jobs import cancel, find_job, job_view, json_response, points, submit, wait_job
 from .render import FIGURE_TYPES, Fmt, rendered
 from .runs import IdempotencyKey
 
@@ -39,19 +39,22 @@ async def get_sweep(jid: str, jobs: JobsDep, owner: OwnerDep,
                     along: str | None = Query(None, max_length=80, description="also give the "
                                               "steady range of this swept name for each value "
                                               "of the others"),
-                    wait: float = Query(0.0, ge=0.0, le=60.0)) -> dict[str, Any]:
+                    wait: float = Query(0.0, ge=0.0, le=60.0)) -> Response:
     job = await wait_job(jobs, jid, "sweep", owner, wait)
-    pts = points(jobs, jid, owner)
 
-    def build() -> dict[str, Any]:           # a table of 20,000 points: off the event loop
+    def build() -> Response:
+        # a table of 20,000 points (7 MB of JSON): read, tabled and written off the event
+        # loop, a row at a time (one call of the JSON writer over all of it would hold the
+        # interpreter lock, and so the event loop, for a tenth of a second)
+        pts = points(jobs, jid, owner)
         cols, rows = tables.rows(job, pts)
         view = job_view(job, "/api/sweeps")
-        view.update(columns=cols, units=tables.units(job, pts), table=rows)
+        view.update(columns=cols, units=tables.units(job, pts))
         if along is not None:
             if along not in tables.swept_names(job, pts):
                 raise HTTPException(422, f"{shown(along, 40)} is not swept in this sweep")
             view["steady_ranges"] = tables.steady_ranges(job, pts, along)
-        return view
+        return json_response(view, "table", rows)
     return await asyncio.to_thread(build)
 
 

@@ -12,12 +12,37 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import threading
+import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
 from ..engine.errors import SettingError
 from .points import run_batch, warm
+
+PARENT_POLL_S = 1.0
+"""How often (seconds) a pool's worker looks whether the process that started it lives."""
+
+
+def exit_with_parent() -> None:
+    """In a pool's worker (its initializer): end this process within ``PARENT_POLL_S``
+    once the process that started it has gone.  A server killed outright (``kill -9``)
+    cannot shut its pools down: without this, its workers would finish their task for no
+    one and then wait for work forever, holding the job store open."""
+    parent = os.getppid()
+
+    def watch() -> None:
+        while True:
+            time.sleep(PARENT_POLL_S)
+            if os.getppid() != parent:
+                os._exit(0)
+    threading.Thread(target=watch, name="beac-parent-watch", daemon=True).start()
+
+
+def _pool_worker() -> None:
+    exit_with_parent()
+    warm()
 
 
 def default_workers() -> int:
@@ -36,7 +61,7 @@ class LocalExecutor:
     def __init__(self, workers: int | None = None) -> None:
         self.workers = workers or default_workers()
         self._pool = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"),
-                                         initializer=warm)
+                                         initializer=_pool_worker)
 
     def submit(self, task: dict[str, Any]) -> Any:
         return self._pool.submit(run_batch, task)

@@ -259,8 +259,11 @@ def check_figure_body(body: dict[str, Any], max_points: int) -> None:
 
 
 def _init() -> None:
-    """Import the report's modules in a fresh worker, so the first request is not slower."""
+    """Import the report's modules in a fresh worker, so the first request is not slower;
+    the worker ends with the server (:func:`beac.jobs.executor.exit_with_parent`)."""
     from ..report import document, figures  # noqa: F401
+    from .executor import exit_with_parent
+    exit_with_parent()
 
 
 # -- in the server ---------------------------------------------------------------------

@@ -507,3 +507,43 @@ def test_a_sweep_worker_preloads_kernels_only_with_the_generated_kernel(
     monkeypatch.setenv(codegen.KERNEL_ENV, choice)
     points.warm()
     assert calls == ([points.PRELOAD] if choice == "generated" else [])
+
+
+def test_compiles_past_the_waiting_ones_are_declined(monkeypatch: pytest.MonkeyPatch) -> None:
+    """While one compile runs and ``MAX_WAITING`` wait, a request for yet another structure
+    is declined (its simulation stays on the interpreter); once the queue has room, the
+    same structure is taken."""
+    import threading
+    ids = ["fig06_mass_spring", "fig09_isentropic", "fig11_artificial_stroke",
+           "fig16_diesel", "fig18_compressor"]
+    nets = [compile_patch(PATCHES[i]) for i in ids]
+    assert len({codegen.structure_key(n) for n in nets}) == len(nets)
+    started, release = threading.Event(), threading.Event()
+
+    def build(net):  # noqa: ANN001, ANN202 - stands in for a compile of twenty seconds
+        started.set()
+        release.wait(30)
+        raise RuntimeError("not compiled in this test")
+    monkeypatch.setattr(codegen, "_build", build)
+    keys = [codegen.structure_key(n) for n in nets]
+    saved = {k: codegen._futures.pop(k) for k in keys if k in codegen._futures}
+    try:
+        running = codegen.request(nets[0])
+        assert running is not None and started.wait(10)       # taken off the queue
+        waiting = [codegen.request(n) for n in nets[1:1 + codegen.MAX_WAITING]]
+        assert all(f is not None for f in waiting)
+        late = nets[1 + codegen.MAX_WAITING]
+        assert codegen.request(late) is None
+        if codegen.loaded(late) is None:    # (not loaded by an earlier test of this run)
+            assert Machine(late.patch, kernel="generated").sim.kernel_name == "interpreter"
+        release.set()
+        for f in [running, *waiting]:
+            assert isinstance(f.exception(timeout=10), RuntimeError)
+        again = codegen.request(late)
+        assert again is not None
+        assert isinstance(again.exception(timeout=10), RuntimeError)
+    finally:
+        release.set()
+        for k in keys:
+            codegen._futures.pop(k, None)
+        codegen._futures.update(saved)

@@ -95,6 +95,12 @@ CACHE_ENV = "BEAC_KERNEL_CACHE"
 
 KERNEL_CHOICES = ("interpreter", "generated")
 
+MAX_WAITING = 2
+"""Compiles of new structures a process keeps waiting behind the one it runs.  Past them a
+request is declined: that simulation stays on the interpreter, and a later one of the
+same structure asks again (a flood of inline patches, each its own structure, would
+otherwise queue twenty seconds of a core for each)."""
+
 MAX_CACHED = 48
 """Generated kernels kept in the cache directory (about 2.5 MB each with numba's cache of
 them).  Writing a new one removes the least recently used past this number, so a server
@@ -965,9 +971,9 @@ _futures_lock = threading.Lock()
 
 def request(net: Network) -> Future[types.ModuleType] | None:
     """Start (once per structure and process) building ``net``'s generated kernel in the
-    background; None for a network too large to write out.  Compiles run one at a time
-    on one daemon thread (a machine of two cores runs sessions too), so a process that
-    ends does not wait for one."""
+    background; None for a network too large to write out, or while ``MAX_WAITING``
+    compiles already wait.  Compiles run one at a time on one daemon thread (a machine of
+    two cores runs sessions too), so a process that ends does not wait for one."""
     global _worker
     if not supported(net):
         return None
@@ -975,6 +981,8 @@ def request(net: Network) -> Future[types.ModuleType] | None:
     with _futures_lock:
         fut = _futures.get(key)
         if fut is None:
+            if _queue.qsize() >= MAX_WAITING:
+                return None
             fut = Future()
             _futures[key] = fut
             _queue.put((net, fut))

@@ -155,20 +155,20 @@ def test_the_next_sweep_of_a_patch_starts_with_its_known_cost(tmp_path: Path) ->
     runner.start()
     try:
         for _ in range(2):
+            ex.tasks.clear()
             job, _ = store.create("sweep", {"patch": "pescara", "until_computer_s": 320.0},
                                   "h", [{"fuel_energy": 3e4 + i} for i in range(400)])
-            ex.tasks.clear()
             assert runner.wait(job["id"], 60.0)["status"] == "done"
         second = list(ex.tasks)
+        ex.tasks.clear()
         job, _ = store.create("sweep", {"patch": "pescara", "until_computer_s": 320.0,
                                         "rtol": 1e-8}, "h2",
                               [{"fuel_energy": 3e4 + i} for i in range(400)])
-        ex.tasks.clear()
         assert runner.wait(job["id"], 60.0)["status"] == "done"
         other = list(ex.tasks)
+        ex.tasks.clear()
         job, _ = store.create("sweep", {"patch": "pescara", "until_computer_s": 3.2},
                               "h3", [{"fuel_energy": 3e4 + i} for i in range(400)])
-        ex.tasks.clear()
         assert runner.wait(job["id"], 60.0)["status"] == "done"
         shorter = list(ex.tasks)
     finally:

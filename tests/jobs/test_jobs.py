@@ -371,3 +371,36 @@ def test_explicit_points_are_stored_once_as_rows(client: TestClient) -> None:
     assert [row["fuel_energy"] for row in done["table"]] == [p["fuel_energy"] for p in pts]
     listed = next(j for j in client.get("/api/sweeps").json() if j["id"] == job["id"])
     assert "points" not in listed["request"]
+
+
+def test_a_heavy_table_is_built_once_and_kept(client: TestClient,
+                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    """A finished sweep's table never changes: a heavy one (past HEAVY_TABLE_ROWS, here
+    lowered to 2) is built once per view and sent from the cache after, byte for byte."""
+    from beac.api.routes import sweeps
+    r = client.post("/api/sweeps", json={"patch": "pescara", "until_real": 0.05, "grid": GRID})
+    jid = r.json()["id"]
+    assert client.get(f"/api/sweeps/{jid}", params={"wait": 60}).json()["status"] == "done"
+    monkeypatch.setattr(sweeps, "HEAVY_TABLE_ROWS", 2)
+    built = []
+    body = sweeps.json_body
+    monkeypatch.setattr(sweeps, "json_body", lambda *a: built.append(1) or body(*a))
+    first = client.get(f"/api/sweeps/{jid}")
+    second = client.get(f"/api/sweeps/{jid}")
+    assert first.status_code == second.status_code == 200
+    assert first.content == second.content and len(built) == 1
+    along = client.get(f"/api/sweeps/{jid}", params={"along": "fuel_energy"})
+    assert "steady_ranges" in along.json() and len(built) == 2
+    assert len(first.json()["table"]) == 6
+
+
+def test_the_table_cache_keeps_the_most_recently_used_within_its_bytes() -> None:
+    from beac.jobs.service import TableCache
+    cache = TableCache(max_bytes=10)
+    cache.put("a", b"1234")
+    cache.put("b", b"5678")
+    assert cache.get("a") == b"1234"             # now the most recently used
+    cache.put("c", b"90ab")                       # 12 bytes: the least recent goes
+    assert cache.get("b") is None and cache.get("a") == b"1234" and cache.get("c") == b"90ab"
+    cache.put("d", b"x" * 50)                     # larger than the cache: kept alone
+    assert cache.get("d") == b"x" * 50 and cache.get("a") is None

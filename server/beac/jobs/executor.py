@@ -25,23 +25,21 @@ PARENT_POLL_S = 1.0
 """How often (seconds) a pool's worker looks whether the process that started it lives."""
 
 
-def exit_with_parent() -> None:
+def exit_with_parent(parent: int) -> None:
     """In a pool's worker (its initializer): end this process within ``PARENT_POLL_S``
-    once the process that started it has gone.  A server killed outright (``kill -9``)
+    once ``parent``, the process that made the pool, has gone (at once if it has already:
+    a server killed while its workers start).  A server killed outright (``kill -9``)
     cannot shut its pools down: without this, its workers would finish their task for no
     one and then wait for work forever, holding the job store open."""
-    parent = os.getppid()
-
     def watch() -> None:
-        while True:
+        while os.getppid() == parent:
             time.sleep(PARENT_POLL_S)
-            if os.getppid() != parent:
-                os._exit(0)
+        os._exit(0)
     threading.Thread(target=watch, name="beac-parent-watch", daemon=True).start()
 
 
-def _pool_worker() -> None:
-    exit_with_parent()
+def _pool_worker(parent: int) -> None:
+    exit_with_parent(parent)
     warm()
 
 
@@ -61,7 +59,7 @@ class LocalExecutor:
     def __init__(self, workers: int | None = None) -> None:
         self.workers = workers or default_workers()
         self._pool = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"),
-                                         initializer=_pool_worker)
+                                         initializer=_pool_worker, initargs=(os.getpid(),))
 
     def submit(self, task: dict[str, Any]) -> Any:
         return self._pool.submit(run_batch, task)

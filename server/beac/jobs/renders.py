@@ -20,6 +20,7 @@ import asyncio
 import contextlib
 import math
 import multiprocessing as mp
+import os
 import threading
 from collections import OrderedDict
 from collections.abc import Callable
@@ -258,12 +259,12 @@ def check_figure_body(body: dict[str, Any], max_points: int) -> None:
                             field="channels")
 
 
-def _init() -> None:
+def _init(parent: int) -> None:
     """Import the report's modules in a fresh worker, so the first request is not slower;
     the worker ends with the server (:func:`beac.jobs.executor.exit_with_parent`)."""
     from ..report import document, figures  # noqa: F401
     from .executor import exit_with_parent
-    exit_with_parent()
+    exit_with_parent(parent)
 
 
 # -- in the server ---------------------------------------------------------------------
@@ -285,7 +286,8 @@ class RenderPool:
         with self._lock:
             if self._pool is None:
                 self._pool = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"),
-                                                 initializer=_init)
+                                                 initializer=_init,
+                                                 initargs=(os.getpid(),))
             return self._pool
 
     def _kill(self, pool: ProcessPoolExecutor) -> None:

@@ -13,6 +13,7 @@ holding a thread of the server.
 from __future__ import annotations
 
 import asyncio
+import threading
 import time
 from pathlib import Path
 from typing import Any, Literal
@@ -56,6 +57,45 @@ class JobNotDone(Refused):
 
 DEFAULT_MAX_RENDER_POINTS = 100_000
 
+HEAVY_TABLE_ROWS = 2_000
+"""A sweep of more points than this has a heavy table (a second of the server's CPU per
+10,000 rows to read and write as JSON): one is built at a time, and kept."""
+TABLE_CACHE_BYTES = 64 * 2**20
+"""Bytes of heavy tables, written as JSON, the service keeps (the most recently used)."""
+
+
+class TableCache:
+    """Heavy sweep tables as sent, by what they show (a finished sweep's never changes),
+    and the turn that lets one be built at a time: the building holds the interpreter
+    lock in turns with the event loop, and several at once would starve it."""
+
+    def __init__(self, max_bytes: int = TABLE_CACHE_BYTES) -> None:
+        self.max_bytes = max_bytes
+        self._data: dict[Any, bytes] = {}
+        self._lock = threading.Lock()
+        self._turns: dict[Any, asyncio.Lock] = {}
+
+    def get(self, key: Any) -> bytes | None:
+        with self._lock:
+            data = self._data.pop(key, None)
+            if data is not None:
+                self._data[key] = data          # now the most recently used
+            return data
+
+    def put(self, key: Any, data: bytes) -> None:
+        with self._lock:
+            self._data.pop(key, None)
+            self._data[key] = data
+            total = sum(len(d) for d in self._data.values())
+            while total > self.max_bytes and len(self._data) > 1:
+                total -= len(self._data.pop(next(iter(self._data))))
+
+    def turn(self) -> asyncio.Lock:
+        """The lock of the running event loop (a service may outlive one loop)."""
+        loop = asyncio.get_running_loop()
+        with self._lock:
+            return self._turns.setdefault(loop, asyncio.Lock())
+
 
 class JobService:
     def __init__(self, store_dir: str | Path, limits: Limits, *, max_active: int = 8,
@@ -71,6 +111,7 @@ class JobService:
         self.runner = JobRunner(self.store, lambda: make_executor(dask, workers),
                                 point_wall_s=limits.max_point_wall_s)
         self.renders = RenderPool(render_workers, render_timeout_s, max_queued_renders)
+        self.tables = TableCache()
 
     def resume(self) -> int:
         """Carry on with the jobs a previous process left unfinished."""

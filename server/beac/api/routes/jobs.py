@@ -11,7 +11,7 @@ import asyncio
 import json
 from typing import Any
 
-from fastapi import HTTPException, Response
+from fastapi import HTTPException
 from fastapi.responses import JSONResponse
 
 from ...engine.errors import BeacError, shown
@@ -37,14 +37,14 @@ def job_view(job: dict[str, Any], base: str) -> dict[str, Any]:
     return out
 
 
-def json_response(view: dict[str, Any], key: str, rows: list[Any]) -> Response:
+def json_body(view: dict[str, Any], key: str, rows: list[Any]) -> bytes:
     """``view`` with ``rows`` under ``key``, written as JSON one row at a time (as
     FastAPI writes a response: UTF-8, no NaN)."""
     def dump(x: Any) -> str:
         return json.dumps(x, ensure_ascii=False, allow_nan=False, separators=(",", ":"))
     head = dump(view)[:-1]
     body = f"{head}{',' if view else ''}{dump(key)}:[{','.join(dump(r) for r in rows)}]}}"
-    return Response(body.encode("utf-8"), media_type="application/json")
+    return body.encode("utf-8")
 
 
 def find_job(service: JobService, jid: str, kind: str, owner: str | None) -> dict[str, Any]:

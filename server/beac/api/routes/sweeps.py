@@ -10,10 +10,11 @@ from fastapi.responses import PlainTextResponse
 
 from ...engine.errors import shown
 from ...jobs import tables
+from ...jobs.service import HEAVY_TABLE_ROWS
 from ...jobs.spec import SweepRequest
 from ..deps import JobsDep, OwnerDep
 from ..schemas import errors
-from .jobs import cancel, find_job, job_view, json_response, points, submit, wait_job
+from .jobs import cancel, find_job, job_view, json_body, points, submit, wait_job
 from .render import FIGURE_TYPES, Fmt, rendered
 from .runs import IdempotencyKey
 
@@ -42,7 +43,7 @@ async def get_sweep(jid: str, jobs: JobsDep, owner: OwnerDep,
                     wait: float = Query(0.0, ge=0.0, le=60.0)) -> Response:
     job = await wait_job(jobs, jid, "sweep", owner, wait)
 
-    def build() -> Response:
+    def build() -> bytes:
         # a table of 20,000 points (7 MB of JSON): read, tabled and written off the event
         # loop, a row at a time (one call of the JSON writer over all of it would hold the
         # interpreter lock, and so the event loop, for a tenth of a second)
@@ -54,8 +55,18 @@ async def get_sweep(jid: str, jobs: JobsDep, owner: OwnerDep,
             if along not in tables.swept_names(job, pts):
                 raise HTTPException(422, f"{shown(along, 40)} is not swept in this sweep")
             view["steady_ranges"] = tables.steady_ranges(job, pts, along)
-        return json_response(view, "table", rows)
-    return await asyncio.to_thread(build)
+        return json_body(view, "table", rows)
+    if job["n_points"] <= HEAVY_TABLE_ROWS:
+        body = await asyncio.to_thread(build)
+    else:
+        # what the table shows: the job may be seen by this owner (wait_job checked)
+        key = (jid, job["updated"], job["status"], job["n_done"], job["n_failed"], along)
+        async with jobs.tables.turn():
+            body = jobs.tables.get(key)
+            if body is None:
+                body = await asyncio.to_thread(build)
+                jobs.tables.put(key, body)
+    return Response(body, media_type="application/json")
 
 
 @router.get("/api/sweeps/{jid}/table.csv", summary="The table of points as CSV",

@@ -15,6 +15,7 @@ from __future__ import annotations
 import asyncio
 import threading
 import time
+import weakref
 from pathlib import Path
 from typing import Any, Literal
 
@@ -73,7 +74,8 @@ class TableCache:
         self.max_bytes = max_bytes
         self._data: dict[Any, bytes] = {}
         self._lock = threading.Lock()
-        self._turns: dict[Any, asyncio.Lock] = {}
+        # one lock per event loop, dropped with its loop
+        self._turns: weakref.WeakKeyDictionary[Any, asyncio.Lock] = weakref.WeakKeyDictionary()
 
     def get(self, key: Any) -> bytes | None:
         with self._lock:

@@ -46,18 +46,19 @@ STREAM = (
 
 
 WATCH = (
-    "import sys, time, os; from distributed import Client\n"
+    "import json, sys, time, os; from distributed import Client\n"
     "c = Client(os.environ['BEAC_DASK_ADDRESS'], timeout=20)\n"
-    "before, dead = int(sys.argv[1]), set(sys.argv[2:])\n"
-    "def batch_by(dask_scheduler, before, dead):\n"
-    "    return any(str(r['key']).startswith('run_batch') and r['worker'] in dead\n"
-    "               for r in list(dask_scheduler.get_task_stream())[before:])\n"
+    "dead = set(sys.argv[1:])\n"
+    "def held_by(dask_scheduler, dead):\n"
+    "    return sorted(str(ts.key) for a in dead if a in dask_scheduler.workers\n"
+    "                  for ts in dask_scheduler.workers[a].processing\n"
+    "                  if str(ts.key).startswith('run_batch'))\n"
     "print('ready')\n"
     "end = time.monotonic() + 120\n"
-    "while not c.run_on_scheduler(batch_by, before=before, dead=dead):\n"
+    "while not (held := c.run_on_scheduler(held_by, dead=dead)):\n"
     "    if time.monotonic() > end: print('timeout'); sys.exit(1)\n"
     "    time.sleep(0.02)\n"
-    "print('seen')\n")
+    "print(json.dumps(held))\n")
 
 
 def _loopback(value: str, ports: dict[str, int]) -> str:
@@ -183,12 +184,13 @@ def test_a_worker_killed_mid_sweep_loses_no_point(
     before = _stream_len(server)
     dead = {a for a, n in exec_json(server, STREAM)["workers"].items() if n == "worker-2"}
     t0 = time.monotonic()
-    # worker-2 is killed the moment the scheduler has seen it finish a batch of this sweep
-    # (so the worker that dies is one of the sweep's, whichever finished first): a watcher
-    # inside the server's container polls the scheduler every 20 ms (a podman exec per
-    # poll would take longer than the sweep)
+    # worker-2 is killed the moment the scheduler has given it a batch of this sweep, so it
+    # dies holding points: a watcher inside the server's container polls the scheduler
+    # every 20 ms (a podman exec per poll would take longer than a batch).  Killing it
+    # after it had finished a batch raced the rest of the sweep, which on a fast machine
+    # was done before the kill landed.
     with subprocess.Popen(
-            ["podman", "exec", server, "python", "-u", "-c", WATCH, str(before), *dead],
+            ["podman", "exec", server, "python", "-u", "-c", WATCH, *dead],
             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) as watcher:
         assert watcher.stdout is not None
         try:
@@ -197,7 +199,8 @@ def test_a_worker_killed_mid_sweep_loses_no_point(
             jid = _post_sweep(base)
             seen = watcher.stdout.readline().strip()
             podman("kill", names["worker-2"])
-            assert seen == "seen", seen
+            assert seen.startswith("["), seen
+            held = set(json.loads(seen))
         finally:
             watcher.kill()                  # the streams are closed by the with block
     job = _sweep(base, jid, wait=0)
@@ -211,12 +214,16 @@ def test_a_worker_killed_mid_sweep_loses_no_point(
     info = exec_json(server, STREAM)
     assert sorted(info["workers"].values()) == ["worker-1"]
     mine = [t for t in info["tasks"][before:] if t[0].startswith("run_batch")]
-    # the killed worker had run batches of this sweep; the survivor ran the rest, after
-    # the kill
-    assert any(addr in dead for _, addr, _ in mine), mine
-    survivor = [stop for _, addr, stop in mine if addr not in dead]
-    assert survivor and max(survivor) > killed, (killed, mine)
+    # a batch the killed worker held and had not finished was run again by the survivor,
+    # after the kill; every batch it held was finished by one of them
+    done_by = {key: addr for key, addr, _ in mine}
+    assert held <= set(done_by), (held, mine)
+    rerun = [key for key, addr, stop in mine
+             if key in held and addr not in dead and stop > killed]
+    assert rerun, (held, killed, mine)
     after = _tasks_by_worker(server, before)
-    figure(f"killed worker: worker-2 killed when {killed_at} of {N_POINTS} points were "
-           f"stored; the sweep finished on worker-1 in {wall:.1f} s in all, no point lost, "
-           f"table equal to the local sweep; run_batch tasks per worker: {json.dumps(after)}")
+    figure(f"killed worker: worker-2 killed holding {len(held)} batch(es), when {killed_at} "
+           f"of {N_POINTS} points were stored; {len(rerun)} of them run again on worker-1; "
+           f"the sweep finished in {wall:.1f} s in all, no point lost, table equal to the "
+           f"local sweep; "
+           f"run_batch tasks per worker: {json.dumps(after)}")

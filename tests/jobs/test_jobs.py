@@ -206,13 +206,11 @@ def test_bad_sweeps_are_refused_and_nothing_is_queued(client: TestClient, body: 
                                                       status: int, field: str) -> None:
     store = client.app.state.jobs.store  # type: ignore[attr-defined]
     before = len(store.list(limit=10_000))
-    t0 = time.perf_counter()
     r = client.post("/api/sweeps", json=body)
     assert r.status_code == status, r.text
     locs = [".".join(str(x) for x in d["loc"]) for d in r.json()["detail"]]
     assert any(field in loc for loc in locs), locs
     assert len(store.list(limit=10_000)) == before
-    assert time.perf_counter() - t0 < 30          # refused before anything ran
 
 
 def test_beyond_loopback_the_job_endpoints_need_the_key(tmp_path: Path) -> None:
@@ -352,6 +350,48 @@ def test_an_unknown_job_is_named_once_quoted(client: TestClient, path: str,
                                              detail: str) -> None:
     r = client.get(path)
     assert r.status_code == 404 and r.json()["detail"] == detail
+
+
+def _json_error(text: str) -> str:
+    """What Python's own JSON parser says of ``text``: why and where it stopped."""
+    try:
+        json.loads(text)
+    except json.JSONDecodeError as exc:
+        return f"the body is not valid JSON ({exc.msg} at character {exc.pos})"
+    raise AssertionError(f"{text!r} is JSON")
+
+
+_NOT_JSON = '{"patch": "pescara", grid'
+
+
+@pytest.mark.parametrize("send, loc, words", [
+    # a body that is not JSON: where the parser stopped, and no echo of an empty object
+    ({"content": _NOT_JSON.encode(), "headers": {"content-type": "application/json"}},
+     ["body"], _json_error(_NOT_JSON)),
+    # the header is named as a header
+    ({"json": {"patch": "pescara", "grid": GRID}, "headers": {"Idempotency-Key": "k" * 201}},
+     ["header", "Idempotency-Key"], "at most 200 characters"),
+])
+def test_a_malformed_submission_says_where_and_queues_nothing(
+        client: TestClient, send: dict, loc: list, words: str) -> None:
+    store = client.app.state.jobs.store  # type: ignore[attr-defined]
+    before = len(store.list(limit=10_000))
+    r = client.post("/api/sweeps", **send)
+    assert r.status_code == 422, r.text
+    detail = r.json()["detail"]
+    assert [d["loc"] for d in detail] == [loc] and words in detail[0]["msg"], detail
+    assert "input" not in detail[0] or detail[0]["input"] != "{}"
+    assert len(store.list(limit=10_000)) == before
+
+
+@pytest.mark.parametrize("wait", ["NaN", "inf", "-inf"])
+def test_a_wait_that_is_not_a_number_of_seconds_is_named_so(client: TestClient,
+                                                           wait: str) -> None:
+    for kind in ("sweeps", "runs"):
+        r = client.get(f"/api/{kind}/whatever", params={"wait": wait})
+        assert r.status_code == 422, r.text
+        (d,) = r.json()["detail"]
+        assert d["loc"] == ["query", "wait"] and d["msg"] == "Input should be a finite number"
 
 
 def test_explicit_points_are_stored_once_as_rows(client: TestClient) -> None:

@@ -66,6 +66,17 @@ def _short(value: Any, limit: int = 80) -> Any:
     return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
 
 
+def _invalid_json(e: dict[str, Any]) -> dict[str, Any]:
+    """A body that is not JSON: where the parser stopped and why (FastAPI's own error
+    gives the offset in ``loc`` and an empty object as the input)."""
+    loc = list(e.get("loc", ()))
+    at = loc[1] if len(loc) > 1 and isinstance(loc[1], int) else None
+    why = (e.get("ctx") or {}).get("error") or "not JSON"
+    where = f" at character {at}" if at is not None else ""
+    return {"loc": ["body"], "msg": f"the body is not valid JSON ({why}{where}): send one "
+            "JSON object", "type": "json_invalid"}
+
+
 def _error(status: int, detail: Any, headers: dict[str, str] | None = None) -> AsciiJSON:
     return AsciiJSON({"detail": detail}, status_code=status, headers=headers)
 
@@ -80,7 +91,8 @@ def _install_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(RequestValidationError)
     async def invalid(_: Request, exc: RequestValidationError) -> JSONResponse:
         # pydantic echoes the offending input: shortened, so a huge value is not sent back
-        out = [{"loc": list(e.get("loc", ())), "msg": e.get("msg", ""),
+        out = [_invalid_json(e) if e.get("type") == "json_invalid" else
+               {"loc": list(e.get("loc", ())), "msg": e.get("msg", ""),
                 "type": e.get("type", ""), "input": _short(e.get("input"))}
                for e in exc.errors()[:20]]
         return _error(422, out)

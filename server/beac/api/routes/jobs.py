@@ -9,14 +9,19 @@ from __future__ import annotations
 
 import asyncio
 import json
-from typing import Any
+from typing import Annotated, Any
 
-from fastapi import HTTPException
+from fastapi import HTTPException, Query
 from fastapi.responses import JSONResponse
 
-from ...engine.errors import BeacError, shown
+from ...engine.errors import shown
 from ...jobs.service import IdempotencyConflict, JobsBusy, JobService
 from ...jobs.spec import RunJobRequest, SweepRequest
+
+# a long poll's ``?wait=``: seconds, finite (NaN would pass neither bound and be refused as
+# past the upper one)
+Wait = Annotated[float, Query(ge=0.0, le=60.0, allow_inf_nan=False,
+                              description="seconds to wait for the job to end (0 to 60)")]
 
 
 def job_view(job: dict[str, Any], base: str) -> dict[str, Any]:
@@ -67,8 +72,6 @@ async def wait_job(service: JobService, jid: str, kind: str, owner: str | None,
 async def submit(service: JobService, req: RunJobRequest | SweepRequest, key: str | None,
                  owner: str | None, base: str) -> JSONResponse:
     """Validate and queue (validation compiles the patch: off the event loop)."""
-    if key is not None and not (0 < len(key) <= 200):
-        raise BeacError("Idempotency-Key must be 1 to 200 characters", field="Idempotency-Key")
     try:
         job, created = await asyncio.to_thread(service.submit, req, key, owner)
     except JobsBusy as exc:

@@ -13,11 +13,12 @@ from ...engine.errors import shown
 from ...jobs.spec import RunJobRequest
 from ..deps import JobsDep, OwnerDep
 from ..schemas import errors
-from .jobs import cancel, find_job, job_view, points, submit, wait_job
+from .jobs import Wait, cancel, find_job, job_view, points, submit, wait_job
 from .render import FIGURE_TYPES, Fmt, rendered
 
 router = APIRouter(tags=["runs"], responses=errors(401, 403))
-IdempotencyKey = Annotated[str | None, Header(alias="Idempotency-Key")]
+IdempotencyKey = Annotated[str | None, Header(alias="Idempotency-Key", min_length=1,
+                                              max_length=200)]
 
 
 def _done_run(jobs: JobsDep, jid: str, owner: str | None) -> dict[str, Any]:
@@ -45,9 +46,7 @@ async def post_run(req: RunJobRequest, jobs: JobsDep, owner: OwnerDep,
 @router.get("/api/runs/{jid}", summary="Status, progress and metrics of a run",
             responses=errors(404))
 async def get_run(jid: str, jobs: JobsDep, owner: OwnerDep,
-                  wait: float = Query(0.0, ge=0.0, le=60.0,
-                                      description="seconds to wait for the end")
-                  ) -> dict[str, Any]:
+                  wait: Wait = 0.0) -> dict[str, Any]:
     job = await wait_job(jobs, jid, "run", owner, wait)
     view = job_view(job, "/api/runs")
     if job["status"] in ("done", "failed"):

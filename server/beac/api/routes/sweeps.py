@@ -14,7 +14,7 @@ from ...jobs.service import HEAVY_TABLE_ROWS
 from ...jobs.spec import SweepRequest
 from ..deps import JobsDep, OwnerDep
 from ..schemas import errors
-from .jobs import cancel, find_job, job_view, json_body, points, submit, wait_job
+from .jobs import Wait, cancel, find_job, job_view, json_body, points, submit, wait_job
 from .render import FIGURE_TYPES, Fmt, rendered
 from .runs import IdempotencyKey
 
@@ -40,7 +40,7 @@ async def get_sweep(jid: str, jobs: JobsDep, owner: OwnerDep,
                     along: str | None = Query(None, max_length=80, description="also give the "
                                               "steady range of this swept name for each value "
                                               "of the others"),
-                    wait: float = Query(0.0, ge=0.0, le=60.0)) -> Response:
+                    wait: Wait = 0.0) -> Response:
     job = await wait_job(jobs, jid, "sweep", owner, wait)
 
     def build() -> bytes:

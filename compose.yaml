@@ -33,6 +33,8 @@ services:
       BEAC_MAX_SESSIONS: "32"
       BEAC_MAX_ACTIVE_JOBS: "8"
       BEAC_MAX_SWEEP_POINTS: "20000"
+      # the job store (the beac-jobs volume): past this, the oldest finished jobs go
+      BEAC_MAX_STORE_BYTES: "1073741824"
     ports:
       - "127.0.0.1:8000:8000"
     volumes:

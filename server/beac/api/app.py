@@ -130,7 +130,8 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
                       dask=cfg.dask_address, render_workers=cfg.render_workers,
                       render_timeout_s=cfg.render_timeout_s,
                       max_queued_renders=cfg.max_queued_renders,
-                      max_render_points=cfg.max_render_points)
+                      max_render_points=cfg.max_render_points,
+                      max_store_bytes=cfg.max_store_bytes)
     store = SessionStore(cfg.max_sessions, cfg.session_idle_s, cfg.max_sessions_per_address)
 
     @asynccontextmanager

@@ -73,6 +73,9 @@ class ServerSettings(BaseSettings):
                             description="the job store: SQLite database and result arrays")
     max_sweep_points: int = Field(20_000, ge=1, description="points one sweep may have")
     max_active_jobs: int = Field(8, ge=1, description="jobs queued or running at once")
+    max_store_bytes: int = Field(1 << 30, ge=1 << 20, description="bytes of requests, "
+                                 "results and traces the job store keeps: past it, the "
+                                 "oldest finished jobs are removed as new ones come")
     workers: int | None = Field(None, ge=1, description="local worker processes (default: "
                                                         "one per core)")
     dask_address: str | None = Field(None, description="run job points on this Dask "

@@ -15,6 +15,7 @@ import logging
 import math
 import threading
 import time
+import uuid
 from collections.abc import Callable
 from typing import Any
 
@@ -245,19 +246,25 @@ class JobRunner:
             results = [(i, "failed", {"error": f"the worker failed: {type(exc).__name__}: "
                                                f"{exc}", "state": "error"})
                        for i in sorted(idxs - retry)]
+        saved = None
         try:
             for i, (idx, status, res) in enumerate(results):
                 arrays = res.pop("arrays", None)
                 if arrays is not None:
-                    np.savez_compressed(self.store.arrays_path(jid), **arrays)
+                    # compressed outside the store's lock, under a name of its own; the
+                    # store moves it into place with the result (or drops it)
+                    saved = self.store.arrays_path(f"{jid}.{uuid.uuid4().hex[:8]}.part")
+                    np.savez_compressed(saved, **arrays)
                 results[i] = (idx, status, res)
-            self.store.store_results(jid, results)
+            self.store.store_results(jid, results, saved)
             if self.store.finish_if_complete(jid) is not None:
                 with self._cv:
                     for key in [k for k in self._crashes if k[0] == jid]:
                         del self._crashes[key]
         except Exception:
             log.exception("storing results of job %s failed", jid)
+            if saved is not None:
+                saved.unlink(missing_ok=True)
         finally:
             with self._cv:
                 self._forget(jid, idxs)

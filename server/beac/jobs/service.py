@@ -13,6 +13,7 @@ holding a thread of the server.
 from __future__ import annotations
 
 import asyncio
+import logging
 import threading
 import time
 import weakref
@@ -38,6 +39,8 @@ from .renders import (
 from .runner import JobRunner
 from .spec import Limits, RunJobRequest, SweepRequest, validate_run, validate_sweep
 from .store import FINAL, JobStore
+
+log = logging.getLogger("beac.jobs")
 
 
 class JobsBusy(BeacError):
@@ -105,10 +108,12 @@ class JobService:
                  render_workers: int = DEFAULT_RENDER_WORKERS,
                  render_timeout_s: float = DEFAULT_RENDER_TIMEOUT_S,
                  max_queued_renders: int = DEFAULT_MAX_QUEUED_RENDERS,
-                 max_render_points: int = DEFAULT_MAX_RENDER_POINTS) -> None:
+                 max_render_points: int = DEFAULT_MAX_RENDER_POINTS,
+                 max_store_bytes: int | None = None) -> None:
         self.store = JobStore(store_dir)
         self.limits = limits
         self.max_active = max_active
+        self.max_store_bytes = max_store_bytes
         self.max_render_points = max_render_points
         self.runner = JobRunner(self.store, lambda: make_executor(dask, workers),
                                 point_wall_s=limits.max_point_wall_s)
@@ -116,7 +121,9 @@ class JobService:
         self.tables = TableCache()
 
     def resume(self) -> int:
-        """Carry on with the jobs a previous process left unfinished."""
+        """Carry on with the jobs a previous process left unfinished (and hold the store
+        to its size, which may have been lowered since)."""
+        self.prune()
         n = len(self.store.active())
         if n:
             self.runner.wake()
@@ -138,6 +145,8 @@ class JobService:
         v = validate_run(req, self.limits) if isinstance(req, RunJobRequest) \
             else validate_sweep(req, self.limits)
         self._check_room(known)
+        if not known:
+            self.prune()
         # explicit points are stored once, as the job's rows (with their params), not again
         # in its request: a request is read whenever the job is (each dispatch, each poll)
         body = {**{k: x for k, x in v.request.items() if k != "points"},
@@ -150,6 +159,17 @@ class JobService:
         if created:
             self.runner.wake()
         return job, created
+
+    def prune(self) -> list[str]:
+        """Remove the oldest finished jobs while the store holds more than
+        ``max_store_bytes`` (nothing without a cap); returns their ids."""
+        if self.max_store_bytes is None:
+            return []
+        gone = self.store.prune(self.max_store_bytes)
+        if gone:
+            log.info("the job store passed %d bytes: removed %d finished job(s), the oldest",
+                     self.max_store_bytes, len(gone))
+        return gone
 
     def _check_room(self, known: bool) -> None:
         if not known and self.store.count_active() >= self.max_active:

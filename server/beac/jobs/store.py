@@ -8,6 +8,10 @@ the first stored result wins).  The database survives a SIGKILL: WAL mode with
 ``synchronous=NORMAL`` loses at most the last transactions, never corrupts,
 and a restarted server finds every job not finished and carries on.
 
+Each job keeps the bytes its request, points, results and arrays take (``bytes``), so
+that :meth:`JobStore.prune` can hold the store to a size: the oldest finished jobs go
+first, and a job still queued or running is never removed.
+
 Layout of the store directory::
 
     jobs.sqlite3       jobs and points
@@ -38,7 +42,8 @@ CREATE TABLE IF NOT EXISTS jobs (
     idempotency_key TEXT UNIQUE,      -- OWNER, newline, KEY: per owner
     n_points INTEGER NOT NULL,
     error TEXT,
-    owner TEXT                        -- who submitted it (opaque; NULL: no key)
+    owner TEXT,                       -- who submitted it (opaque; NULL: no key)
+    bytes INTEGER NOT NULL DEFAULT 0  -- its request, params, results and arrays
 );
 CREATE TABLE IF NOT EXISTS points (
     job_id TEXT NOT NULL REFERENCES jobs(id) ON DELETE CASCADE,
@@ -92,7 +97,8 @@ class JobStore:
         """Bring a database made by an older version up to this schema.
 
         Jobs got an ``owner``, and idempotency keys became per owner (stored as
-        the owner, a newline, the key): the jobs already there had no owner.
+        the owner, a newline, the key): the jobs already there had no owner.  Then
+        they got ``bytes``, reckoned here for the jobs already there.
         """
         with self._tx() as db:
             cols = {r["name"] for r in db.execute("PRAGMA table_info(jobs)")}
@@ -100,6 +106,16 @@ class JobStore:
                 db.execute("ALTER TABLE jobs ADD COLUMN owner TEXT")
                 db.execute("UPDATE jobs SET idempotency_key = char(10) || idempotency_key "
                            "WHERE idempotency_key IS NOT NULL")
+            if "bytes" not in cols:
+                db.execute("ALTER TABLE jobs ADD COLUMN bytes INTEGER NOT NULL DEFAULT 0")
+                db.execute("UPDATE jobs SET bytes = LENGTH(request) + (SELECT COALESCE(SUM("
+                           "LENGTH(params) + COALESCE(LENGTH(result), 0)), 0) FROM points "
+                           "WHERE job_id = jobs.id)")
+                for r in db.execute("SELECT id FROM jobs WHERE kind = 'run'").fetchall():
+                    arrays = self.arrays_path(r["id"])
+                    if arrays.exists():
+                        db.execute("UPDATE jobs SET bytes = bytes + ? WHERE id = ?",
+                                   (arrays.stat().st_size, r["id"]))
 
     def close(self) -> None:
         with self._lock:
@@ -136,13 +152,15 @@ class JobStore:
                         raise KeyError(idempotency_key)
                     return self._job(row), False
             jid = uuid.uuid4().hex[:16]
+            text = json.dumps(request)
+            params = [json.dumps(p) for p in points]
             db.execute("INSERT INTO jobs (id, kind, status, created, updated, request, "
-                       "request_hash, idempotency_key, n_points, owner) "
-                       "VALUES (?,?,?,?,?,?,?,?,?,?)",
-                       (jid, kind, "queued", now, now, json.dumps(request), request_hash,
-                        scoped, len(points), owner))
+                       "request_hash, idempotency_key, n_points, owner, bytes) "
+                       "VALUES (?,?,?,?,?,?,?,?,?,?,?)",
+                       (jid, kind, "queued", now, now, text, request_hash,
+                        scoped, len(points), owner, len(text) + sum(map(len, params))))
             db.executemany("INSERT INTO points (job_id, idx, params, status) VALUES (?,?,?,?)",
-                           [(jid, i, json.dumps(p), "pending") for i, p in enumerate(points)])
+                           [(jid, i, q, "pending") for i, q in enumerate(params)])
             row = db.execute("SELECT * FROM jobs WHERE id = ?", (jid,)).fetchone()
         return self._job(row), True
 
@@ -220,26 +238,70 @@ class JobStore:
                                     (jid, limit)).fetchall()
             return [(r["idx"], json.loads(r["params"])) for r in rows]
 
-    def store_results(self, jid: str, results: Sequence[tuple[int, str, dict[str, Any]]]
-                      ) -> int:
+    def store_results(self, jid: str, results: Sequence[tuple[int, str, dict[str, Any]]],
+                      arrays: Path | None = None) -> int:
         """Write ``(idx, status, result)`` of finished points; returns how many were new.
 
-        A cancelled job's table is frozen: results still in flight when it was
-        cancelled are dropped.
+        ``arrays`` is a run's traces, written beside the store under another name: they
+        are moved to :meth:`arrays_path` with the result, or removed if it is not stored.
+        A cancelled (or removed) job's table is frozen: results still in flight when it
+        was cancelled are dropped.
         """
         now = time.time()
+        try:
+            with self._tx() as db:
+                row = db.execute("SELECT status FROM jobs WHERE id = ?", (jid,)).fetchone()
+                if row is None or row["status"] == "cancelled":
+                    return 0
+                n = added = 0
+                for idx, status, result in results:
+                    text = json.dumps(result, default=str)
+                    cur = db.execute("UPDATE points SET status = ?, result = ?, finished = ? "
+                                     "WHERE job_id = ? AND idx = ? AND status = 'pending'",
+                                     (status, text, now, jid, idx))
+                    if cur.rowcount:
+                        n += 1
+                        added += len(text)
+                if arrays is not None and n:
+                    added += arrays.stat().st_size
+                    arrays.replace(self.arrays_path(jid))
+                    arrays = None
+                db.execute("UPDATE jobs SET updated = ?, bytes = bytes + ? WHERE id = ?",
+                           (now, added, jid))
+                return n
+        finally:
+            if arrays is not None:
+                arrays.unlink(missing_ok=True)
+
+    def total_bytes(self) -> int:
+        """The bytes every job's request, points, results and arrays take."""
+        with self._lock:
+            return int(self._db.execute("SELECT COALESCE(SUM(bytes), 0) FROM jobs"
+                                        ).fetchone()[0])
+
+    def prune(self, keep_bytes: int) -> list[str]:
+        """Remove finished jobs, the least recently changed first, until the store holds
+        at most ``keep_bytes`` (or none finished is left); returns their ids.
+
+        A job queued or running is never removed, so the store can pass ``keep_bytes`` by
+        what those hold.  SQLite reuses the pages it frees: the file stops growing
+        rather than shrinking.
+        """
+        gone: list[str] = []
         with self._tx() as db:
-            row = db.execute("SELECT status FROM jobs WHERE id = ?", (jid,)).fetchone()
-            if row is None or row["status"] == "cancelled":
-                return 0
-            n = 0
-            for idx, status, result in results:
-                cur = db.execute("UPDATE points SET status = ?, result = ?, finished = ? "
-                                 "WHERE job_id = ? AND idx = ? AND status = 'pending'",
-                                 (status, json.dumps(result, default=str), now, jid, idx))
-                n += cur.rowcount
-            db.execute("UPDATE jobs SET updated = ? WHERE id = ?", (now, jid))
-            return n
+            total = int(db.execute("SELECT COALESCE(SUM(bytes), 0) FROM jobs").fetchone()[0])
+            if total <= keep_bytes:
+                return gone
+            for r in db.execute("SELECT id, bytes FROM jobs WHERE status IN (?, ?, ?) "
+                                "ORDER BY updated, created", FINAL).fetchall():
+                if total <= keep_bytes:
+                    break
+                db.execute("DELETE FROM jobs WHERE id = ?", (r["id"],))
+                total -= int(r["bytes"])
+                gone.append(r["id"])
+        for jid in gone:
+            self.arrays_path(jid).unlink(missing_ok=True)
+        return gone
 
     def points(self, jid: str, owner: str | None = None) -> list[dict[str, Any]]:
         """The job's points in order (none if it is not ``owner``'s, unless that is None)."""

@@ -434,6 +434,42 @@ def test_a_heavy_table_is_built_once_and_kept(client: TestClient,
     assert len(first.json()["table"]) == 6
 
 
+def test_a_running_heavy_table_is_built_again_at_most_so_often(
+        client: TestClient, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A running sweep's table changes with each batch: a poll within ``running_s`` of the
+    last build gets that build (the progress it shows is its own), a later one a new
+    build, and the finished table is built once more, as it ends."""
+    from beac.api.routes import sweeps
+    jobs = client.app.state.jobs  # type: ignore[attr-defined]
+    monkeypatch.setattr(sweeps, "HEAVY_TABLE_ROWS", 2)
+    monkeypatch.setattr(jobs.tables, "running_s", 3600.0)
+    built = []
+    body = sweeps.json_body
+    monkeypatch.setattr(sweeps, "json_body", lambda *a: built.append(1) or body(*a))
+    pts = [{"fuel_energy": 40000.0 + 100.0 * i} for i in range(60)]
+    jid = client.post("/api/sweeps", json={"patch": "pescara", "until_real": 2,
+                                           "points": pts}).json()["id"]
+    deadline = time.monotonic() + 120
+    while jobs.get(jid)["n_done"] == 0:
+        assert time.monotonic() < deadline, "the sweep did not start"
+        time.sleep(0.05)
+    first = client.get(f"/api/sweeps/{jid}").json()
+    assert first["status"] == "running", "the sweep ended before the test could poll it"
+    n = len(built)
+    while jobs.get(jid)["n_done"] == first["n_done"]:
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    again = client.get(f"/api/sweeps/{jid}").json()
+    assert again == first and len(built) == n          # the last build, as it was
+    monkeypatch.setattr(jobs.tables, "running_s", 0.0)
+    later = client.get(f"/api/sweeps/{jid}").json()
+    assert len(built) == n + 1 and later["n_done"] > first["n_done"]
+    assert sum(r["state"] is not None for r in later["table"]) >= later["n_done"]
+    monkeypatch.setattr(jobs.tables, "running_s", 3600.0)
+    done = client.get(f"/api/sweeps/{jid}", params={"wait": 60}).json()
+    assert done["status"] == "done" and done["n_done"] == 60 and len(built) >= n + 2
+
+
 def test_the_table_cache_keeps_the_most_recently_used_within_its_bytes() -> None:
     from beac.jobs.service import TableCache
     cache = TableCache(max_bytes=10)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 import threading
 import time
 import weakref
@@ -66,6 +67,10 @@ HEAVY_TABLE_ROWS = 2_000
 10,000 rows to read and write as JSON): one is built at a time, and kept."""
 TABLE_CACHE_BYTES = 64 * 2**20
 """Bytes of heavy tables, written as JSON, the service keeps (the most recently used)."""
+RUNNING_TABLE_S = 2.0
+"""A running sweep's heavy table changes with every batch stored: it is built again at
+most this often (wall seconds) per view, and a poll in between gets the last one built,
+which shows the progress of when it was built."""
 
 
 class TableCache:
@@ -73,9 +78,12 @@ class TableCache:
     and the turn that lets one be built at a time: the building holds the interpreter
     lock in turns with the event loop, and several at once would starve it."""
 
-    def __init__(self, max_bytes: int = TABLE_CACHE_BYTES) -> None:
+    def __init__(self, max_bytes: int = TABLE_CACHE_BYTES,
+                 running_s: float = RUNNING_TABLE_S) -> None:
         self.max_bytes = max_bytes
+        self.running_s = running_s
         self._data: dict[Any, bytes] = {}
+        self._latest: dict[Any, tuple[float, Any]] = {}     # view: (built at, key)
         self._lock = threading.Lock()
         # one lock per event loop, dropped with its loop
         self._turns: weakref.WeakKeyDictionary[Any, asyncio.Lock] = weakref.WeakKeyDictionary()
@@ -87,8 +95,24 @@ class TableCache:
                 self._data[key] = data          # now the most recently used
             return data
 
-    def put(self, key: Any, data: bytes) -> None:
+    def recent(self, view: Any) -> bytes | None:
+        """The table last built for ``view`` (a running sweep's), if that was at most
+        ``running_s`` ago."""
         with self._lock:
+            built, key = self._latest.get(view, (-math.inf, None))
+            if time.monotonic() - built > self.running_s:
+                return None
+        return self.get(key)
+
+    def put(self, key: Any, data: bytes, view: Any = None) -> None:
+        """Keep ``data`` as the table ``key`` shows (and as the last one built of
+        ``view``)."""
+        with self._lock:
+            if view is not None:
+                self._latest.pop(view, None)
+                self._latest[view] = (time.monotonic(), key)
+                while len(self._latest) > 4096:
+                    del self._latest[next(iter(self._latest))]
             self._data.pop(key, None)
             self._data[key] = data
             total = sum(len(d) for d in self._data.values())

@@ -12,6 +12,7 @@ from ...engine.errors import shown
 from ...jobs import tables
 from ...jobs.service import HEAVY_TABLE_ROWS
 from ...jobs.spec import SweepRequest
+from ...jobs.store import FINAL
 from ..deps import JobsDep, OwnerDep
 from ..schemas import errors
 from .jobs import Wait, cancel, find_job, job_view, json_body, points, submit, wait_job
@@ -63,9 +64,11 @@ async def get_sweep(jid: str, jobs: JobsDep, owner: OwnerDep,
         key = (jid, job["updated"], job["status"], job["n_done"], job["n_failed"], along)
         async with jobs.tables.turn():
             body = jobs.tables.get(key)
+            if body is None and job["status"] not in FINAL:
+                body = jobs.tables.recent((jid, along))
             if body is None:
                 body = await asyncio.to_thread(build)
-                jobs.tables.put(key, body)
+                jobs.tables.put(key, body, view=(jid, along))
     return Response(body, media_type="application/json")
 
 

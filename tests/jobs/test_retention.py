@@ -149,3 +149,84 @@ def test_a_runs_traces_are_counted_and_go_with_it(capped: TestClient, tmp_path: 
     assert not arrays.exists() and capped.get(f"/api/runs/{first}").status_code == 404
     assert capped.get(f"/api/runs/{second}", params={"wait": 60}).json()["status"] == "done"
     assert (tmp_path / "runs" / f"{second}.npz").exists()
+
+
+def test_a_job_removed_while_it_is_read_is_a_404(capped: TestClient, tmp_path: Path) -> None:
+    """A request that found the job a moment ago and then reads its points or traces
+    after a prune removed it (the store and the file read apart) gets 404, not 500."""
+    jobs = capped.app.state.jobs  # type: ignore[attr-defined]
+    jid = capped.post("/api/runs", json={"patch": "fig06_mass_spring", "until": 5}).json()["id"]
+    assert capped.get(f"/api/runs/{jid}", params={"wait": 60}).json()["status"] == "done"
+    npz = capped.get(f"/api/runs/{jid}/result.npz")
+    arrays = tmp_path / "runs" / f"{jid}.npz"
+    assert npz.status_code == 200 and npz.content == arrays.read_bytes()
+    assert npz.headers["content-length"] == str(arrays.stat().st_size)
+    arrays.unlink()                           # the traces gone, the job not yet
+    for what in ("result.npz", "result.csv", "result.json"):
+        r = capped.get(f"/api/runs/{jid}/{what}")
+        assert r.status_code == 404 and r.json()["detail"] == f"no run '{jid}'", what
+    assert jobs.store.points_of(jid) is not None
+    jobs.store.prune(0)
+    assert jobs.store.points_of(jid) is None and jobs.points(jid) is None
+    assert capped.get(f"/api/runs/{jid}").status_code == 404
+
+
+def test_a_store_left_by_a_killed_server_is_tidied_when_opened(tmp_path: Path) -> None:
+    """A prune cut short leaves points whose job is gone; a run's traces being written
+    leave a ``.part.npz``.  Opening the store removes both (a part only once it is older
+    than any write takes)."""
+    import os
+
+    from beac.jobs import store as store_mod
+    store = JobStore(tmp_path)
+    kept = _finished(store, 10, "kept")
+    cut = _finished(store, 3000, "cut")
+    store.close()
+    db = sqlite3.connect(tmp_path / "jobs.sqlite3")
+    db.execute("PRAGMA foreign_keys=OFF")
+    db.execute("DELETE FROM jobs WHERE id = ?", (cut,))              # its points stay
+    db.commit()
+    assert db.execute("SELECT COUNT(*) FROM points WHERE job_id = ?", (cut,)).fetchone()[0] \
+        == 3000
+    db.close()
+    stale = tmp_path / "runs" / "abc.1234.part.npz"
+    fresh = tmp_path / "runs" / "def.5678.part.npz"
+    for part in (stale, fresh):
+        part.write_bytes(b"\0" * 100)
+    old = time.time() - store_mod.PART_STALE_S - 60
+    os.utime(stale, (old, old))
+    store = JobStore(tmp_path)
+    db = sqlite3.connect(tmp_path / "jobs.sqlite3")
+    assert db.execute("SELECT COUNT(*) FROM points WHERE job_id = ?", (cut,)).fetchone()[0] == 0
+    assert db.execute("SELECT COUNT(*) FROM points WHERE job_id = ?", (kept,)).fetchone()[0] \
+        == 10
+    db.close()
+    assert not stale.exists() and fresh.exists()
+    store.close()
+
+
+def test_pruning_a_large_job_leaves_the_write_ahead_log_short(tmp_path: Path) -> None:
+    """Removing a job of 20,000 points (about 9 MB of rows) in one transaction grew the
+    log by more than the job and left it so; in chunks, and cut back after a checkpoint,
+    it stays within SQLite's limit set here."""
+    from beac.jobs import store as store_mod
+    store = JobStore(tmp_path)
+    n = 20_000
+    job, _ = store.create("sweep", {"big": True}, "big",
+                          [{"fuel_energy": 30000.0 + i, "P_b0": 250.0 + i % 97}
+                           for i in range(n)])
+    store.set_status(job["id"], "running")
+    filler = "x" * 400
+    for a in range(0, n, 2000):
+        store.store_results(job["id"], [(i, "done", {"frequency_cpm": 1000.0 + i,
+                                                     "note": filler})
+                                        for i in range(a, a + 2000)])
+    assert store.finish_if_complete(job["id"]) == "done"
+    size = store.total_bytes()
+    assert size > 8_000_000
+    assert store.prune(0) == [job["id"]]
+    for k in range(3):                              # later writes: the log starts over
+        _finished(store, 1, f"after-{k}")
+    wal = tmp_path / "jobs.sqlite3-wal"
+    assert wal.stat().st_size <= store_mod.WAL_LIMIT_BYTES + 2**20, wal.stat().st_size
+    store.close()

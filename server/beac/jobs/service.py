@@ -212,10 +212,9 @@ class JobService:
         return self.store.list(kind, limit, owner)
 
     def points(self, jid: str, owner: str | None = None) -> list[dict[str, Any]] | None:
-        """The job's points, or None if ``owner`` may not see the job."""
-        if self.store.get(jid, owner) is None:
-            return None
-        return self.store.points(jid, owner)
+        """The job's points, or None if there is no such job ``owner`` may see (one
+        removed meanwhile, to make room, included)."""
+        return self.store.points_of(jid, owner)
 
     def cancel(self, jid: str, owner: str | None = None, kind: str | None = None
                ) -> dict[str, Any] | None:
@@ -289,7 +288,9 @@ class JobService:
         job = self.get(jid, owner, "sweep")
         if job is None:
             raise JobNotFound(f"no sweep {shown(jid, 40)}")
-        pts = await asyncio.to_thread(self.store.points, jid, owner)   # 20,000 rows: a while
+        pts = await asyncio.to_thread(self.store.points_of, jid, owner)  # 20,000 rows: a while
+        if pts is None:                                     # removed meanwhile
+            raise JobNotFound(f"no sweep {shown(jid, 40)}")
         return await self.renders.call(work_sweep_map, job, pts, metric, fmt,
                                        filename=f"sweep-{jid}-map.{fmt}",
                                        what=f"the map of sweep '{jid}'")

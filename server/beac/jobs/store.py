@@ -20,6 +20,7 @@ Layout of the store directory::
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sqlite3
 import threading
@@ -59,6 +60,13 @@ CREATE INDEX IF NOT EXISTS points_pending ON points(job_id, status);
 
 OWNER_INDEX = "CREATE INDEX IF NOT EXISTS jobs_owner ON jobs(owner, created)"
 
+PRUNE_ROWS = 2_000
+"""Points deleted in one transaction when their job is removed (a few milliseconds)."""
+PART_STALE_S = 600.0
+"""Age (seconds) past which traces still being written were left by a server killed."""
+WAL_LIMIT_BYTES = 8 * 2**20
+"""What SQLite's write-ahead log is cut back to after a checkpoint."""
+
 ACTIVE = ("queued", "running")
 FINAL = ("done", "failed", "cancelled")
 
@@ -89,9 +97,13 @@ class JobStore:
         self._db.execute("PRAGMA journal_mode=WAL")
         self._db.execute("PRAGMA synchronous=NORMAL")
         self._db.execute("PRAGMA foreign_keys=ON")
+        # the log is cut back to this once it has been written into the database (a prune
+        # of a large job would otherwise leave it at its longest for good)
+        self._db.execute(f"PRAGMA journal_size_limit={WAL_LIMIT_BYTES}")
         self._db.executescript(SCHEMA)
         self._migrate()
         self._db.execute(OWNER_INDEX)
+        self._tidy()
 
     def _migrate(self) -> None:
         """Bring a database made by an older version up to this schema.
@@ -284,28 +296,77 @@ class JobStore:
         at most ``keep_bytes`` (or none finished is left); returns their ids.
 
         A job queued or running is never removed, so the store can pass ``keep_bytes`` by
-        what those hold.  SQLite reuses the pages it frees: the file stops growing
-        rather than shrinking.
+        what those hold.  The jobs go in one transaction (from then on nobody sees them or
+        their points), their points after, :data:`PRUNE_ROWS` to a transaction, so that
+        the store's lock is never held long and the write-ahead log stays short.  SQLite
+        reuses the pages it frees: the file stops growing rather than shrinking.
         """
         gone: list[str] = []
-        with self._tx() as db:
-            total = int(db.execute("SELECT COALESCE(SUM(bytes), 0) FROM jobs").fetchone()[0])
+        with self._lock:
+            total = self.total_bytes()
             if total <= keep_bytes:
+                self._drop_parts()
                 return gone
-            for r in db.execute("SELECT id, bytes FROM jobs WHERE status IN (?, ?, ?) "
-                                "ORDER BY updated, created", FINAL).fetchall():
-                if total <= keep_bytes:
-                    break
-                db.execute("DELETE FROM jobs WHERE id = ?", (r["id"],))
-                total -= int(r["bytes"])
-                gone.append(r["id"])
+            # the points stay behind the jobs for a moment: not deleted with them
+            self._db.execute("PRAGMA foreign_keys=OFF")
+            try:
+                with self._tx() as db:
+                    for r in db.execute("SELECT id, bytes FROM jobs WHERE status IN "
+                                        "(?, ?, ?) ORDER BY updated, created", FINAL
+                                        ).fetchall():
+                        if total <= keep_bytes:
+                            break
+                        db.execute("DELETE FROM jobs WHERE id = ?", (r["id"],))
+                        total -= int(r["bytes"])
+                        gone.append(r["id"])
+            finally:
+                self._db.execute("PRAGMA foreign_keys=ON")
         for jid in gone:
             self.arrays_path(jid).unlink(missing_ok=True)
+        self._drop_points(gone)
+        self._drop_parts()
         return gone
+
+    def _drop_points(self, jids: Sequence[str]) -> None:
+        """Delete the points of jobs no longer in the store, a few rows at a time."""
+        for jid in jids:
+            while True:
+                with self._tx() as db:
+                    n = db.execute("DELETE FROM points WHERE job_id = ? AND idx IN (SELECT "
+                                   "idx FROM points WHERE job_id = ? LIMIT ?)",
+                                   (jid, jid, PRUNE_ROWS)).rowcount
+                if n < PRUNE_ROWS:
+                    break
+
+    def _tidy(self) -> None:
+        """What a server killed mid-way left: the points of jobs a prune had removed, and
+        traces it was writing (its job computes its point again)."""
+        with self._lock:
+            left = [r[0] for r in self._db.execute(
+                "SELECT DISTINCT job_id FROM points WHERE job_id NOT IN (SELECT id FROM jobs)")]
+        self._drop_points(left)
+        self._drop_parts()
+
+    def _drop_parts(self) -> None:
+        """Remove traces begun (``*.part.npz``) more than :data:`PART_STALE_S` ago: a
+        server writes one in seconds, and moves it into place or removes it."""
+        now = time.time()
+        for part in (self.dir / "runs").glob("*.part.npz"):
+            with contextlib.suppress(FileNotFoundError):
+                if now - part.stat().st_mtime > PART_STALE_S:
+                    part.unlink()
 
     def points(self, jid: str, owner: str | None = None) -> list[dict[str, Any]]:
         """The job's points in order (none if it is not ``owner``'s, unless that is None)."""
+        return self.points_of(jid, owner) or []
+
+    def points_of(self, jid: str, owner: str | None = None) -> list[dict[str, Any]] | None:
+        """The job's points in order, or None if there is no such job ``owner`` may see
+        (read together: a job removed by :meth:`prune` is not seen without its points)."""
         with self._lock:
+            if self._db.execute("SELECT 1 FROM jobs WHERE id = ?" + _OWNED,
+                                (jid, owner, owner)).fetchone() is None:
+                return None
             rows = self._db.execute("SELECT idx, params, status, result, finished FROM points "
                                     "WHERE job_id = ? AND job_id IN (SELECT id FROM jobs "
                                     "WHERE id = ?" + _OWNED + ") ORDER BY idx",

@@ -9,8 +9,11 @@ from __future__ import annotations
 
 import asyncio
 import json
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Annotated, Any
 
+import numpy as np
 from fastapi import HTTPException, Query
 from fastapi.responses import JSONResponse
 
@@ -90,8 +93,23 @@ def cancel(service: JobService, jid: str, kind: str, owner: str | None) -> dict[
     return job_view(job, f"/api/{kind}s")
 
 
-def points(service: JobService, jid: str, owner: str | None) -> list[dict[str, Any]]:
+def points(service: JobService, jid: str, owner: str | None, kind: str
+           ) -> list[dict[str, Any]]:
+    """The job's points, or 404 (a job seen a moment ago may since have been removed to
+    make room in the store)."""
     pts = service.points(jid, owner)
-    if pts is None:
-        raise HTTPException(404, f"no job {shown(jid, 40)}")
+    if not pts:
+        raise HTTPException(404, f"no {kind} {shown(jid, 40)}")
     return pts
+
+
+@contextmanager
+def run_arrays(service: JobService, jid: str) -> Iterator[Any]:
+    """A run's stored traces (NumPy's lazy ``NpzFile``), or 404 if they went with their
+    job meanwhile."""
+    try:
+        z = np.load(service.store.arrays_path(jid))
+    except FileNotFoundError:
+        raise HTTPException(404, f"no run {shown(jid, 40)}") from None
+    with z:
+        yield z

@@ -3,17 +3,19 @@
 from __future__ import annotations
 
 import io
+import os
+from collections.abc import Iterator
 from typing import Annotated, Any, Literal
 
 import numpy as np
 from fastapi import APIRouter, Header, HTTPException, Query, Response
-from fastapi.responses import FileResponse, PlainTextResponse
+from fastapi.responses import PlainTextResponse, StreamingResponse
 
 from ...engine.errors import shown
 from ...jobs.spec import RunJobRequest
 from ..deps import JobsDep, OwnerDep
 from ..schemas import errors
-from .jobs import Wait, cancel, find_job, job_view, points, submit, wait_job
+from .jobs import Wait, cancel, find_job, job_view, points, run_arrays, submit, wait_job
 from .render import FIGURE_TYPES, Fmt, rendered
 
 router = APIRouter(tags=["runs"], responses=errors(401, 403))
@@ -26,7 +28,7 @@ def _done_run(jobs: JobsDep, jid: str, owner: str | None) -> dict[str, Any]:
     if job["status"] != "done":
         raise HTTPException(409, f"run {shown(jid, 40)} is {job['status']}"
                                  + (f": {job['error']}" if job["error"] else ""))
-    result: dict[str, Any] = points(jobs, jid, owner)[0]["result"]
+    result: dict[str, Any] = points(jobs, jid, owner, "run")[0]["result"]
     return result
 
 
@@ -50,7 +52,7 @@ async def get_run(jid: str, jobs: JobsDep, owner: OwnerDep,
     job = await wait_job(jobs, jid, "run", owner, wait)
     view = job_view(job, "/api/runs")
     if job["status"] in ("done", "failed"):
-        res = points(jobs, jid, owner)[0]["result"] or {}
+        res = points(jobs, jid, owner, "run")[0]["result"] or {}
         view["result"] = res.get("run", res)
     return view
 
@@ -65,7 +67,7 @@ def delete_run(jid: str, jobs: JobsDep, owner: OwnerDep) -> dict[str, Any]:
 def run_json(jid: str, jobs: JobsDep, owner: OwnerDep,
              points: int = Query(5000, ge=2, le=200_000)) -> dict[str, Any]:
     res = _done_run(jobs, jid, owner)
-    with np.load(jobs.store.arrays_path(jid)) as z:
+    with run_arrays(jobs, jid) as z:
         t = z["t_computer"]
         n = len(t)
         idx = np.arange(n) if n <= points else np.unique(
@@ -81,7 +83,7 @@ def run_json(jid: str, jobs: JobsDep, owner: OwnerDep,
 def run_csv(jid: str, jobs: JobsDep, owner: OwnerDep) -> PlainTextResponse:
     res = _done_run(jobs, jid, owner)
     buf = io.StringIO()
-    with np.load(jobs.store.arrays_path(jid)) as z:
+    with run_arrays(jobs, jid) as z:
         names = [k for k in z.files if k != "t_computer"]
         alpha_t = float(res["run"]["alpha_t"])
         cols = [z["t_computer"], z["t_computer"] / alpha_t, *(z[k] for k in names)]
@@ -96,10 +98,22 @@ def run_csv(jid: str, jobs: JobsDep, owner: OwnerDep) -> PlainTextResponse:
 
 @router.get("/api/runs/{jid}/result.npz", summary="The run's traces as NumPy arrays",
             responses=errors(404, 409, ok=("application/zip",)))
-def run_npz(jid: str, jobs: JobsDep, owner: OwnerDep) -> FileResponse:
+def run_npz(jid: str, jobs: JobsDep, owner: OwnerDep) -> StreamingResponse:
     _done_run(jobs, jid, owner)
-    return FileResponse(jobs.store.arrays_path(jid), media_type="application/zip",
-                        filename=f"run-{jid}.npz")
+    # opened here: the file may be removed with its job (to make room) while it is sent,
+    # and what is open stays readable
+    try:
+        f = jobs.store.arrays_path(jid).open("rb")
+    except FileNotFoundError:
+        raise HTTPException(404, f"no run {shown(jid, 40)}") from None
+
+    def chunks() -> Iterator[bytes]:
+        with f:
+            while data := f.read(1 << 20):
+                yield data
+    return StreamingResponse(chunks(), media_type="application/zip", headers={
+        "Content-Length": str(os.fstat(f.fileno()).st_size),
+        "Content-Disposition": f'attachment; filename="run-{jid}.npz"'})
 
 
 @router.get("/api/runs/{jid}/plots/{name}.{fmt}", summary="A figure of the run",

@@ -48,7 +48,7 @@ async def get_sweep(jid: str, jobs: JobsDep, owner: OwnerDep,
         # a table of 20,000 points (7 MB of JSON): read, tabled and written off the event
         # loop, a row at a time (one call of the JSON writer over all of it would hold the
         # interpreter lock, and so the event loop, for a tenth of a second)
-        pts = points(jobs, jid, owner)
+        pts = points(jobs, jid, owner, "sweep")
         cols, rows = tables.rows(job, pts)
         view = job_view(job, "/api/sweeps")
         view.update(columns=cols, units=tables.units(job, pts))
@@ -76,7 +76,7 @@ async def get_sweep(jid: str, jobs: JobsDep, owner: OwnerDep,
             responses=errors(404, ok=("text/csv",)))
 def sweep_csv(jid: str, jobs: JobsDep, owner: OwnerDep) -> PlainTextResponse:
     job = find_job(jobs, jid, "sweep", owner)
-    cols, rows = tables.rows(job, points(jobs, jid, owner))
+    cols, rows = tables.rows(job, points(jobs, jid, owner, "sweep"))
     return PlainTextResponse(tables.to_csv(cols, rows), media_type="text/csv",
                              headers={"Content-Disposition":
                                       f'attachment; filename="sweep-{jid}.csv"'})

@@ -368,6 +368,19 @@ _NOT_JSON = '{"patch": "pescara", grid'
     # a body that is not JSON: where the parser stopped, and no echo of an empty object
     ({"content": _NOT_JSON.encode(), "headers": {"content-type": "application/json"}},
      ["body"], _json_error(_NOT_JSON)),
+    # what Python's JSON parser refuses without a syntax error (RecursionError; the
+    # ValueError of int() past 4,300 digits; UnicodeDecodeError): FastAPI's bare 400 before
+    ({"content": b"[" * 5000 + b"]" * 5000, "headers": {"content-type": "application/json"}},
+     ["body"], "the body could not be read as JSON (nested too deeply)"),
+    ({"content": b'{"patch": "pescara", "until": ' + b"2" * 5000 + b"}",
+      "headers": {"content-type": "application/json"}},
+     ["body"], "the body could not be read as JSON (a number with too many digits)"),
+    ({"content": b'{"patch": "pesc\xc3\x28ara"}', "headers": {"content-type": "application/json"}},
+     ["body"], "the body could not be read as JSON (not UTF-8 text)"),
+    # JSON sent as another type (curl's -d without -H): the header it needs
+    ({"content": b'{"patch": "pescara"}', "headers": {"content-type":
+                                                     "application/x-www-form-urlencoded"}},
+     ["body"], "sent with the header Content-Type: application/json"),
     # the header is named as a header
     ({"json": {"patch": "pescara", "grid": GRID}, "headers": {"Idempotency-Key": "k" * 201}},
      ["header", "Idempotency-Key"], "at most 200 characters"),

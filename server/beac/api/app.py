@@ -77,6 +77,35 @@ def _invalid_json(e: dict[str, Any]) -> dict[str, Any]:
             "JSON object", "type": "json_invalid"}
 
 
+FASTAPI_UNPARSED = "There was an error parsing the body"
+"""FastAPI's 400 for a body its JSON parser failed on without a syntax error."""
+
+
+def _unreadable_json(cause: BaseException | None) -> dict[str, Any]:
+    """A body the JSON parser gave up on: nested past Python's limit, a number of more
+    digits than Python converts, text that is not UTF-8."""
+    if isinstance(cause, RecursionError):
+        why = "nested too deeply"
+    elif isinstance(cause, UnicodeError):
+        why = "not UTF-8 text"
+    elif isinstance(cause, ValueError) and "digits" in str(cause):
+        why = "a number with too many digits"
+    else:
+        why = "unreadable"
+    return {"loc": ["body"], "msg": f"the body could not be read as JSON ({why}): send one "
+            "JSON object", "type": "json_invalid"}
+
+
+def _sent_as_bytes(e: dict[str, Any]) -> bool:
+    """Whether the error is of a body FastAPI did not parse (not sent as JSON)."""
+    return tuple(e.get("loc", ())) == ("body",) and isinstance(e.get("input"), bytes)
+
+
+def _not_json(e: dict[str, Any]) -> dict[str, Any]:
+    return {"loc": ["body"], "msg": "the body must be a JSON object, sent with the header "
+            "Content-Type: application/json", "type": "json_required"}
+
+
 def _error(status: int, detail: Any, headers: dict[str, str] | None = None) -> AsciiJSON:
     return AsciiJSON({"detail": detail}, status_code=status, headers=headers)
 
@@ -92,6 +121,7 @@ def _install_error_handlers(app: FastAPI) -> None:
     async def invalid(_: Request, exc: RequestValidationError) -> JSONResponse:
         # pydantic echoes the offending input: shortened, so a huge value is not sent back
         out = [_invalid_json(e) if e.get("type") == "json_invalid" else
+               _not_json(e) if _sent_as_bytes(e) else
                {"loc": list(e.get("loc", ())), "msg": e.get("msg", ""),
                 "type": e.get("type", ""), "input": _short(e.get("input"))}
                for e in exc.errors()[:20]]
@@ -99,6 +129,9 @@ def _install_error_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(StarletteHTTPException)
     async def http_error(_: Request, exc: StarletteHTTPException) -> JSONResponse:
+        if exc.status_code == 400 and exc.detail == FASTAPI_UNPARSED:
+            # the JSON parser raised something other than a syntax error
+            return _error(422, [_unreadable_json(exc.__cause__)])
         return _error(exc.status_code, exc.detail, getattr(exc, "headers", None))
 
     @app.exception_handler(OverflowError)

@@ -445,6 +445,15 @@ def test_a_heavy_table_is_built_once_and_kept(client: TestClient,
     along = client.get(f"/api/sweeps/{jid}", params={"along": "fuel_energy"})
     assert "steady_ranges" in along.json() and len(built) == 2
     assert len(first.json()["table"]) == 6
+    # the CSV view too
+    written = []
+    to_csv = sweeps.tables.to_csv
+    monkeypatch.setattr(sweeps.tables, "to_csv", lambda *a: written.append(1) or to_csv(*a))
+    csvs = [client.get(f"/api/sweeps/{jid}/table.csv") for _ in range(3)]
+    assert len(written) == 1 and csvs[0].content == csvs[1].content == csvs[2].content
+    assert csvs[0].headers["content-type"] == "text/csv; charset=utf-8"
+    lines = csvs[0].text.splitlines()
+    assert len(lines) == 7 and lines[0].split(",")[:2] == list(first.json()["columns"][:2])
 
 
 def test_a_running_heavy_table_is_built_again_at_most_so_often(

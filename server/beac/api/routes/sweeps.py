@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 import asyncio
+from collections.abc import Callable
 from typing import Any
 
 from fastapi import APIRouter, HTTPException, Query, Response
-from fastapi.responses import PlainTextResponse
 
 from ...engine.errors import shown
 from ...jobs import tables
-from ...jobs.service import HEAVY_TABLE_ROWS
+from ...jobs.service import HEAVY_TABLE_ROWS, JobService
 from ...jobs.spec import SweepRequest
 from ...jobs.store import FINAL
 from ..deps import JobsDep, OwnerDep
@@ -57,29 +57,44 @@ async def get_sweep(jid: str, jobs: JobsDep, owner: OwnerDep,
                 raise HTTPException(422, f"{shown(along, 40)} is not swept in this sweep")
             view["steady_ranges"] = tables.steady_ranges(job, pts, along)
         return json_body(view, "table", rows)
-    if job["n_points"] <= HEAVY_TABLE_ROWS:
-        body = await asyncio.to_thread(build)
-    else:
-        # what the table shows: the job may be seen by this owner (wait_job checked)
-        key = (jid, job["updated"], job["status"], job["n_done"], job["n_failed"], along)
-        async with jobs.tables.turn():
-            body = jobs.tables.get(key)
-            if body is None and job["status"] not in FINAL:
-                body = jobs.tables.recent((jid, along))
-            if body is None:
-                body = await asyncio.to_thread(build)
-                jobs.tables.put(key, body, view=(jid, along))
+    body = await _table(jobs, job, ("json", along), build)
     return Response(body, media_type="application/json")
+
+
+async def _table(jobs: JobService, job: dict[str, Any], view: tuple[Any, ...],
+                 build: Callable[[], bytes]) -> bytes:
+    """A view of a sweep's table as sent, built by ``build`` off the event loop.
+
+    A heavy one (past HEAVY_TABLE_ROWS) is built one at a time and kept by what it shows
+    (a finished sweep's never changes); a running sweep's is built again at most every
+    ``jobs.tables.running_s``, a request in between getting the last build.
+    """
+    if job["n_points"] <= HEAVY_TABLE_ROWS:
+        return await asyncio.to_thread(build)
+    # what the table shows: the job may be seen by this owner (the caller checked)
+    jid = job["id"]
+    key = (jid, job["updated"], job["status"], job["n_done"], job["n_failed"], view)
+    async with jobs.tables.turn():
+        body = jobs.tables.get(key)
+        if body is None and job["status"] not in FINAL:
+            body = jobs.tables.recent((jid, view))
+        if body is None:
+            body = await asyncio.to_thread(build)
+            jobs.tables.put(key, body, view=(jid, view))
+    return body
 
 
 @router.get("/api/sweeps/{jid}/table.csv", summary="The table of points as CSV",
             responses=errors(404, ok=("text/csv",)))
-def sweep_csv(jid: str, jobs: JobsDep, owner: OwnerDep) -> PlainTextResponse:
+async def sweep_csv(jid: str, jobs: JobsDep, owner: OwnerDep) -> Response:
     job = find_job(jobs, jid, "sweep", owner)
-    cols, rows = tables.rows(job, points(jobs, jid, owner, "sweep"))
-    return PlainTextResponse(tables.to_csv(cols, rows), media_type="text/csv",
-                             headers={"Content-Disposition":
-                                      f'attachment; filename="sweep-{jid}.csv"'})
+
+    def build() -> bytes:
+        cols, rows = tables.rows(job, points(jobs, jid, owner, "sweep"))
+        return tables.to_csv(cols, rows).encode()
+    body = await _table(jobs, job, ("csv",), build)
+    return Response(body, media_type="text/csv; charset=utf-8", headers={
+        "Content-Disposition": f'attachment; filename="sweep-{jid}.csv"'})
 
 
 @router.get("/api/sweeps/{jid}/plots/map.{fmt}", summary="The sweep's map (state heat map)",

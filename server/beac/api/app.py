@@ -101,7 +101,7 @@ def _sent_as_bytes(e: dict[str, Any]) -> bool:
     return tuple(e.get("loc", ())) == ("body",) and isinstance(e.get("input"), bytes)
 
 
-def _not_json(e: dict[str, Any]) -> dict[str, Any]:
+def _not_json() -> dict[str, Any]:
     return {"loc": ["body"], "msg": "the body must be a JSON object, sent with the header "
             "Content-Type: application/json", "type": "json_required"}
 
@@ -121,7 +121,7 @@ def _install_error_handlers(app: FastAPI) -> None:
     async def invalid(_: Request, exc: RequestValidationError) -> JSONResponse:
         # pydantic echoes the offending input: shortened, so a huge value is not sent back
         out = [_invalid_json(e) if e.get("type") == "json_invalid" else
-               _not_json(e) if _sent_as_bytes(e) else
+               _not_json() if _sent_as_bytes(e) else
                {"loc": list(e.get("loc", ())), "msg": e.get("msg", ""),
                 "type": e.get("type", ""), "input": _short(e.get("input"))}
                for e in exc.errors()[:20]]

@@ -55,11 +55,17 @@ def json_body(view: dict[str, Any], key: str, rows: list[Any]) -> bytes:
     return body.encode("utf-8")
 
 
+def no_such(kind: str, jid: str) -> HTTPException:
+    """The 404 of a job of ``kind`` this owner may not see, never had, or no longer has
+    (removed to make room in the store)."""
+    return HTTPException(404, f"no {kind} {shown(jid, 40)}")
+
+
 def find_job(service: JobService, jid: str, kind: str, owner: str | None) -> dict[str, Any]:
     """The job ``jid`` of this kind that ``owner`` may see, or 404."""
     job = service.get(jid, owner, kind)
     if job is None:
-        raise HTTPException(404, f"no {kind} {shown(jid, 40)}")
+        raise no_such(kind, jid)
     return job
 
 
@@ -68,7 +74,7 @@ async def wait_job(service: JobService, jid: str, kind: str, owner: str | None,
     """The job, after waiting up to ``wait`` seconds for it to finish."""
     job = await service.wait(jid, wait, owner, kind) if wait else service.get(jid, owner, kind)
     if job is None:
-        raise HTTPException(404, f"no {kind} {shown(jid, 40)}")
+        raise no_such(kind, jid)
     return job
 
 
@@ -89,7 +95,7 @@ async def submit(service: JobService, req: RunJobRequest | SweepRequest, key: st
 def cancel(service: JobService, jid: str, kind: str, owner: str | None) -> dict[str, Any]:
     job = service.cancel(jid, owner, kind)
     if job is None:
-        raise HTTPException(404, f"no {kind} {shown(jid, 40)}")
+        raise no_such(kind, jid)
     return job_view(job, f"/api/{kind}s")
 
 
@@ -99,7 +105,7 @@ def points(service: JobService, jid: str, owner: str | None, kind: str
     make room in the store)."""
     pts = service.points(jid, owner)
     if not pts:
-        raise HTTPException(404, f"no {kind} {shown(jid, 40)}")
+        raise no_such(kind, jid)
     return pts
 
 
@@ -110,6 +116,6 @@ def run_arrays(service: JobService, jid: str) -> Iterator[Any]:
     try:
         z = np.load(service.store.arrays_path(jid))
     except FileNotFoundError:
-        raise HTTPException(404, f"no run {shown(jid, 40)}") from None
+        raise no_such("run", jid) from None
     with z:
         yield z

@@ -15,7 +15,17 @@ from ...engine.errors import shown
 from ...jobs.spec import RunJobRequest
 from ..deps import JobsDep, OwnerDep
 from ..schemas import errors
-from .jobs import Wait, cancel, find_job, job_view, points, run_arrays, submit, wait_job
+from .jobs import (
+    Wait,
+    cancel,
+    find_job,
+    job_view,
+    no_such,
+    points,
+    run_arrays,
+    submit,
+    wait_job,
+)
 from .render import FIGURE_TYPES, Fmt, rendered
 
 router = APIRouter(tags=["runs"], responses=errors(401, 403))
@@ -105,7 +115,7 @@ def run_npz(jid: str, jobs: JobsDep, owner: OwnerDep) -> StreamingResponse:
     try:
         f = jobs.store.arrays_path(jid).open("rb")
     except FileNotFoundError:
-        raise HTTPException(404, f"no run {shown(jid, 40)}") from None
+        raise no_such("run", jid) from None
 
     def chunks() -> Iterator[bytes]:
         with f:

@@ -15,7 +15,6 @@ import logging
 import math
 import threading
 import time
-import uuid
 from collections.abc import Callable
 from typing import Any
 
@@ -253,7 +252,7 @@ class JobRunner:
                 if arrays is not None:
                     # compressed outside the store's lock, under a name of its own; the
                     # store moves it into place with the result (or drops it)
-                    saved = self.store.arrays_path(f"{jid}.{uuid.uuid4().hex[:8]}.part")
+                    saved = self.store.part_path(jid)
                     np.savez_compressed(saved, **arrays)
                 results[i] = (idx, status, res)
             self.store.store_results(jid, results, saved)

@@ -62,6 +62,8 @@ OWNER_INDEX = "CREATE INDEX IF NOT EXISTS jobs_owner ON jobs(owner, created)"
 
 PRUNE_ROWS = 2_000
 """Points deleted in one transaction when their job is removed (a few milliseconds)."""
+PART_SUFFIX = ".part.npz"
+"""How the name of a run's traces being written ends."""
 PART_STALE_S = 600.0
 """Age (seconds) past which traces still being written were left by a server killed."""
 WAL_LIMIT_BYTES = 8 * 2**20
@@ -351,7 +353,7 @@ class JobStore:
         """Remove traces begun (``*.part.npz``) more than :data:`PART_STALE_S` ago: a
         server writes one in seconds, and moves it into place or removes it."""
         now = time.time()
-        for part in (self.dir / "runs").glob("*.part.npz"):
+        for part in (self.dir / "runs").glob("*" + PART_SUFFIX):
             with contextlib.suppress(FileNotFoundError):
                 if now - part.stat().st_mtime > PART_STALE_S:
                     part.unlink()
@@ -395,3 +397,8 @@ class JobStore:
 
     def arrays_path(self, jid: str) -> Path:
         return self.dir / "runs" / f"{jid}.npz"
+
+    def part_path(self, jid: str) -> Path:
+        """A new name for a run's traces being written, before :meth:`store_results`
+        moves them to :meth:`arrays_path` (:meth:`_drop_parts` finds those left)."""
+        return self.dir / "runs" / f"{jid}.{uuid.uuid4().hex[:8]}{PART_SUFFIX}"

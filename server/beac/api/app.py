@@ -176,6 +176,7 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
         jobs.resume()          # carry on with what a previous process left unfinished
         expiry = asyncio.get_running_loop().create_task(_expire(store))
         _warm_renderer()
+        _warm_engine()
         yield
         expiry.cancel()
         for s in store:
@@ -204,6 +205,25 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
                                                     cfg.host),
                        max_body_bytes=cfg.max_body_bytes)
     return app
+
+
+def _warm_engine() -> None:
+    """Load the interpreter's compiled kernel (numba's cache: about 0.4 s, most of it
+    holding the interpreter lock) and compile pescara in the background as the server
+    starts, so that the first session a class opens does not stall the event loop for
+    it (a fresh checkout's first start compiles the kernel here instead, once)."""
+
+    def warm() -> None:
+        from ..engine.machine import Machine
+        from ..jobs.points import compiled
+
+        try:
+            Machine("fig06_mass_spring").run_for(0.01)
+            compiled("pescara", None)
+        except Exception as exc:     # the first session reports it properly
+            log.info("the engine did not warm up ahead of time: %s", exc)
+
+    threading.Thread(target=warm, name="beac-engine-warmup", daemon=True).start()
 
 
 def _warm_renderer() -> None:

@@ -6,12 +6,15 @@ physical units with terminal events and restarts (the way one would write it
 without this project).  Both run at the same tolerance; each one's error is
 measured against the closed form.  Prints a table and one ``RESULT`` line.
 
-pescara runs on both kernels: ``engine_cycles_per_s`` and ``speedup`` are the
-generated kernel's (:mod:`beac.engine.codegen`), ``interpreter_cycles_per_s`` and
-``interpreter_speedup`` the op-table interpreter's (the two give the same numbers bit
-for bit, so they run at the same tolerance).  The generated kernel's compile times
-are measured in subprocesses against the interpreter's, in the same run: a cold
-compile (empty caches) of each one's ``advance``, and a cached load (the module
+pescara runs on every kernel: ``engine_cycles_per_s`` and ``speedup`` are the
+generated kernel's second tier (:mod:`beac.engine.codegen`), ``quick_cycles_per_s`` its
+first tier's, ``interpreter_cycles_per_s`` and ``interpreter_speedup`` the op-table
+interpreter's (all give the same numbers bit for bit, so they run at the same
+tolerance).  The generated kernel's compile times are measured in subprocesses against
+the interpreter's, in the same run: a cold compile of each one's ``advance`` (for the
+first tier, ``generated_cold_compile_s``, with the kernel it shares with every patch
+already compiled, as for every patch but the first after an install; that first one
+is ``first_kernel_after_install_cold_compile_s``), and a cached load (the module
 imported and its compiled ``advance`` loaded from numba's cache, by a process that
 has numba imported already, as a server has).
 
@@ -157,6 +160,7 @@ def bench_pescara() -> tuple[str, float, float, float, float]:
     T = PESCARA_REAL_S * base.alpha_t
 
     gen = codegen.load(base.net)
+    quick = codegen.load(base.net, codegen.QUICK)
 
     def engine(rtol: float):
         m = Machine("pescara", options=SolverOptions(rtol=rtol, atol=rtol, sample_dt=T),
@@ -185,7 +189,11 @@ def bench_pescara() -> tuple[str, float, float, float, float]:
     t_e, (m, ch, fs) = min(runs, key=lambda r: r[0])
     t_i, (mi, chi, fsi) = min((engine_run(e_rtol, "interpreter") for _ in range(3)),
                               key=lambda r: r[0])
-    assert mi.sim.kernel is not m.sim.kernel
+    t_q, (mq, chq, fsq) = min((engine_run(e_rtol, quick) for _ in range(3)),
+                              key=lambda r: r[0])
+    assert mi.sim.kernel is not m.sim.kernel and mq.sim.kernel is quick
+    assert fsq == fs and [e.t for e in chq.events] == [e.t for e in ch.events], \
+        "the generated kernel's two tiers disagree"
     assert fsi == fs and [e.t for e in chi.events] == [e.t for e in ch.events], \
         "the generated kernel and the interpreter disagree"
     t_b, (rb, _) = best_of(lambda: reference_for(base, PESCARA_REAL_S, rtol=b_rtol))
@@ -217,6 +225,7 @@ def bench_pescara() -> tuple[str, float, float, float, float]:
         python_share=max(t_run - run_s, 0.0) / t_run, rhs_us=rhs_us,
         rhs_per_cycle=n_rhs / cycles, events_per_cycle=len(ch.events) / cycles,
         interpreter_cycles_per_s=cycles / t_i, interpreter_speedup=t_b / t_i,
+        quick_cycles_per_s=cycles / t_q, quick_speedup=t_b / t_q,
         interpreter_rhs_us=interp_rhs_us, **compile_times(base))
     return ("pescara", cycles / t_e, cycles / t_b, max(within(fs)), max(within(fb)))
 
@@ -247,25 +256,37 @@ _INTERP = ("import sys, time\n"
 
 def compile_times(base: Machine) -> dict[str, float]:
     """pescara's generated kernel compiled cold and loaded cached, each in a fresh
-    subprocess, beside the interpreter's kernel compiled cold and loaded cached."""
+    subprocess, beside the interpreter's kernel compiled cold and loaded cached.
+
+    The first tier of a new patch compiles the patch's own functions only, once the
+    shared kernel is compiled: into an empty cache the first tier of fig06 goes first
+    (the shared kernel with it, as after an install), then pescara's first tier (the
+    target: the time a new patch waits for its generated kernel), then its second."""
     env = dict(os.environ)
     server = str(Path(codegen.__file__).resolve().parents[2])
     env["PYTHONPATH"] = os.pathsep.join([server, env.get("PYTHONPATH", "")])
+    first = Machine("fig06_mass_spring").net
     with tempfile.TemporaryDirectory(prefix="beac-bench-kernels-") as tmp:
         old = os.environ.get(codegen.CACHE_ENV)
         os.environ[codegen.CACHE_ENV] = tmp
         try:
-            path = codegen.module_path(base.net)
+            paths = [codegen.module_path(first, codegen.QUICK),
+                     codegen.module_path(base.net, codegen.QUICK),
+                     codegen.module_path(base.net, codegen.FULL)]
         finally:
             if old is None:
                 del os.environ[codegen.CACHE_ENV]
             else:
                 os.environ[codegen.CACHE_ENV] = old
-        cold = _timed_subprocess(_LOAD, env, str(path), path.stem)
-        cached = min(_timed_subprocess(_LOAD, env, str(path), path.stem) for _ in range(3))
+        shared, quick, full = (_timed_subprocess(_LOAD, env, str(p), p.stem) for p in paths)
+        quick_cached, full_cached = (
+            min(_timed_subprocess(_LOAD, env, str(p), p.stem) for _ in range(3))
+            for p in paths[1:])
         i_cached = min(_timed_subprocess(_INTERP, env) for _ in range(3))
         i_cold = _timed_subprocess(_INTERP, dict(env, NUMBA_CACHE_DIR=str(Path(tmp) / "nb")))
-    return {"generated_cold_compile_s": cold, "generated_cached_load_s": cached,
+    return {"generated_cold_compile_s": quick, "generated_full_cold_compile_s": full,
+            "first_kernel_after_install_cold_compile_s": shared,
+            "generated_cached_load_s": full_cached, "generated_quick_cached_load_s": quick_cached,
             "interpreter_cold_compile_s": i_cold, "interpreter_cached_load_s": i_cached}
 
 
@@ -322,10 +343,15 @@ def main() -> None:
     print(f"pescara kernels: generated {pe[1]:.0f} cycles/s ({pe[1] / pe[2]:.0f}x solve_ivp, "
           f"one evaluation {PES['rhs_us']:.3f} µs), interpreter "
           f"{PES['interpreter_cycles_per_s']:.0f} cycles/s ({PES['interpreter_speedup']:.0f}x, "
-          f"{PES['interpreter_rhs_us']:.3f} µs); generated kernel compiled cold in "
-          f"{PES['generated_cold_compile_s']:.1f} s (interpreter's "
-          f"{PES['interpreter_cold_compile_s']:.1f} s), "
-          f"loaded cached in {PES['generated_cached_load_s']:.2f} s (interpreter's "
+          f"{PES['interpreter_rhs_us']:.3f} µs), first tier {PES['quick_cycles_per_s']:.0f} "
+          f"cycles/s ({PES['quick_speedup']:.0f}x)")
+    print(f"pescara compiles: first tier cold {PES['generated_cold_compile_s']:.1f} s (the "
+          f"shared kernel compiled; the first kernel after an install, fig06's with the "
+          f"shared kernel: {PES['first_kernel_after_install_cold_compile_s']:.1f} s), second "
+          f"tier cold {PES['generated_full_cold_compile_s']:.1f} s (interpreter's "
+          f"{PES['interpreter_cold_compile_s']:.1f} s); loaded cached: second tier "
+          f"{PES['generated_cached_load_s']:.2f} s, first "
+          f"{PES['generated_quick_cached_load_s']:.2f} s (interpreter's "
           f"{PES['interpreter_cached_load_s']:.2f} s)")
     result(isentropic_engine_cycles_per_s=rows[0][1], isentropic_baseline_cycles_per_s=rows[0][2],
            isentropic_speedup=rows[0][1] / rows[0][2], isentropic_engine_err=rows[0][3],
@@ -343,6 +369,11 @@ def main() -> None:
            interpreter_speedup=PES["interpreter_speedup"],
            interpreter_rhs_us=PES["interpreter_rhs_us"],
            generated_over_interpreter=pe[1] / PES["interpreter_cycles_per_s"],
+           quick_cycles_per_s=PES["quick_cycles_per_s"], quick_speedup=PES["quick_speedup"],
+           generated_full_cold_compile_s=PES["generated_full_cold_compile_s"],
+           first_kernel_after_install_cold_compile_s=PES[
+               "first_kernel_after_install_cold_compile_s"],
+           generated_quick_cached_load_s=PES["generated_quick_cached_load_s"],
            generated_cold_compile_s=PES["generated_cold_compile_s"],
            generated_cached_load_s=PES["generated_cached_load_s"],
            interpreter_cold_compile_s=PES["interpreter_cold_compile_s"],

@@ -41,10 +41,10 @@ def kernels() -> dict[str, ModuleType]:
     return {}
 
 
-def generated(pid: str, kernels: dict[str, ModuleType]) -> ModuleType:
-    if pid not in kernels:
-        kernels[pid] = codegen.load(compile_patch(PATCHES[pid]))
-    return kernels[pid]
+def generated(pid: str, kernels: dict, tier: int = codegen.FULL) -> ModuleType:
+    if (pid, tier) not in kernels:
+        kernels[pid, tier] = codegen.load(compile_patch(PATCHES[pid]), tier)
+    return kernels[pid, tier]
 
 
 def _run(m: Machine, ends: list[float], change: dict | None = None) -> list[Chunk]:
@@ -77,10 +77,14 @@ def _pot_change(pid: str) -> dict[str, float]:
     return {name: round(val * 0.97, 6)}
 
 
+@pytest.mark.parametrize("tier", [codegen.QUICK, codegen.FULL])
 @pytest.mark.parametrize("pid", sorted(PATCHES))
 def test_every_patch_gives_the_interpreters_results_bit_for_bit(
-        pid: str, kernels: dict[str, ModuleType]) -> None:
-    mod = generated(pid, kernels)
+        pid: str, tier: int, kernels: dict[str, ModuleType]) -> None:
+    """Both tiers: the first runs the shared kernel on the patch's functions through
+    pointers, the second has every function compiled for the patch."""
+    mod = generated(pid, kernels, tier)
+    assert codegen.tier_of(mod) == tier
     T = float(PATCHES[pid].run.get("until", 10.0)) * 0.2
     ends = [T * 0.137, T * 0.5, T]
     change = _pot_change(pid)
@@ -296,18 +300,47 @@ def test_machine_with_assignments_matches_reset_then_assign() -> None:
         Machine("pescara", mode="RUN")
 
 
-def test_a_request_builds_the_kernel_in_the_background(kernels: dict[str, ModuleType]) -> None:
-    """The real path: ``request`` compiles (or loads) on a worker thread, once per
-    structure, and a machine made afterwards starts on the generated kernel."""
-    net = compile_patch(PATCHES["fig09_isentropic"])
-    fut = codegen.request(net)
-    assert fut is not None and codegen.request(compile_patch(PATCHES["fig09_isentropic"])) is fut
-    mod = fut.result(timeout=900)
-    assert mod is generated("fig09_isentropic", kernels)
-    m = Machine(PATCHES["fig09_isentropic"], kernel="generated")
-    assert m.sim.kernel is mod and m.sim.kernel_name == "generated"
-    ref = Machine(PATCHES["fig09_isentropic"], kernel="interpreter")
-    _same([ref.run_for(2.0)], [m.run_for(2.0)])
+def test_a_request_builds_the_kernel_in_the_background(
+        monkeypatch: pytest.MonkeyPatch, kernels: dict[str, ModuleType]) -> None:
+    """The real path, in a process that has no kernel of the structure and none compiled
+    on disk: ``request`` builds the first tier on a worker thread, once per structure,
+    then the second; a machine made meanwhile runs on the interpreter, then the first
+    tier, then the second, each from a chunk's boundary, and gives the interpreter's
+    numbers throughout."""
+    pid = "fig09_isentropic"
+    net = compile_patch(PATCHES[pid])
+    for tier in (codegen.QUICK, codegen.FULL):
+        monkeypatch.delitem(codegen._loaded, codegen.module_name(net, tier), raising=False)
+        monkeypatch.delitem(codegen._futures, (codegen.structure_key(net), tier),
+                            raising=False)
+    real_on_disk = codegen.on_disk
+    monkeypatch.setattr(codegen, "on_disk", lambda net, tier=codegen.FULL: False)
+    gate = threading.Event()
+    real_build = codegen._build
+    monkeypatch.setattr(codegen, "_build", lambda net, tier: (
+        gate.wait(60) if tier == codegen.FULL else None, real_build(net, tier))[1])
+    m = Machine(PATCHES[pid], kernel="generated")
+    ref = Machine(PATCHES[pid], kernel="interpreter")
+    assert m.sim.kernel_name == "compiling"
+    quick = codegen.request(net)
+    assert quick is not None and codegen.request(compile_patch(PATCHES[pid])) is quick
+    first = quick.result(timeout=900)
+    assert codegen.tier_of(first) == codegen.QUICK and codegen.loaded(net) is first
+    _same([ref.run_for(1.0)], [m.run_for(1.0)])               # adopts the first tier after
+    assert m.sim.kernel is first and m.sim.kernel_name == "generated"
+    full = codegen.request(net)
+    assert full is not None and full is not quick and not full.done()
+    _same([ref.run_for(1.0)], [m.run_for(1.0)])               # still the first tier
+    assert m.sim.kernel is first
+    gate.set()
+    second = full.result(timeout=900)
+    assert codegen.tier_of(second) == codegen.FULL and codegen.loaded(net) is second
+    assert real_on_disk(net, codegen.FULL) and real_on_disk(net, codegen.QUICK)
+    _same([ref.run_for(1.0)], [m.run_for(1.0)])
+    assert m.sim.kernel is second and m.sim._pending is None
+    assert codegen.request(net) is None                        # nothing better to build
+    fresh = Machine(PATCHES[pid], kernel="generated")
+    assert fresh.sim.kernel is second and fresh.sim._pending is None
 
 
 def test_the_kernel_cache_keeps_the_most_recently_used(tmp_path, monkeypatch) -> None:
@@ -424,16 +457,17 @@ def test_a_sweep_worker_loads_a_kernel_compiled_on_disk_before_its_first_point(
     pid = "fig09_isentropic"
     generated(pid, kernels)                              # compiled into the cache
     patch, net = points.compiled(pid, None)
-    monkeypatch.delitem(codegen._loaded, codegen.module_name(net))   # a fresh worker
+    for tier in (codegen.QUICK, codegen.FULL):                      # a fresh worker
+        monkeypatch.delitem(codegen._loaded, codegen.module_name(net, tier), raising=False)
     if not compiled_on_disk:
-        monkeypatch.setattr(codegen, "on_disk", lambda net: False)
+        monkeypatch.setattr(codegen, "on_disk", lambda net, tier=codegen.FULL: False)
     requested: list[object] = []
     monkeypatch.setattr(codegen, "request", lambda net: requested.append(net))
     monkeypatch.setenv(codegen.KERNEL_ENV, "generated")
     out = points.run_batch({"patch": pid, "until": 2.0, "points": [(0, {}), (1, {})]})
     assert [st for _, st, _ in out] == ["done", "done"]
     if compiled_on_disk:
-        assert codegen.loaded(net) is not None and not requested
+        assert codegen.tier_of(codegen.loaded(net)) == codegen.FULL and not requested
     else:
         assert codegen.loaded(net) is None and len(requested) == 2
     ref = points.run_point(patch, net, {}, 2.0)
@@ -458,8 +492,10 @@ def test_a_worker_preloads_the_kernels_used_last(monkeypatch: pytest.MonkeyPatch
                      encoding="utf-8")
     os.utime(stray, (now + 20, now + 20))
     try:
-        for net in nets.values():
-            monkeypatch.delitem(codegen._loaded, codegen.module_name(net))   # a fresh worker
+        for net in nets.values():                                       # a fresh worker
+            for tier in (codegen.QUICK, codegen.FULL):
+                monkeypatch.delitem(codegen._loaded, codegen.module_name(net, tier),
+                                    raising=False)
         assert codegen.preload(1) == [codegen.module_name(nets["fig09_isentropic"])]
         assert codegen.loaded(nets["fig23_friction"]) is None
         assert codegen.preload(2) == [codegen.module_name(n) for n in
@@ -520,12 +556,14 @@ def test_compiles_past_the_waiting_ones_are_declined(monkeypatch: pytest.MonkeyP
     assert len({codegen.structure_key(n) for n in nets}) == len(nets)
     started, release = threading.Event(), threading.Event()
 
-    def build(net):  # noqa: ANN001, ANN202 - stands in for a compile of twenty seconds
+    def build(net, tier):  # noqa: ANN001, ANN202 - stands in for a compile of seconds
         started.set()
         release.wait(30)
         raise RuntimeError("not compiled in this test")
     monkeypatch.setattr(codegen, "_build", build)
-    keys = [codegen.structure_key(n) for n in nets]
+    monkeypatch.setattr(codegen, "loaded", lambda net: None)      # none built yet
+    monkeypatch.setattr(codegen, "on_disk", lambda net, tier=codegen.FULL: False)
+    keys = [(codegen.structure_key(n), t) for n in nets for t in (codegen.QUICK, codegen.FULL)]
     saved = {k: codegen._futures.pop(k) for k in keys if k in codegen._futures}
     try:
         running = codegen.request(nets[0])
@@ -534,8 +572,7 @@ def test_compiles_past_the_waiting_ones_are_declined(monkeypatch: pytest.MonkeyP
         assert all(f is not None for f in waiting)
         late = nets[1 + codegen.MAX_WAITING]
         assert codegen.request(late) is None
-        if codegen.loaded(late) is None:    # (not loaded by an earlier test of this run)
-            assert Machine(late.patch, kernel="generated").sim.kernel_name == "interpreter"
+        assert Machine(late.patch, kernel="generated").sim.kernel_name == "interpreter"
         release.set()
         for f in [running, *waiting]:
             assert isinstance(f.exception(timeout=10), RuntimeError)
@@ -547,3 +584,27 @@ def test_compiles_past_the_waiting_ones_are_declined(monkeypatch: pytest.MonkeyP
         for k in keys:
             codegen._futures.pop(k, None)
         codegen._futures.update(saved)
+
+
+def test_the_first_tier_compiles_the_shared_kernel_once_for_every_patch(
+        kernels: dict[str, ModuleType]) -> None:
+    """Two patches' first tiers run one shared module, whose ``advance`` is compiled for
+    one type of the tuple of functions: the second patch compiled its own functions only."""
+    a = generated("fig06_mass_spring", kernels, codegen.QUICK)
+    b = generated("fig23_friction", kernels, codegen.QUICK)
+    assert a._S is b._S and a.FX is not b.FX
+    assert len(a._S.advance.signatures) == 1
+    assert a.__name__ == codegen.module_name(compile_patch(PATCHES["fig06_mass_spring"]),
+                                             codegen.QUICK)
+
+
+def test_a_leaf_may_not_read_a_parameter_its_call_leaves_out(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The shared kernel's calls pass only the parameters ``codegen.LEAVES`` marks as read;
+    a generated function that reads one left out is refused when the module is written."""
+    leaves = list(codegen.LEAVES)
+    k = next(i for i, leaf in enumerate(leaves) if leaf.name == "_combine")
+    leaves[k] = leaves[k]._replace(params=leaves[k].params.replace("ynew:F1", "-ynew:F1"))
+    monkeypatch.setattr(codegen, "LEAVES", tuple(leaves))
+    with pytest.raises(AssertionError, match=r"_combine reads \['ynew'\]"):
+        codegen.quick_source(compile_patch(PATCHES["fig06_mass_spring"]))

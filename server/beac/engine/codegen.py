@@ -39,16 +39,32 @@ with a zero coefficient, which changes nothing while the stages are finite;
 see :func:`rk_source`); ``tests/engine/test_generated_kernel.py`` checks this
 for every patch of the library.
 
-The source is written to a cache directory under a name made of a hash of
+The kernel comes in two tiers, as a tiered JIT compiles a method twice.  The module
+described above is the second (:data:`FULL`, :func:`full_source`): every function of
+the kernel is compiled again for the patch, because each calls the patch's functions
+by name, and that takes numba about 22 s for pescara.  The first tier (:data:`QUICK`,
+:func:`quick_source`) compiles only the patch's own functions (:data:`LEAVES`: the
+evaluations, the scan, the Runge–Kutta arithmetic, a guard's probe), each also as a C
+callback; the kernel's stepping, detection, location and resolution
+(:func:`shared_source`) take those callbacks as a tuple of first-class functions and
+are compiled once for every patch, since numba types the tuple by the signatures alone.
+A new patch's first tier is ready in about 12 s, and runs some 15 % slower than its
+second (a call through a pointer costs about 30 ns, with each array passed as seven or
+nine words, and nothing is inlined across it).  Both do the same arithmetic as the
+interpreter, so all three give the same numbers bit for bit.
+
+The sources are written to a cache directory under names made of a hash of
 the structure, the kernel's source and this module's version, and numba
-caches its compiled code beside it: a second process (or a second session)
-loads it instead of compiling it.  A cold compile takes seconds, so it runs
-in a subprocess started from a background thread, and a simulation runs on
-the interpreter until the generated kernel is ready (see :func:`request`).
+caches their compiled code beside them: a second process (or a second session)
+loads them instead of compiling them.  A cold compile takes seconds, so it runs
+in a subprocess started from a background thread: a simulation runs on the
+interpreter until the first tier is ready, then on the first tier until the second
+is, changing over at a chunk's boundary (see :func:`request`).
 """
 
 from __future__ import annotations
 
+import ast
 import contextlib
 import fcntl
 import hashlib
@@ -76,7 +92,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-VERSION = "5"
+VERSION = "6"
 """Part of every cache key, with the kernel's source and this module's (a change to
 either gives new keys by itself; this names the generated code's layout in its header)."""
 
@@ -102,9 +118,10 @@ same structure asks again (a flood of inline patches, each its own structure, wo
 otherwise queue twenty seconds of a core for each)."""
 
 MAX_CACHED = 48
-"""Generated kernels kept in the cache directory (about 2.5 MB each with numba's cache of
-them).  Writing a new one removes the least recently used past this number, so a server
-that compiles every patch its users send does not fill its disk."""
+"""Generated kernels kept in the cache directory, each tier of a patch counted (about
+2.5 MB each with numba's cache of them).  Writing a new one removes the least recently
+used past this number, so a server that compiles every patch its users send does not
+fill its disk."""
 
 
 def kernel_choice(choice: str | None = None) -> str:
@@ -191,8 +208,22 @@ def structure_key(net: Network) -> str:
     return key
 
 
-def module_name(net: Network) -> str:
-    return f"beac_kernel_{structure_key(net)}"
+QUICK = 1
+"""The first tier: the patch's own functions only, run by the shared kernel through
+pointers (:func:`quick_source`); compiled in about half the time of the second."""
+FULL = 2
+"""The second tier: every function of the kernel compiled for the patch
+(:func:`full_source`), the fastest."""
+_QUICK_SUFFIX = "_quick"
+
+
+def module_name(net: Network, tier: int = FULL) -> str:
+    return f"beac_kernel_{structure_key(net)}" + (_QUICK_SUFFIX if tier == QUICK else "")
+
+
+def tier_of(mod: types.ModuleType) -> int:
+    """:data:`QUICK` or :data:`FULL`: which tier the generated module ``mod`` is."""
+    return int(getattr(mod, "TIER", FULL))
 
 
 def supported(net: Network) -> bool:
@@ -713,6 +744,249 @@ _CALL = re.compile(r"\bevaluate\(ops, args, seq, (?:0, FULL|gd\[j, G_C0\], gd\[j
 only the arrays it reads (a numba call passes each array as seven or nine words, and the
 op table, its arguments and the sequence made a quarter of every evaluation's call)."""
 
+_SIG_TYPES = {"F1": "float64[::1]", "F2": "float64[:, ::1]", "I1": "int64[::1]",
+              "I2": "int64[:, ::1]", "f8": "float64", "i8": "int64", "b1": "boolean"}
+_DUMMY = {"F1": "np.zeros(1)", "F2": "np.zeros((1, 1))", "I1": "np.zeros(1, np.int64)",
+          "I2": "np.zeros((1, 1), np.int64)", "f8": "0.0", "i8": "0"}
+
+
+class Leaf(NamedTuple):
+    """A function written out for each patch that the shared kernel calls."""
+
+    name: str
+    returns: str
+    params: str
+    """Its parameters as ``name:type``, in the order the kernel passes them; a ``-``
+    before one the generated function never reads (nor may read): the call leaves it
+    out, since every argument a call through a pointer passes costs time."""
+
+    def parameters(self) -> list[tuple[str, str, bool]]:
+        """``(name, type, passed)`` of each parameter."""
+        return [(p.lstrip("-").split(":")[0], p.split(":")[1], not p.startswith("-"))
+                for p in self.params.split()]
+
+    def signature(self) -> str:
+        kept = [_SIG_TYPES[t] for _, t, passed in self.parameters() if passed]
+        ret = "void" if self.returns == "void" else _SIG_TYPES.get(self.returns, self.returns)
+        return f"{ret}({', '.join(kept)})"
+
+
+LEAVES: tuple[Leaf, ...] = (
+    Leaf("evaluate", "void", "p:F1 y:F1 modes:I1 relay_state:I1 v:F1 raw:F1 aux:F1 dy:F1 "
+                             "draw:F1 -init:b1"),
+    Leaf("scan", "void", "p:F1 y:F1 v:F1 raw:F1 aux:F1 draw:F1 modes:I1 relay_state:I1 "
+                         "lamp_on:I1 gval:F1 gexp:I1"),
+    Leaf("_stages", "void", "s0:i8 s1:i8 y0:F1 h:f8 -A:F2 K:F2 ytmp:F1 -ops:I2 -args:I2 -seq:I1 "
+                            "p:F1 modes:I1 relay_state:I1 -v:F1 -raw:F1 -aux:F1 dyt:F1 -dr:F1"),
+    Leaf("_combine", "b1", "y0:F1 h:f8 -B:F1 K:F2 ynew:F1"),
+    Leaf("_error", "UniTuple(float64, 2)", "y0:F1 ynew:F1 K:F2 -E3:F1 -E5:F1 rtol:f8 atol:f8"),
+    Leaf("_dense", "void", "-ops:I2 -args:I2 -seq:I1 p:F1 modes:I1 relay_state:I1 -t0:f8 h:f8 "
+                           "y0:F1 y1:F1 f0:F1 f1:F1 K:F2 F:F2 -v:F1 -raw:F1 -aux:F1 dyt:F1 "
+                           "-dr:F1 -A:F2 -C:F1 -D:F2 yt:F1"),
+    Leaf("_guard_at", "f8", "tq:f8 j:i8 -gd:I2 -ops:I2 -args:I2 -seq:I1 p:F1 t0:f8 h:f8 y0:F1 "
+                            "F:F2 modes:I1 relay_state:I1 -lamp_on:I1 yq:F1 v:F1 raw:F1 aux:F1 "
+                            "dyt:F1 dr:F1 -gv:F1 -ge:I1"),
+)
+"""The functions written out for each patch that the kernel's step, detection, location
+and resolution call, in the order of the tuple ``fx`` they are passed in.  Each is
+compiled as a C callback (``cfunc``) of the parameters it reads, so the shared code
+(:func:`shared_source`), which calls them through ``fx``, is typed by their signatures
+alone and compiled once for every patch."""
+
+
+def _drop_unread(text: str) -> str:
+    """``text`` (a function of the shared kernel) with each call ``fx[k](...)`` passing
+    only the parameters :data:`LEAVES` marks as read."""
+    calls = []
+    for node in ast.walk(ast.parse(text)):
+        if (isinstance(node, ast.Call) and isinstance(node.func, ast.Subscript)
+                and isinstance(node.func.value, ast.Name) and node.func.value.id == "fx"):
+            calls.append(node)
+    starts = [0]
+    for ln in text.split("\n"):
+        starts.append(starts[-1] + len(ln.encode()) + 1)
+    raw = text.encode()
+
+    def at(line: int, col: int) -> int:
+        return starts[line - 1] + col
+
+    for node in sorted(calls, key=lambda c: (c.lineno, c.col_offset), reverse=True):
+        leaf = LEAVES[node.func.slice.value]
+        params = leaf.parameters()
+        assert len(node.args) == len(params), f"{leaf.name} called with {len(node.args)}"
+        kept = [raw[at(a.lineno, a.col_offset):at(a.end_lineno, a.end_col_offset)].decode()
+                for a, (_, _, passed) in zip(node.args, params, strict=True) if passed]
+        call = f"fx[{node.func.slice.value}]({', '.join(kept)})"
+        raw = (raw[:at(node.lineno, node.col_offset)] + call.encode()
+               + raw[at(node.end_lineno, node.end_col_offset):])
+    return raw.decode()
+
+
+def _kernel_source() -> str:
+    """The kernel's source with its calls of ``evaluate`` and ``scan`` rewritten to the
+    generated functions' argument lists, and its own ``evaluate`` renamed
+    ``_interpreted``."""
+    src = _CALL.sub("evaluate(", _KERNEL_SOURCE.replace(_EVAL_START,
+                                                        _EVAL_START[:-9] + "_interpreted(", 1))
+    src = src.replace("scan(gd, ops, ", "scan(")
+    assert "evaluate(ops" not in src, "a call of evaluate the generator does not know"
+    return src
+
+
+def _functions(src: str) -> dict[str, tuple[int, int, set[str]]]:
+    """The module-level functions of ``src``: their first line (the decorator's) and last
+    line (0-based, exclusive) and the names they call."""
+    tree = ast.parse(src)
+    out = {}
+    for node in tree.body:
+        if isinstance(node, ast.FunctionDef):
+            first = min([d.lineno for d in node.decorator_list] + [node.lineno]) - 1
+            calls = {c.func.id for c in ast.walk(node)
+                     if isinstance(c, ast.Call) and isinstance(c.func, ast.Name)}
+            out[node.name] = (first, node.end_lineno, calls)
+    return out
+
+
+def _head(src: str) -> str:
+    """The kernel's source before its first function: its imports and constants."""
+    return src[:src.index("\n@njit")]
+
+
+def shared_source() -> str:
+    """The kernel's stepping, detection, location and resolution, with the functions
+    written out per patch (:data:`LEAVES`) taken as arguments: ``advance`` and every
+    function of the kernel it reaches that calls one of them, each with a first
+    argument ``fx`` (the tuple of the patch's functions), which it passes on; a call of
+    a leaf ``f`` becomes ``fx[k](...)``.  The kernel's functions these call that reach no
+    leaf are imported from the interpreter (compiled into its cache once).
+
+    This source is the same for every patch, and numba types a tuple of C callbacks by
+    their signatures, so this module is compiled once per version of the kernel and
+    generator, and a new patch compiles only its own functions."""
+    src = _kernel_source()
+    lines = src.split("\n")
+    funcs = _functions(src)
+    leaves = [leaf.name for leaf in LEAVES]
+    reach: set[str] = set()
+    todo = ["advance"]
+    while todo:
+        f = todo.pop()
+        if f in reach or f in leaves or f not in funcs:
+            continue
+        reach.add(f)
+        todo += funcs[f][2] & funcs.keys()
+
+    def calls_leaf(f: str, seen: set[str]) -> bool:
+        seen.add(f)
+        callees = funcs[f][2] & funcs.keys()
+        return bool(callees & set(leaves)) or any(
+            calls_leaf(g, seen) for g in callees - seen - set(leaves))
+
+    generic = {f for f in reach if calls_leaf(f, set())}
+    free = sorted(reach - generic)
+    out = [f"# Generated by beac.engine.codegen (version {VERSION}): the kernel's code shared by",
+           "# every generated kernel; rebuilt from the kernel's source, never edited.",
+           _head(src),
+           f"from beac.engine.kernel import {', '.join(free)}  # noqa: E402, F401",
+           "", ""]
+    for f in sorted(generic, key=lambda g: funcs[g][0]):
+        a, b, _ = funcs[f]
+        text = "\n".join(lines[a:b]).replace(f"def {f}(", "def \0(", 1)
+        for k, leaf in enumerate(leaves):
+            text = re.sub(rf"(?<![\w.\0]){leaf}\(", f"fx[{k}](", text)
+        for g in generic:
+            text = re.sub(rf"(?<![\w.\0]){g}\(", f"{g}(fx, ", text)
+        out += [_drop_unread(text.replace("def \0(", f"def {f}(fx, ", 1)), "", ""]
+    return "\n".join(out).rstrip() + "\n"
+
+
+def _wrapper(leaf: Leaf, source: str) -> str:
+    """The C callback of the generated function ``leaf`` (defined in ``source``): the
+    parameters it reads, and a constant for each other one."""
+    fn = next(n for n in ast.parse(source).body
+              if isinstance(n, ast.FunctionDef) and n.name == leaf.name)
+    params = leaf.parameters()
+    assert [a.arg for a in fn.args.args] == [p for p, _, _ in params], leaf.name
+    read = {n.id for n in ast.walk(fn) if isinstance(n, ast.Name)}
+    unread = [p for p, _, passed in params if not passed]
+    assert not read & set(unread), f"{leaf.name} reads {sorted(read & set(unread))}"
+    kept = [p for p, _, passed in params if passed]
+    # (False itself for a flag: the module's other calls pass it, and it compiles once)
+    passed = [p if keep else "False" if t == "b1" else f"_{t}" for p, t, keep in params]
+    return "\n".join([f"@cfunc({leaf.signature()!r}, cache=True, _nrt=False)",
+                      f"def {_c_name(leaf.name)}({', '.join(kept)}):",
+                      f"    return {leaf.name}({', '.join(passed)})"])
+
+
+def _c_name(name: str) -> str:
+    return f"_c{name if name.startswith('_') else '_' + name}"
+
+
+def quick_source(net: Network) -> str:
+    """The generated module of ``net``: the network's evaluation, its derivatives, its
+    scan of all the guards, a guard's value for root location and the Runge–Kutta
+    arithmetic, written out (:data:`LEAVES`), each with its C callback; ``FX``, the tuple
+    of those; and ``advance``, which runs the shared kernel (:func:`shared_source`) on
+    them."""
+    src = _kernel_source()
+    lines = src.split("\n")
+    funcs = _functions(src)
+    a, b, _ = funcs["time_rhs"]
+    rk = rk_source(net.n_states)
+    leaves = "\n\n\n".join([evaluate_source(net), derivatives_source(net), scan_source(net),
+                            rk, guard_at_source(net)])
+    wrappers = "\n\n\n".join(_wrapper(leaf, leaves) for leaf in LEAVES)
+    return "\n".join([
+        f"# Generated by beac.engine.codegen (version {VERSION}) for the structure "
+        f"{structure_key(net)}",
+        f"# of patch '{net.patch.id}'; rebuilt from the patch, never edited.",
+        _head(src),
+        "import warnings  # noqa: E402",
+        "from pathlib import Path  # noqa: E402",
+        "",
+        "from numba import cfunc  # noqa: E402",
+        "from numba.core.errors import NumbaExperimentalFeatureWarning  # noqa: E402",
+        "",
+        "from beac.engine import codegen as _codegen  # noqa: E402",
+        "from beac.engine.kernel import advance_types, interp  # noqa: E402",
+        "",
+        "_S = _codegen.shared_module(Path(__file__).parent)",
+        *(f"_{t} = {v}" for t, v in _DUMMY.items()),
+        "", "",
+        leaves, "", "",
+        wrappers, "", "",
+        f"FX = ({', '.join(_c_name(leaf.name) for leaf in LEAVES)},)",
+        '"""The functions above as the shared kernel takes them (see codegen.LEAVES)."""',
+        "", "",
+        "_ADVANCE = None",
+        "", "",
+        "def advance(net, tab, st, out, t_end, sample_dt, rtol, atol, max_step):",
+        '    """The kernel\'s ``advance`` on this patch\'s functions (its compiled entry'
+        ' point,',
+        "    found by warm: the dispatcher would type the tuple of functions at every"
+        ' call)."""',
+        "    return _ADVANCE(FX, net, tab, st, out, t_end, sample_dt, rtol, atol, max_step)",
+        "", "",
+        "def warm(everything=True):",
+        '    """Compile (or load from numba\'s cache) the shared ``advance`` for these functions'
+        ' (``everything``: unused, as in the kernel\'s)."""',
+        "    global _ADVANCE",
+        "    from numba import typeof",
+        "",
+        "    with warnings.catch_warnings():",
+        "        warnings.simplefilter('ignore', NumbaExperimentalFeatureWarning)",
+        "        sig = (typeof(FX),) + advance_types()",
+        "        _S.advance.compile(sig)",
+        "    _ADVANCE = _S.advance.overloads[sig].entry_point",
+        "", "",
+        "\n".join(lines[a:b]),
+        "", "",
+        f"PATCH_ID = {net.patch.id!r}",
+        '"""The patch this kernel was generated from (another of the same structure runs on it '
+        'too)."""',
+        f"TIER = {QUICK}",
+        ""])
+
 
 def _sizes(net: Network) -> dict[str, int]:
     """The kernel's array lengths that a network's structure fixes (all in its hash)."""
@@ -752,9 +1026,10 @@ def _drop_function(src: str, name: str) -> str:
     raise ValueError(f"the kernel has no function {name!r} to share")
 
 
-def module_source(net: Network) -> str:
-    """The whole generated module: the kernel with its ``evaluate``, its Runge–Kutta
-    arithmetic and its scan of all the guards replaced."""
+def full_source(net: Network) -> str:
+    """The generated module of the second tier: the kernel with its ``evaluate``, its
+    Runge–Kutta arithmetic and its scan of all the guards replaced, and every function
+    compiled for this patch."""
     head, tail = _template()
     interp = _KERNEL_SOURCE[len(head):len(_KERNEL_SOURCE) - len(tail)].replace(
         "def evaluate(", "def _interpreted(", 1)
@@ -781,30 +1056,20 @@ def module_source(net: Network) -> str:
             "never edited.\n" + head + interp + "\n\n\n" + evaluate_source(net) + "\n\n\n"
             + derivatives_source(net) + tail
             + f"\n\nPATCH_ID = {net.patch.id!r}\n\"\"\"The patch this kernel was generated "
-            "from (another of the same structure runs on it too).\"\"\"\n")
+            f"from (another of the same structure runs on it too).\"\"\"\nTIER = {FULL}\n")
 
 
 # -- compile and load -----------------------------------------------------------------
-def _module_file(net: Network) -> Path:
-    return cache_dir() / f"{module_name(net)}.py"
+def _module_file(net: Network, tier: int = FULL) -> Path:
+    return cache_dir() / f"{module_name(net, tier)}.py"
 
 
-def module_path(net: Network) -> Path:
-    """The generated module's file, written if need be (once: numba's cache is keyed on
-    its time stamp, so an existing file is never rewritten)."""
-    path = _module_file(net)
+def module_path(net: Network, tier: int = FULL) -> Path:
+    """The generated module's file of ``tier``, written if need be (once: see
+    :func:`_write_once`)."""
+    path = _module_file(net, tier)
     if not path.exists():
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
-        tmp.write_text(module_source(net), encoding="utf-8")
-        try:
-            os.link(tmp, path)      # fails if another process wrote it first: keep theirs
-        except FileExistsError:
-            pass
-        except OSError:
-            if not path.exists():
-                os.replace(tmp, path)
-        finally:
-            tmp.unlink(missing_ok=True)
+        _write_once(path, (quick_source if tier == QUICK else full_source)(net))
         evict(path.parent, keep=path)
     return path
 
@@ -861,6 +1126,9 @@ def preload(limit: int) -> list[str]:
             break
         if not _compiled_on_disk(f):
             continue                    # loading it would compile it here
+        if f.stem.endswith(_QUICK_SUFFIX) and _compiled_on_disk(
+                f.with_name(f.name.replace(_QUICK_SUFFIX, ""))):
+            continue                    # its second tier is there
         try:
             _import(f)
         except Exception:
@@ -878,26 +1146,35 @@ def patch_of(name: str) -> str | None:
 
 
 _loaded: dict[str, types.ModuleType] = {}
-_load_lock = threading.Lock()
+_load_lock = threading.RLock()
+
+
+def _exec(path: Path) -> types.ModuleType:
+    """Import the module at ``path`` under its file's name (numba's cache finds a
+    function's globals by its module's name)."""
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[path.stem] = mod
+    try:
+        spec.loader.exec_module(mod)
+    except BaseException:
+        sys.modules.pop(path.stem, None)
+        raise
+    return mod
 
 
 def _import(path: Path) -> types.ModuleType:
-    name = path.stem
     with _load_lock:
-        mod = _loaded.get(name)
+        mod = _loaded.get(path.stem)
         if mod is None:
-            spec = importlib.util.spec_from_file_location(name, path)
-            assert spec is not None and spec.loader is not None
-            mod = importlib.util.module_from_spec(spec)
-            # numba's cache finds a function's globals by its module's name
-            sys.modules[name] = mod
+            mod = _exec(path)
             try:
-                spec.loader.exec_module(mod)
                 mod.warm(False)         # compiles advance, or loads numba's cache
             except BaseException:
-                sys.modules.pop(name, None)
+                sys.modules.pop(path.stem, None)
                 raise
-            _loaded[name] = mod
+            _loaded[path.stem] = mod
         return mod
 
 
@@ -922,8 +1199,53 @@ def compile_in_subprocess(path: Path) -> float:
     return time.perf_counter() - t0
 
 
-def load(net: Network, *, subprocess_compile: bool = True) -> types.ModuleType:
-    """The generated kernel of ``net``, compiled if need be (this call waits).
+def _write_once(path: Path, text: str) -> None:
+    """Write ``path`` unless it exists (numba's cache is keyed on a source file's time
+    stamp, so an existing file is never rewritten); another process writing it at the same
+    moment keeps its own."""
+    if path.exists():
+        return
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    try:
+        os.link(tmp, path)
+    except FileExistsError:
+        pass
+    except OSError:
+        if not path.exists():
+            os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+SHARED_PREFIX = "beac_shared_"
+
+
+def shared_module(directory: Path) -> types.ModuleType:
+    """The shared kernel (:func:`shared_source`) of this version, written into
+    ``directory`` if need be and loaded (once per process).  Its numba cache fills on
+    the first generated kernel compiled there; the shared modules of other versions are
+    removed when this one is written."""
+    path = directory / f"{SHARED_PREFIX}{_SOURCES_DIGEST.hex()[:24]}.py"
+    with _load_lock:
+        mod = _loaded.get(path.stem)
+        if mod is not None:
+            return mod
+        if not path.exists():
+            _write_once(path, shared_source())
+            for old in directory.glob(f"{SHARED_PREFIX}*.py"):
+                if old != path:
+                    for g in (old, *(directory / "__pycache__").glob(f"{old.stem}.*")):
+                        with contextlib.suppress(OSError):
+                            g.unlink()
+        mod = _exec(path)
+        _loaded[path.stem] = mod
+        return mod
+
+
+def load(net: Network, tier: int = FULL, *,
+         subprocess_compile: bool = True) -> types.ModuleType:
+    """The generated kernel of ``net`` of ``tier``, compiled if need be (this call waits).
 
     A cold compile runs in a subprocess unless ``subprocess_compile`` is false; a
     cached one is loaded here.
@@ -932,7 +1254,7 @@ def load(net: Network, *, subprocess_compile: bool = True) -> types.ModuleType:
         raise ValueError(f"patch '{net.patch.id}' is too large for a generated kernel "
                          f"({net.ops.shape[0] + net.n_states} evaluation entries, at most "
                          f"{MAX_SEQUENCE})")
-    path = module_path(net)
+    path = module_path(net, tier)
     if subprocess_compile and path.stem not in _loaded and not _marker(path).exists():
         # one compile per kernel across processes: a sweep's workers that all ask for it
         # wait for the first one's (and then load its cache) instead of compiling it too
@@ -952,40 +1274,54 @@ def load(net: Network, *, subprocess_compile: bool = True) -> types.ModuleType:
     return mod
 
 
-def on_disk(net: Network) -> bool:
-    """True when ``net``'s generated kernel is compiled in the cache: :func:`load` then
-    loads it (0.1–0.2 s for pescara) rather than compiling it."""
-    return supported(net) and _compiled_on_disk(_module_file(net))
+def on_disk(net: Network, tier: int = FULL) -> bool:
+    """True when ``net``'s generated kernel of ``tier`` is compiled in the cache:
+    :func:`load` then loads it (0.1–0.3 s for pescara) rather than compiling it."""
+    return supported(net) and _compiled_on_disk(_module_file(net, tier))
 
 
 def loaded(net: Network) -> types.ModuleType | None:
-    """The generated kernel of ``net`` if this process has it already."""
-    return _loaded.get(module_name(net)) if supported(net) else None
+    """The best generated kernel of ``net`` this process has (the second tier before the
+    first), or None."""
+    if not supported(net):
+        return None
+    return _loaded.get(module_name(net, FULL)) or _loaded.get(module_name(net, QUICK))
 
 
-_queue: queue.SimpleQueue[tuple[Network, Future[types.ModuleType]]] = queue.SimpleQueue()
+_queue: queue.SimpleQueue[tuple[Network, int, Future[types.ModuleType]]] = queue.SimpleQueue()
 _worker: threading.Thread | None = None
-_futures: dict[str, Future[types.ModuleType]] = {}
+_futures: dict[tuple[str, int], Future[types.ModuleType]] = {}
 _futures_lock = threading.Lock()
 
 
 def request(net: Network) -> Future[types.ModuleType] | None:
-    """Start (once per structure and process) building ``net``'s generated kernel in the
-    background; None for a network too large to write out, or while ``MAX_WAITING``
-    compiles already wait.  Compiles run one at a time on one daemon thread (a machine of
-    two cores runs sessions too), so a process that ends does not wait for one."""
-    global _worker
+    """Start (once per structure, tier and process) building ``net``'s next generated
+    kernel in the background, and return its future: the first tier if this process has
+    neither (the second when that is compiled on disk already: a load), the second if
+    it has the first.  None for a network too large to write out, when the second tier
+    is loaded, or while ``MAX_WAITING`` compiles already wait.  Compiles run one at a
+    time on one daemon thread (a machine of two cores runs sessions too), so a process
+    that ends does not wait for one; the first tier's, once built, queues the second's."""
     if not supported(net):
         return None
-    key = structure_key(net)
+    have = loaded(net)
+    if have is not None and tier_of(have) == FULL:
+        return None
+    tier = FULL if have is not None or on_disk(net, FULL) else QUICK
+    return _enqueue(net, tier, bounded=True)
+
+
+def _enqueue(net: Network, tier: int, *, bounded: bool) -> Future[types.ModuleType] | None:
+    global _worker
+    key = (structure_key(net), tier)
     with _futures_lock:
         fut = _futures.get(key)
         if fut is None:
-            if _queue.qsize() >= MAX_WAITING:
+            if bounded and _queue.qsize() >= MAX_WAITING:
                 return None
             fut = Future()
             _futures[key] = fut
-            _queue.put((net, fut))
+            _queue.put((net, tier, fut))
             if _worker is None:
                 _worker = threading.Thread(target=_work, name="beac-kernel", daemon=True)
                 _worker.start()
@@ -994,21 +1330,25 @@ def request(net: Network) -> Future[types.ModuleType] | None:
 
 def _work() -> None:
     while True:
-        net, fut = _queue.get()
+        net, tier, fut = _queue.get()
         try:
-            fut.set_result(_build(net))
-        except Exception as exc:   # the simulation stays on the interpreter
+            fut.set_result(_build(net, tier))
+        except Exception as exc:   # the simulation stays on the kernel it has
             fut.set_exception(exc)
+            continue
+        if tier == QUICK:
+            _enqueue(net, FULL, bounded=False)
 
 
-def _build(net: Network) -> types.ModuleType:
+def _build(net: Network, tier: int) -> types.ModuleType:
     try:
-        return load(net)
+        return load(net, tier)
     except Exception:
-        log.warning("generated kernel for patch '%s' failed; it runs on the interpreter",
-                    net.patch.id, exc_info=True)
+        log.warning("generated kernel (tier %d) for patch '%s' failed; it runs on the "
+                    "kernel it has", tier, net.patch.id, exc_info=True)
         raise
 
 
-__all__ = ["cache_dir", "structure_key", "module_source", "load", "loaded", "on_disk", "request",
+__all__ = ["cache_dir", "structure_key", "quick_source", "full_source", "shared_source",
+           "QUICK", "FULL", "tier_of", "load", "loaded", "on_disk", "request",
            "kernel_choice", "supported", "evict", "preload", "patch_of"]

@@ -329,8 +329,9 @@ class Simulation:
             ready = codegen.loaded(net)
             if ready is not None:
                 self.kernel = ready
-            else:
-                # built in the background; until then the interpreter runs (see advance)
+            if ready is None or codegen.tier_of(ready) != codegen.FULL:
+                # built in the background; until then the interpreter (or the first
+                # tier) runs (see advance)
                 self._pending = codegen.request(net)
         self.options = options or SolverOptions()
         self.options.validate()
@@ -400,6 +401,8 @@ class Simulation:
         fut, self._pending = self._pending, None
         if fut is not None and fut.exception() is None:
             self.kernel = fut.result()
+            if codegen.tier_of(self.kernel) != codegen.FULL:
+                self._pending = codegen.request(self.net)   # the second tier, next
 
     @property
     def kernel_name(self) -> str:

@@ -1376,12 +1376,27 @@ def time_rhs(ops, args, seq, p, y, modes, relay_state, n_sig, repeat):
     return acc
 
 
+def advance_types():
+    """The argument types ``advance`` is called with: the four bundles (see above), then
+    ``t_end, sample_dt, rtol, atol, max_step``."""
+    from numba import typeof, types
+
+    z1, zi1 = np.zeros(1), np.zeros(1, np.int64)
+    z2, zi2 = np.zeros((1, 1)), np.zeros((1, 1), np.int64)
+    return (typeof((zi2, zi2, zi1, zi2, zi2, z1)),                       # net
+            typeof((DOP_A, DOP_B, DOP_C, DOP_E3, DOP_E5, DOP_D)),         # tab
+            typeof((z1, z1, zi1, zi1, z1, zi1, zi1, z1, z1, zi1, z1, z2, zi1, zi1,
+                    zi1, z1)),                                            # st
+            typeof((z1, z2, z1, zi2, z2))) + (types.float64,) * 5         # out
+
+
 def warm(everything=True):
     """Compile (or load from numba's cache) the entry points a simulation calls, with
     the argument types :class:`~beac.engine.integrate.Simulation` passes them.
 
     A generated kernel (:mod:`beac.engine.codegen`) is this module with its own
-    ``evaluate``, and a simulation calls only its ``advance`` (a restart's mode choice,
+    ``evaluate`` (or, in its first tier, its own functions passed to a shared
+    ``advance``), and a simulation calls only its ``advance`` (a restart's mode choice,
     first step size and read-outs run here, and give the same numbers): warming it
     (``everything`` false) in a subprocess fills numba's cache, warming it again in the
     server loads that cache, and no call on a session's path compiles anything.
@@ -1395,14 +1410,7 @@ def warm(everything=True):
     f = types.float64
     i = types.int64
     net = (i2, i2, i1)                              # ops, args, seq
-    z1, zi1 = np.zeros(1), np.zeros(1, np.int64)
-    z2, zi2 = np.zeros((1, 1)), np.zeros((1, 1), np.int64)
-    bundles = (typeof((zi2, zi2, zi1, zi2, zi2, z1)),                       # net
-               typeof((DOP_A, DOP_B, DOP_C, DOP_E3, DOP_E5, DOP_D)),         # tab
-               typeof((z1, z1, zi1, zi1, z1, zi1, zi1, z1, z1, zi1, z1, z2, zi1, zi1,
-                       zi1, z1)),                                            # st
-               typeof((z1, z2, z1, zi2, z2)))                               # out
-    advance.compile(bundles + (f, f, f, f, f))
+    advance.compile(advance_types())
     if not everything:
         return
     init_modes.compile(net + (i2, i2, f1, f, f1, i1, i1, i1, f1, f1, f1, f1, f1, f1))

@@ -258,15 +258,19 @@ def _generated_chosen() -> bool:
 
 
 def kernel_ready(net: Network) -> None:
-    """With the generated kernel chosen (``BEAC_KERNEL``) and compiled on disk, load it
-    now, before a batch's first point.  Otherwise the points would run on the interpreter
-    while it loads in the background, and the load and the points would share the
-    worker's core.  A kernel not yet compiled is left to the background, as for a
-    session; a load that fails leaves the points on the interpreter."""
-    if not _generated_chosen() or codegen.loaded(net) is not None or not codegen.on_disk(net):
+    """With the generated kernel chosen (``BEAC_KERNEL``) and compiled on disk, load the
+    best tier of it there now, before a batch's first point.  Otherwise the points would
+    run on the interpreter while it loads in the background, and the load and the points
+    would share the worker's core.  A kernel not yet compiled is left to the background,
+    as for a session; a load that fails leaves the points on the kernel they have."""
+    if not _generated_chosen():
+        return
+    have = codegen.loaded(net)
+    tier = next((t for t in (codegen.FULL, codegen.QUICK) if codegen.on_disk(net, t)), None)
+    if tier is None or (have is not None and codegen.tier_of(have) >= tier):
         return
     try:
-        codegen.load(net)
+        codegen.load(net, tier)
     except Exception:  # the points run as they would have without it
         log.warning("loading the generated kernel of '%s' failed", net.patch.id,
                     exc_info=True)

@@ -598,6 +598,28 @@ def test_the_first_tier_compiles_the_shared_kernel_once_for_every_patch(
                                              codegen.QUICK)
 
 
+def test_the_shared_kernel_imports_nothing_that_calls_a_patchs_function(
+        kernels: dict[str, ModuleType]) -> None:
+    """The shared kernel defines every function on ``advance``'s path that calls one of
+    the patch's functions (each through ``fx``), and imports the rest from the
+    interpreter: an imported one that called ``evaluate`` would run the interpreter's,
+    unseen by the bit-for-bit comparison, since the two agree."""
+    shared = generated("fig06_mass_spring", kernels, codegen.QUICK)._S
+    leaves = {leaf.name for leaf in codegen.LEAVES}
+    imported = {name for name, obj in vars(shared).items()
+                if hasattr(obj, "py_func") and obj is getattr(K, name, None)}
+    own = {name for name, obj in vars(shared).items()
+           if hasattr(obj, "py_func") and obj.py_func.__module__ == shared.__name__}
+    assert {"advance", "_resolve", "_try_step", "_sample", "_samples", "locate"} <= own
+    assert {"fire", "guards", "interp", "scratch"} <= imported
+    for name in imported:
+        called = set(getattr(K, name).py_func.__code__.co_names)
+        assert not called & (leaves | own), f"{name} calls {sorted(called & (leaves | own))}"
+    for name in own:
+        called = set(getattr(shared, name).py_func.__code__.co_names)
+        assert not called & leaves, f"{name} calls {sorted(called & leaves)} by name"
+
+
 def test_a_leaf_may_not_read_a_parameter_its_call_leaves_out(
         monkeypatch: pytest.MonkeyPatch) -> None:
     """The shared kernel's calls pass only the parameters ``codegen.LEAVES`` marks as read;

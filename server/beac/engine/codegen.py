@@ -877,10 +877,11 @@ def shared_source() -> str:
         todo += funcs[f][2] & funcs.keys()
 
     def calls_leaf(f: str, seen: set[str]) -> bool:
+        # (a leaf's name is not always defined in this source: evaluate is renamed)
         seen.add(f)
-        callees = funcs[f][2] & funcs.keys()
+        callees = funcs[f][2]
         return bool(callees & set(leaves)) or any(
-            calls_leaf(g, seen) for g in callees - seen - set(leaves))
+            calls_leaf(g, seen) for g in (callees & funcs.keys()) - seen - set(leaves))
 
     generic = {f for f in reach if calls_leaf(f, set())}
     free = sorted(reach - generic)

@@ -767,8 +767,7 @@ class Leaf(NamedTuple):
 
     def signature(self) -> str:
         kept = [_SIG_TYPES[t] for _, t, passed in self.parameters() if passed]
-        ret = "void" if self.returns == "void" else _SIG_TYPES.get(self.returns, self.returns)
-        return f"{ret}({', '.join(kept)})"
+        return f"{_SIG_TYPES.get(self.returns, self.returns)}({', '.join(kept)})"
 
 
 LEAVES: tuple[Leaf, ...] = (
@@ -1306,10 +1305,14 @@ def request(net: Network) -> Future[types.ModuleType] | None:
     if not supported(net):
         return None
     have = loaded(net)
-    if have is not None and tier_of(have) == FULL:
-        return None
-    tier = FULL if have is not None or on_disk(net, FULL) else QUICK
-    return _enqueue(net, tier, bounded=True)
+    if have is not None:
+        return None if tier_of(have) == FULL else _enqueue(net, FULL, bounded=True)
+    key = structure_key(net)
+    with _futures_lock:     # asked before: no look at the disk (a sweep asks every point)
+        fut = _futures.get((key, QUICK)) or _futures.get((key, FULL))
+    if fut is not None:
+        return fut
+    return _enqueue(net, FULL if on_disk(net, FULL) else QUICK, bounded=True)
 
 
 def _enqueue(net: Network, tier: int, *, bounded: bool) -> Future[types.ModuleType] | None:

@@ -176,6 +176,13 @@ divisor = "S3"
     assert "divisor of DV" in ch.message
     # S3 = −17 cos ωt: already positive at 0.25 s... it starts negative and crosses at t = 0.25
     assert ch.t1 == pytest.approx(0.25, abs=1e-9)
+    # the halting event carries the signals at its instant, as every event does: the
+    # divisor there is zero, and S1, the integral of S3, at its extreme (a quarter period)
+    halt = ch.events.signals[-1]
+    assert halt[m.net.signal_index["S3"]] == pytest.approx(0.0, abs=1e-6)
+    s1 = ch.values[:, m.net.signal_index["S1"]]
+    assert abs(halt[m.net.signal_index["S1"]]) == pytest.approx(np.max(np.abs(s1)), rel=1e-5)
+    assert np.max(np.abs(s1)) > 1.0
 
 
 def test_function_generator_is_piecewise_linear_between_breakpoints() -> None:

@@ -932,6 +932,7 @@ def _resolve(net, st, wk, out, sample_dt):
             is_[I_HALT_EL] = gd[j, 1]
             is_[I_NPEND] = 0
             is_[I_NEV] = n_ev
+            _snapshot(n_ev0, n_ev, snap, ev_v)     # the halting events carry theirs too
             return ST_HALT_DIVISOR
     is_[I_NPEND] = 0
     _snapshot(n_ev0, n_ev, snap, ev_v)
@@ -949,6 +950,7 @@ def _resolve(net, st, wk, out, sample_dt):
                 if halt:
                     is_[I_HALT_EL] = gd[j, 1]
                     is_[I_NEV] = n_ev
+                    _snapshot(n_ev0, n_ev, snap, ev_v)
                     return ST_HALT_DIVISOR
                 fired = True
                 break

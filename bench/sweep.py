@@ -37,6 +37,7 @@ from beac.jobs.spec import GridAxis, Limits, SweepRequest  # noqa: E402
 UNTIL_REAL = 3.2          # ≈ 30 cycles at the machine's 500–600 cycles per minute
 REPEAT = 2                # sweeps timed per configuration; the best counts
 WARM_POINTS_PER_WORKER = 4  # the short sweep a warm service has run (quadrupled: a grid)
+LANE_POINTS = 64          # points of the task timed in lanes and one at a time
 
 
 def request(n: int, rtol: float | None, autoscale: bool = False) -> SweepRequest:
@@ -148,6 +149,23 @@ def main() -> None:
     rate_b = loop_rate(lambda p: run_patch("pescara", p["params"], until_real=UNTIL_REAL,
                                            rtol=e_rtol), sample)
 
+    # the same points run as a worker runs a task: in lane groups of points.LANES, and one
+    # at a time (LANES = 1), in this process, on the kernel the sweep ran on
+    from beac.jobs import points as P
+    lane_task = {"patch": "pescara", "until": float(m0.alpha_t * UNTIL_REAL), "rtol": e_rtol,
+        "points": [(i, p["params"]) for i, p in enumerate(pts[:LANE_POINTS])]}
+    lane_rates = {}
+    for lanes in (P.LANES, 1):
+        saved, P.LANES = P.LANES, lanes
+        try:
+            lane_rates[lanes] = loop_rate(lambda t: P.run_batch(t), [lane_task]) * len(
+                lane_task["points"])
+        finally:
+            P.LANES = saved
+    print(f"a task of {len(lane_task['points'])} points in this process: "
+          f"{lane_rates[P.LANES]:.1f} points/s in lanes of {P.LANES}, "
+          f"{lane_rates[1]:.1f} one at a time", flush=True)
+
     datas = []
     for p in sample:
         m = Machine("pescara", mode="RESET")
@@ -181,7 +199,10 @@ def main() -> None:
            dask_1_points_per_s=round(dask_rates[1], 2),
            dask_2_points_per_s=round(dask_rates[2], 2),
            dask_2_over_1=round(dask_rates[2] / dask_rates[1], 2), points=n_a,
-           autoscale_overhead=round(overhead, 2), rescaled_points=rescaled)
+           autoscale_overhead=round(overhead, 2), rescaled_points=rescaled,
+           lanes_points_per_s=round(lane_rates[P.LANES], 2),
+           one_at_a_time_points_per_s=round(lane_rates[1], 2),
+           lanes_speedup=round(lane_rates[P.LANES] / lane_rates[1], 2))
 
 
 if __name__ == "__main__":

@@ -1184,7 +1184,9 @@ _SUBPROCESS = (
     "mod = importlib.util.module_from_spec(spec)\n"
     "sys.modules[sys.argv[2]] = mod\n"
     "spec.loader.exec_module(mod)\n"
-    "import time; t = time.perf_counter(); mod.warm(False); print(time.perf_counter() - t)\n")
+    "import time; t = time.perf_counter(); mod.warm(False)\n"
+    "if hasattr(mod, 'warm_lanes'): mod.warm_lanes()   # (the second tier's sweep entry)\n"
+    "print(time.perf_counter() - t)\n")
 
 
 def compile_in_subprocess(path: Path) -> float:

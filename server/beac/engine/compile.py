@@ -16,6 +16,7 @@ parameter vectors of one network along a batch axis.
 
 from __future__ import annotations
 
+import contextlib
 import difflib
 import math
 from collections.abc import Callable, Mapping
@@ -154,6 +155,10 @@ class Channel:
     label: str
 
 
+NAMESPACES_KEPT = 16
+"""Namespaces a network keeps, by settings (twice a sweep's lanes: ``jobs.points.LANES``)."""
+
+
 @dataclass
 class Network:
     """A compiled patch."""
@@ -180,7 +185,7 @@ class Network:
     _chan_kinds: dict[str, str] | None = field(repr=False, default=None)
     _chan_reads: dict[str, frozenset[str]] = field(repr=False, default_factory=dict)
     _chan_stated: dict[str, Channel] = field(repr=False, default_factory=dict)
-    _ns_cache: tuple[tuple, Namespace] | None = field(repr=False, default=None)
+    _ns_cache: dict[tuple, Namespace] = field(repr=False, default_factory=dict)
     _plans: dict[tuple, _Plan] = field(repr=False, default_factory=dict)
     _event_tables: Any = field(repr=False, default=None)
     """The names of its event log's codes and indices (``integrate._EventTables``)."""
@@ -199,18 +204,24 @@ class Network:
     def namespace(self, settings: Settings | None = None) -> Namespace:
         """Parameters, scale factors and derived quantities under ``settings``.
 
-        The last one is kept: a machine asks for the same namespace several
-        times while it builds (parameters, channels, metrics).
+        The last :data:`NAMESPACES_KEPT` are kept: a machine asks for the same namespace
+        several times while it builds and after it ran (parameters, channels, metrics),
+        and a sweep's lanes build all their machines before any of them has run.
         """
         params = (settings or Settings()).params
         # repr of a 5,000-digit int raises; such a value is refused below, never cached
         key = tuple(sorted((k, repr(v) if not isinstance(v, int) or v.bit_length() < 4000
                             else f"int of {v.bit_length()} bits") for k, v in params.items()))
-        cached = self._ns_cache
-        if cached is not None and cached[0] == key:
-            return cached[1]
+        cache = self._ns_cache
+        ns = cache.get(key)
+        if ns is not None:
+            return ns
         ns = namespace(self.patch, params)
-        self._ns_cache = (key, ns)
+        if len(cache) >= NAMESPACES_KEPT:
+            # the oldest goes (threads may share a network: a race only keeps one more)
+            with contextlib.suppress(KeyError, RuntimeError, StopIteration):
+                del cache[next(iter(cache))]
+        cache[key] = ns
         return ns
 
     def pot_values(self, settings: Settings | None = None,

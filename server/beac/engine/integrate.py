@@ -244,6 +244,38 @@ class _Buffers:
     pass_t: np.ndarray
     extra: dict[str, float] = field(default_factory=dict)
 
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        """The state bundle ``advance`` takes (its order is the fields')."""
+        return tuple(getattr(self, name) for name in STATE_FIELDS)
+
+
+STATE_FIELDS = ("y", "f", "modes", "relay_state", "pend_t", "pend_target", "lamp_on",
+                "lamp_t", "fs", "is_", "seg_y0", "seg_F", "seg_modes", "seg_relays",
+                "pend_g", "pass_t")
+"""The fields of a simulation's state, in the order of the kernel's state bundle."""
+TAB = (K.DOP_A, K.DOP_B, K.DOP_C, K.DOP_E3, K.DOP_E5, K.DOP_D)
+"""The Runge–Kutta tables, as ``advance`` takes them."""
+
+
+@dataclass
+class _Taken:
+    """What the kernel's calls of one run have written: samples, kept events, and
+    whether the run halted."""
+
+    times: list[np.ndarray] = field(default_factory=list)
+    values: list[np.ndarray] = field(default_factory=list)
+    parts: list[tuple[np.ndarray, ...]] = field(default_factory=list)
+    halted: bool = False
+
+
+def _outputs(net: Network, lanes: tuple[int, ...], n_est: int,
+             cap: int) -> tuple[np.ndarray, ...]:
+    """The kernel's output bundle (samples, events) for ``n_est`` samples and ``cap``
+    events, with the leading axes ``lanes``."""
+    return (np.empty((*lanes, n_est)), np.empty((*lanes, n_est, net.n_signals)),
+            np.empty((*lanes, cap)), np.empty((*lanes, cap, 3), np.int64),
+            np.empty((*lanes, cap, net.n_signals)))
+
 
 @dataclass(frozen=True)
 class _EventTables:
@@ -474,6 +506,27 @@ class Simulation:
     # -- running -----------------------------------------------------------------
     def advance(self, t_end: float) -> Chunk:
         """Integrate until ``t_end`` (computer seconds); return what happened."""
+        n_est = self._begin(t_end)
+        t0 = self.t
+        net = self.net
+        out = _outputs(net, (), n_est, self.EVENT_CAP)
+        taken = _Taken()
+        net_b = (net.ops, net.args, net.seq, net.guards, net.relays, self.p)
+        state = self.b.arrays()
+        o = self.options
+        args = (float(t_end), float(o.sample_dt), float(o.rtol), float(o.atol),
+                float(o.max_step))
+        while True:
+            tk = time.perf_counter()
+            n_out, n_ev, st = self.kernel.advance(net_b, TAB, state, out, *args)
+            self.kernel_seconds += time.perf_counter() - tk
+            if self._take(out, n_out, n_ev, st, taken):
+                break
+        return self._end(t0, t_end, taken)
+
+    def _begin(self, t_end: float) -> int:
+        """Check that the machine can run until ``t_end``; the samples it may take then.
+        A generated kernel finished in the background is adopted here."""
         if (isinstance(t_end, bool) or not isinstance(t_end, int | float)
                 or not math.isfinite(t_end)):
             raise SettingError(f"end time {t_end!r} is not a finite number", field="until")
@@ -493,51 +546,33 @@ class Simulation:
             raise IntegrationError(f"the machine halted ({self.halted}); RESET to run again")
         if self._pending is not None and self._pending.done():
             self._adopt()
-        net = self.net
-        b = self.b
-        o = self.options
-        t0 = self.t
-        out_t = np.empty(n_est)
-        out_v = np.empty((n_est, net.n_signals))
-        ev_t = np.empty(self.EVENT_CAP)
-        ev_i = np.empty((self.EVENT_CAP, 3), np.int64)
-        ev_v = np.empty((self.EVENT_CAP, net.n_signals))
-        times: list[np.ndarray] = []
-        values: list[np.ndarray] = []
-        parts: list[tuple[np.ndarray, ...]] = []
-        net_b = (net.ops, net.args, net.seq, net.guards, net.relays, self.p)
-        tab = (K.DOP_A, K.DOP_B, K.DOP_C, K.DOP_E3, K.DOP_E5, K.DOP_D)
-        state = (b.y, b.f, b.modes, b.relay_state, b.pend_t, b.pend_target, b.lamp_on, b.lamp_t,
-                 b.fs, b.is_, b.seg_y0, b.seg_F, b.seg_modes, b.seg_relays, b.pend_g,
-                 b.pass_t)
-        out = (out_t, out_v, ev_t, ev_i, ev_v)
-        status = "ok"
-        message = ""
-        while True:
-            tk = time.perf_counter()
-            n_out, n_ev, st = self.kernel.advance(net_b, tab, state, out, float(t_end),
-                                                  float(dt), float(o.rtol), float(o.atol),
-                                                  float(o.max_step))
-            self.kernel_seconds += time.perf_counter() - tk
-            if n_out:
-                times.append(out_t[:n_out].copy())
-                values.append(out_v[:n_out].copy())
-            self._log(ev_t, ev_i, ev_v, min(n_ev, self.EVENT_CAP), parts)
-            if st == K.ST_DONE:
-                break
-            if st in (K.ST_EVENTS_FULL, K.ST_SAMPLES_FULL):
-                continue
-            status = "halted"
-            message = self._halt_message(st)
-            self.halted = message
-            break
-        if status == "ok":
-            self.t = float(t_end)
-        else:
-            self.t = float(b.fs[K.F_T])
-        tt = np.concatenate(times) if times else np.empty(0)
-        vv = np.concatenate(values) if values else np.empty((0, net.n_signals))
-        return Chunk(t0, self.t, tt, vv, self._event_log(parts), self.state, status, message)
+        return n_est
+
+    def _take(self, out: tuple[np.ndarray, ...], n_out: int, n_ev: int, st: int,
+              taken: _Taken) -> bool:
+        """Keep what one kernel call wrote to ``out``; whether the run is over (done, or
+        halted with its message kept in ``self.halted``)."""
+        if n_out:
+            taken.times.append(out[0][:n_out].copy())
+            taken.values.append(out[1][:n_out].copy())
+        self._log(out[2], out[3], out[4], min(n_ev, out[2].shape[0]), taken.parts)
+        if st in (K.ST_EVENTS_FULL, K.ST_SAMPLES_FULL):
+            return False
+        if st != K.ST_DONE:
+            self.halted = self._halt_message(st)
+            taken.halted = True
+        return True
+
+    def _end(self, t0: float, t_end: float, taken: _Taken) -> Chunk:
+        """The chunk from ``t0`` of a run that was to end at ``t_end``."""
+        self.t = float(self.b.fs[K.F_T]) if taken.halted else float(t_end)
+        n_sig = self.net.n_signals
+        tt = np.concatenate(taken.times) if taken.times else np.empty(0)
+        vv = np.concatenate(taken.values) if taken.values else np.empty((0, n_sig))
+        if taken.halted:
+            return Chunk(t0, self.t, tt, vv, self._event_log(taken.parts), self.state,
+                         "halted", self.halted or "")
+        return Chunk(t0, self.t, tt, vv, self._event_log(taken.parts), self.state)
 
     def _log(self, ev_t: np.ndarray, ev_i: np.ndarray, ev_v: np.ndarray, n: int,
              out: list[tuple[np.ndarray, ...]]) -> None:
@@ -588,3 +623,91 @@ class Simulation:
             return (f"chattering at t = {t:.6g} s: a relay or limiter switches again and again "
                     "at one instant")
         return f"non-finite state at t = {t:.6g} s"
+
+
+_lanes_warm: set[str] = set()
+
+
+class Lanes:
+    """Simulations of one network advanced together: one kernel call runs them all
+    (``advance_lanes``), each on its own parameters, step sizes, modes and events, so
+    that a sweep's points share the cost of the call and of its Python around it.
+
+    Each lane is its simulation's own ``advance`` on its own arrays: a lane's steps,
+    events and samples are those of the simulation run alone, bit for bit.  The
+    simulations' state arrays become rows of one array per field (their ``b`` holds
+    views of the rows), so each stays a usable simulation, run alone or read after.
+    """
+
+    def __init__(self, sims: Sequence[Simulation]) -> None:
+        if not sims:
+            raise ValueError("lanes need at least one simulation")
+        net = sims[0].net
+        o = sims[0].options
+        key = (o.rtol, o.atol, o.max_step, o.sample_dt)
+        for s in sims[1:]:
+            if s.net is not net or (s.options.rtol, s.options.atol, s.options.max_step,
+                                    s.options.sample_dt) != key:
+                raise ValueError("lanes run one network with one set of solver options")
+        self.sims = list(sims)
+        self.net = net
+        stacks = []
+        for name in STATE_FIELDS:
+            rows = np.stack([getattr(s.b, name) for s in sims])
+            for k, s in enumerate(sims):
+                setattr(s.b, name, rows[k])
+            stacks.append(rows)
+        self.state = tuple(stacks)
+        self.kernel_seconds = 0.0
+
+    def _kernel(self) -> ModuleType | None:
+        """The kernel with ``advance_lanes`` the lanes run on (every kernel of the network
+        gives the same numbers): the first simulation's, when it has it."""
+        kernel = self.sims[0].kernel
+        run = getattr(kernel, "advance_lanes", None)
+        if run is None:
+            return None
+        if kernel.__name__ not in _lanes_warm:
+            kernel.warm_lanes()          # loads it from numba's cache, once per process
+            _lanes_warm.add(kernel.__name__)
+        return kernel
+
+    def advance(self, t_end: float) -> list[Chunk | None]:
+        """Integrate every lane that has not halted until ``t_end``; each one's chunk, or
+        None for a lane halted before (as :meth:`Simulation.advance` it would refuse)."""
+        sims = self.sims
+        live = [k for k, s in enumerate(sims) if not s.halted]
+        n_est = {k: sims[k]._begin(t_end) for k in live}
+        kernel = self._kernel()
+        chunks: list[Chunk | None] = [None] * len(sims)
+        if kernel is None:               # (the first tier): one call per lane
+            for k in live:
+                chunks[k] = sims[k].advance(t_end)
+            return chunks
+        net = self.net
+        n = len(sims)
+        out = _outputs(net, (n,), max(n_est.values(), default=2), Simulation.EVENT_CAP)
+        P = np.stack([s.p for s in sims])
+        res = np.zeros((n, 3), np.int64)
+        res[live, 2] = K.ST_GO
+        t0 = {k: sims[k].t for k in live}
+        taken = {k: _Taken() for k in live}
+        o = sims[0].options
+        args = (float(t_end), float(o.sample_dt), float(o.rtol), float(o.atol),
+                float(o.max_step))
+        net_b = (net.ops, net.args, net.seq, net.guards, net.relays)
+        running = live
+        while running:
+            tk = time.perf_counter()
+            kernel.advance_lanes(net_b, P, TAB, self.state, out, *args, res)
+            spent = time.perf_counter() - tk
+            self.kernel_seconds += spent
+            for k in running:
+                sims[k].kernel_seconds += spent / len(running)
+                n_out, n_ev, st = (int(x) for x in res[k])
+                if not sims[k]._take(tuple(a[k] for a in out), n_out, n_ev, st, taken[k]):
+                    res[k, 2] = K.ST_GO
+            running = [k for k in running if res[k, 2] == K.ST_GO]
+        for k in live:
+            chunks[k] = sims[k]._end(t0[k], t_end, taken[k])
+        return chunks

@@ -1346,6 +1346,33 @@ def advance(net, tab, st, out, t_end, sample_dt, rtol, atol, max_step):
             _fire_passive(net, st, wk, out, min(t_cut, t_end))
 
 
+@njit(cache=True, nogil=True)
+def advance_lanes(net, P, tab, st, out, t_end, sample_dt, rtol, atol, max_step, res):
+    """Advance several machines of one network, its *lanes*, each until its solution
+    covers ``t_end``: one call for a sweep's points, so that they share the call's cost.
+
+    ``net`` is ``advance``'s network bundle without its parameter vector; lane ``k`` has
+    the parameters ``P[k]``, the state ``st[i][k]`` and the outputs ``out[i][k]`` (each of
+    ``advance``'s arrays with a leading lane axis).  A lane runs when ``res[k, 2]`` is
+    ``ST_GO`` on entry; it leaves ``advance``'s ``(n_samples, n_events, status)`` in
+    ``res[k]``.  Each lane is ``advance`` itself, on its own arrays, so that a lane's
+    steps, events and samples are those of a single run, bit for bit.
+    """
+    for k in range(P.shape[0]):
+        if res[k, 2] != ST_GO:
+            continue
+        n_out, n_ev, status = advance(
+            (net[0], net[1], net[2], net[3], net[4], P[k]), tab,
+            (st[0][k], st[1][k], st[2][k], st[3][k], st[4][k], st[5][k], st[6][k], st[7][k],
+             st[8][k], st[9][k], st[10][k], st[11][k], st[12][k], st[13][k], st[14][k],
+             st[15][k]),
+            (out[0][k], out[1][k], out[2][k], out[3][k], out[4][k]),
+            t_end, sample_dt, rtol, atol, max_step)
+        res[k, 0] = n_out
+        res[k, 1] = n_ev
+        res[k, 2] = status
+
+
 @njit(cache=True)
 def state_at(t, fs, seg_y0, seg_F, out):
     """The state at ``t`` inside the current segment (dense output)."""
@@ -1390,6 +1417,28 @@ def advance_types():
             typeof((z1, z1, zi1, zi1, z1, zi1, zi1, z1, z1, zi1, z1, z2, zi1, zi1,
                     zi1, z1)),                                            # st
             typeof((z1, z2, z1, zi2, z2))) + (types.float64,) * 5         # out
+
+
+def lanes_types():
+    """The argument types ``advance_lanes`` is called with (those of ``advance`` with a
+    lane axis, then the ``res`` table)."""
+    from numba import typeof, types
+
+    zi1 = np.zeros(1, np.int64)
+    z2, zi2 = np.zeros((1, 1)), np.zeros((1, 1), np.int64)
+    z3 = np.zeros((1, 1, 1))
+    zi3 = np.zeros((1, 1, 1), np.int64)
+    return (typeof((zi2, zi2, zi1, zi2, zi2)), typeof(z2),                 # net, P
+            typeof((DOP_A, DOP_B, DOP_C, DOP_E3, DOP_E5, DOP_D)),         # tab
+            typeof((z2, z2, zi2, zi2, z2, zi2, zi2, z2, z2, zi2, z2, z3, zi2, zi2,
+                    zi2, z2)),                                            # st
+            typeof((z2, z3, z2, zi3, z3))) + (types.float64,) * 5 + (typeof(zi2),)
+
+
+def warm_lanes():
+    """Compile (or load from numba's cache) ``advance_lanes``, as :func:`warm` does
+    ``advance``: apart from it, since only a sweep's workers call it."""
+    advance_lanes.compile(lanes_types())
 
 
 def warm(everything=True):

@@ -25,7 +25,7 @@ import numpy as np
 from ..engine import codegen
 from ..engine.compile import Network, compile_patch, parse_assignments
 from ..engine.errors import BeacError, SettingError
-from ..engine.integrate import MAX_SAMPLES, Chunk, EventLog
+from ..engine.integrate import MAX_SAMPLES, Chunk, EventLog, Lanes
 from ..engine.machine import Machine, options_for
 from ..engine.patch import Patch, load_runnable, loads_patch
 
@@ -156,6 +156,45 @@ PROBE = 1 / 64
 """The first slice, as a fraction of the point's computer time."""
 
 
+def _check_samples(m: Machine, until: float) -> None:
+    """The cap one ``run_until`` call has on samples: slices must not lift it."""
+    dt = m.options.sample_dt
+    if (until - m.t) / dt + 2 > MAX_SAMPLES:
+        raise SettingError(f"{int((until - m.t) / dt) + 2} samples at sample_dt={dt:g} s is "
+                           f"more than {MAX_SAMPLES}: raise sample_dt or shorten the run",
+                           field="sample_dt")
+
+
+def _sliced(run_to: Callable[[float], bool], t0: float, until: float, *,
+            wall_s: float | None, cancelled: Callable[[], bool] | None,
+            slice_wall_s: float, t_start: float, rate: float | None) -> bool:
+    """Call ``run_to(t)`` for growing computer times ``t`` up to ``until``, checking the
+    clock between the calls (see :func:`advance_bounded`); ``run_to`` returns whether
+    the run goes on (false: it halted).  Returns false when the wall time since
+    ``t_start`` passed ``wall_s`` before the run was over, true otherwise; raises
+    :class:`PointCancelled` when ``cancelled()`` says so."""
+    span = until - t0
+    step = span * PROBE if span > 0 else 0.0
+    if step > 0 and rate is not None and rate > 0:
+        step = max(step, slice_wall_s / 8 / rate)
+    t = t0
+    while True:
+        t_next = until if step <= 0 or t + step >= until else t + step
+        ts = time.perf_counter()
+        going = run_to(t_next)
+        t = t_next
+        now = time.perf_counter()
+        if not going or t >= until:
+            return True
+        if wall_s is not None and now - t_start > wall_s:
+            return False
+        if cancelled is not None and cancelled():
+            raise PointCancelled
+        cost = now - ts
+        # the next slice aims at slice_wall_s, growing at most 8x at a time
+        step = step * 8 if cost <= slice_wall_s / 8 else step * max(0.1, slice_wall_s / cost)
+
+
 def advance_bounded(m: Machine, until: float, *, wall_s: float | None = None,
                     cancelled: Callable[[], bool] | None = None,
                     slice_wall_s: float = SLICE_WALL_S,
@@ -176,36 +215,57 @@ def advance_bounded(m: Machine, until: float, *, wall_s: float | None = None,
     its whole chunk.
     """
     t_start = time.perf_counter() if started is None else started
-    t0 = m.t
-    span = until - t0
-    dt = m.options.sample_dt
-    if (until - t0) / dt + 2 > MAX_SAMPLES:
-        # the cap one run_until call has: slices must not lift it
-        raise SettingError(f"{int((until - t0) / dt) + 2} samples at sample_dt={dt:g} s is "
-                           f"more than {MAX_SAMPLES}: raise sample_dt or shorten the run",
-                           field="sample_dt")
-    step = span * PROBE if span > 0 else 0.0
-    if step > 0 and rate is not None and rate > 0:
-        step = max(step, slice_wall_s / 8 / rate)
+    _check_samples(m, until)
     chunks: list[Chunk] = []
-    while True:
-        t_next = until if step <= 0 or m.t + step >= until else m.t + step
-        ts = time.perf_counter()
-        ch = m.run_until(t_next)
-        chunks.append(ch)
-        now = time.perf_counter()
-        if ch.status != "ok" or m.t >= until:
-            break
-        if wall_s is not None and now - t_start > wall_s:
-            raise PointTimeout(f"the point took more than {wall_s:g} s of wall time (it "
-                               f"reached {m.t:g} of {until:g} s of computer time): shorten "
-                               "'until' or loosen rtol", field="until")
-        if cancelled is not None and cancelled():
-            raise PointCancelled
-        cost = now - ts
-        # the next slice aims at slice_wall_s, growing at most 8x at a time
-        step = step * 8 if cost <= slice_wall_s / 8 else step * max(0.1, slice_wall_s / cost)
+
+    def run_to(t: float) -> bool:
+        chunks.append(m.run_until(t))
+        return chunks[-1].status == "ok"
+
+    if not _sliced(run_to, m.t, until, wall_s=wall_s, cancelled=cancelled,
+                   slice_wall_s=slice_wall_s, t_start=t_start, rate=rate):
+        raise PointTimeout(f"the point took more than {wall_s:g} s of wall time (it "
+                           f"reached {m.t:g} of {until:g} s of computer time): shorten "
+                           "'until' or loosen rtol", field="until")
     return m, _join(chunks, m.net.n_signals)
+
+
+def _machine(patch: Patch, net: Network, assignments: dict[str, Any], until: float, *,
+             sample_dt: float | None, arrays: bool, rtol: float | None) -> Machine:
+    """The machine of one point, as ``beac run`` builds it (a point whose metrics read
+    events only takes one sample)."""
+    settings = parse_assignments(assignments, net)
+    opts = options_for(patch, rtol=rtol, atol=rtol)
+    if sample_dt is not None:
+        opts.sample_dt = sample_dt
+    elif not arrays and events_only(patch):
+        opts.sample_dt = until          # the metrics read events: one sample is enough
+    opts.validate()
+    m = Machine(patch, settings, opts, network=net)
+    if not arrays:
+        m.sim.event_elements = metric_elements(patch)
+    return m
+
+
+def _result(m: Machine, chunk: Chunk, until: float, *, arrays: bool,
+            seconds: float) -> dict[str, Any]:
+    """A point's result: its status, metrics and state (and with ``arrays``, its traces)."""
+    from ..analysis.runs import RunResult
+
+    res = RunResult(m, chunk, until)
+    out: dict[str, Any] = {"status": chunk.status, "message": chunk.message,
+                           "metrics": res.metrics(),
+                           "steps": m.sim.stats.get("steps"),
+                           "seconds": seconds}
+    fp = out["metrics"]
+    out["state"] = fp.get("state") if isinstance(fp, dict) and "state" in fp else (
+        "ok" if chunk.status == "ok" else "halted")
+    if arrays:
+        out["run"] = res.to_json()
+        out["arrays"] = {"t_computer": res.times,
+                         **{name: res.channel(name) for name in m.channels}}
+        out["units"] = {name: c.unit for name, c in m.channels.items()}
+    return out
 
 
 def run_point(patch: Patch, net: Network, assignments: dict[str, Any], until: float,
@@ -216,35 +276,81 @@ def run_point(patch: Patch, net: Network, assignments: dict[str, Any], until: fl
               started: float | None = None, rate: float | None = None) -> dict[str, Any]:
     """One point, as ``beac run`` computes it, stopped past ``wall_s`` (counted from
     ``started``, by default now) or on cancel; ``rate`` as in :func:`advance_bounded`."""
-    from ..analysis.runs import RunResult
-
-    settings = parse_assignments(assignments, net)
-    opts = options_for(patch, rtol=rtol, atol=rtol)
-    if sample_dt is not None:
-        opts.sample_dt = sample_dt
-    elif not arrays and events_only(patch):
-        opts.sample_dt = until          # the metrics read events: one sample is enough
-    opts.validate()
     t0 = time.perf_counter()
-
-    m = Machine(patch, settings, opts, network=net)
-    if not arrays:
-        m.sim.event_elements = metric_elements(patch)
+    m = _machine(patch, net, assignments, until, sample_dt=sample_dt, arrays=arrays, rtol=rtol)
     m, chunk = advance_bounded(m, until, wall_s=wall_s, cancelled=cancelled,
                                slice_wall_s=slice_wall_s, started=started, rate=rate)
-    res = RunResult(m, chunk, until)
-    out: dict[str, Any] = {"status": chunk.status, "message": chunk.message,
-                           "metrics": res.metrics(),
-                           "steps": m.sim.stats.get("steps"),
-                           "seconds": time.perf_counter() - t0}
-    fp = out["metrics"]
-    out["state"] = fp.get("state") if isinstance(fp, dict) and "state" in fp else (
-        "ok" if chunk.status == "ok" else "halted")
-    if arrays:
-        out["run"] = res.to_json()
-        out["arrays"] = {"t_computer": res.times,
-                         **{name: res.channel(name) for name in m.channels}}
-        out["units"] = {name: c.unit for name, c in m.channels.items()}
+    return _result(m, chunk, until, arrays=arrays, seconds=time.perf_counter() - t0)
+
+
+LANES = 8
+"""Points of a batch run together, as the lanes of one kernel call (:func:`run_lanes`)."""
+LANES_BYTES = 64 << 20
+"""The most the lanes' sample buffers of one kernel call may take; points whose samples
+would take more run one at a time."""
+
+
+def lanes_for(net: Network, until: float, sample_dt: float) -> int:
+    """How many points of ``net`` run to ``until`` at ``sample_dt`` go in one lane group."""
+    per_lane = (until / sample_dt + 2) * net.n_signals * 8
+    return max(1, min(LANES, int(LANES_BYTES // max(per_lane, 1.0))))
+
+
+def run_lanes(patch: Patch, net: Network, assignments: list[dict[str, Any]], until: float,
+              *, sample_dt: float | None = None, arrays: bool = False,
+              rtol: float | None = None, wall_s: float | None = DEFAULT_POINT_WALL_S,
+              cancelled: Callable[[], bool] | None = None,
+              slice_wall_s: float = SLICE_WALL_S,
+              rate: float | None = None) -> list[dict[str, Any] | BeacError]:
+    """Several points, each as :func:`run_point` computes it, run as the lanes of one
+    kernel call (:class:`~beac.engine.integrate.Lanes`): each point's result is the one
+    it has run alone, bit for bit (tests/engine/test_lanes.py).  A point whose settings
+    are refused gets its error in its place.
+
+    The lanes run in slices, as a single point does, and share the clock: should they
+    pass ``wall_s`` together, each point not yet done goes on alone, under its own
+    ``wall_s`` from then, so that no point is stopped for the time it shared.  Each
+    point's ``seconds`` is its share of the group's wall time.  ``rate`` is a point's
+    wall time per computer second, as for :func:`run_point`."""
+    t_start = time.perf_counter()
+    out: list[Any] = [None] * len(assignments)       # each point's result or error
+    machines: list[tuple[int, Machine]] = []
+    for i, a in enumerate(assignments):
+        try:
+            m = _machine(patch, net, a, until, sample_dt=sample_dt, arrays=arrays, rtol=rtol)
+            _check_samples(m, until)
+            machines.append((i, m))
+        except BeacError as exc:
+            out[i] = exc
+    if not machines:
+        return out
+    lanes = Lanes([m.sim for _, m in machines])
+    chunks: list[list[Chunk]] = [[] for _ in machines]
+
+    def run_to(t: float) -> bool:
+        for k, ch in enumerate(lanes.advance(t)):
+            if ch is not None:
+                chunks[k].append(ch)
+        return any(not m.sim.halted for _, m in machines)
+
+    together = _sliced(run_to, 0.0, until, wall_s=wall_s, cancelled=cancelled,
+                       slice_wall_s=slice_wall_s, t_start=t_start,
+                       rate=None if rate is None else rate * len(machines))
+    share = (time.perf_counter() - t_start) / len(machines)
+    for k, (i, m) in enumerate(machines):
+        seconds = share
+        if not together and not m.sim.halted and m.t < until:
+            t_alone = time.perf_counter()
+            try:
+                _, rest = advance_bounded(m, until, wall_s=wall_s, cancelled=cancelled,
+                                          slice_wall_s=slice_wall_s, rate=rate)
+            except PointTimeout as exc:
+                out[i] = exc
+                continue
+            chunks[k].append(rest)
+            seconds += time.perf_counter() - t_alone
+        out[i] = _result(m, _join(chunks[k], net.n_signals), until, arrays=arrays,
+                         seconds=seconds)
     return out
 
 
@@ -276,14 +382,35 @@ def kernel_ready(net: Network) -> None:
                     exc_info=True)
 
 
+def _group_size(size: int, budget: float | None, rate: float | None, until: float) -> int:
+    """The points of a batch's next lane group: ``size``, unless the batch has a budget,
+    which is checked between groups: then a first group of one point measures the cost
+    of a point, and each next group is at most a quarter of the budget at that cost."""
+    if budget is None:
+        return size
+    if rate is None:
+        return 1
+    return max(1, min(size, int(budget / 4 / max(rate * until, 1e-9))))
+
+
+def _failure(exc: BaseException) -> dict[str, Any]:
+    """A failed point's result: what to fix, for bad input; with the trace, for a bug."""
+    if isinstance(exc, BeacError):
+        return {"error": str(exc), "state": "error"}
+    return {"error": f"{type(exc).__name__}: {exc}", "trace": traceback.format_exc(limit=5),
+            "state": "error"}
+
+
 def run_batch(task: dict[str, Any]) -> list[tuple[int, str, dict[str, Any]]]:
     """Run the points of ``task``; a failing point is reported, not raised.
 
-    A point past the task's ``wall_s`` is stored as failed with what to change; once
-    the job is cancelled the batch stops and returns what it has (the store drops it).
-    Past the task's ``budget_s`` of wall time (counted from its start, checked between
-    points) the batch returns the points it has finished: the others are still pending
-    in the store, and the runner hands them out again.
+    The points run in groups of up to :data:`LANES`, each group as the lanes of one
+    kernel call (:func:`run_lanes`; with a budget, see :func:`_group_size`).  A point
+    past the task's ``wall_s`` is stored as failed with what to change; once the job is
+    cancelled the batch stops and returns what it has (the store drops it).  Past the
+    task's ``budget_s`` of wall time (counted from its start, checked between groups)
+    the batch returns the points it has finished: the others are still pending in the
+    store, and the runner hands them out again.
     """
     patch, net = compiled(task.get("patch"), task.get("patch_text"))
     kernel_ready(net)
@@ -292,33 +419,49 @@ def run_batch(task: dict[str, Any]) -> list[tuple[int, str, dict[str, Any]]]:
     cancelled = CancelCheck(task.get("cancel"))
     out: list[tuple[int, str, dict[str, Any]]] = []
     until = float(task["until"])
-    rate = None        # wall seconds per computer second of the last point that ran
+    arrays = bool(task.get("arrays"))
+    dt = task.get("sample_dt") or (until if not arrays and events_only(patch) else
+                                   options_for(patch).sample_dt)
+    size = lanes_for(net, until, dt) if until > 0 else 1
+    rate = None        # wall seconds per computer second of a point, from the last group
     budget = task.get("budget_s")
     begun = time.perf_counter()
-    for idx, params in task["points"]:
+    todo = list(task["points"])
+    g = 0
+    while g < len(todo):
         if cancelled() or (budget is not None and out
                            and time.perf_counter() - begun > budget):
             break
+        group = todo[g:g + _group_size(size, budget, rate, until)]
+        g += len(group)
         started = time.perf_counter()
         try:
-            res = run_point(patch, net, {**fixed, **params}, until,
-                            sample_dt=task.get("sample_dt"), arrays=bool(task.get("arrays")),
-                            rtol=task.get("rtol"), wall_s=wall_s, cancelled=cancelled,
-                            started=started, rate=rate)
-            if until > 0:
-                rate = res["seconds"] / until
-            if task.get("autoscale"):
-                res = _autoscaled(patch, net, {**fixed, **params}, res, task,
-                                  wall_s=wall_s, cancelled=cancelled, started=started)
-            out.append((idx, "done", res))
+            results = run_lanes(patch, net, [{**fixed, **params} for _, params in group],
+                                until, sample_dt=task.get("sample_dt"), arrays=arrays,
+                                rtol=task.get("rtol"), wall_s=wall_s, cancelled=cancelled,
+                                rate=rate)
         except PointCancelled:
             break
-        except BeacError as exc:
-            out.append((idx, "failed", {"error": str(exc), "state": "error"}))
-        except Exception as exc:  # a bug, not bad input: keep the trace for the record
-            out.append((idx, "failed", {"error": f"{type(exc).__name__}: {exc}",
-                                        "trace": traceback.format_exc(limit=5),
-                                        "state": "error"}))
+        except Exception as exc:
+            out += [(idx, "failed", _failure(exc)) for idx, _ in group]
+            continue
+        if until > 0:
+            rate = (time.perf_counter() - started) / until / len(group)
+        for (idx, params), res in zip(group, results, strict=True):
+            if isinstance(res, BeacError):
+                out.append((idx, "failed", _failure(res)))
+                continue
+            if task.get("autoscale"):
+                try:
+                    res = _autoscaled(patch, net, {**fixed, **params}, res, task,
+                                      wall_s=wall_s, cancelled=cancelled,
+                                      started=time.perf_counter() - res["seconds"])
+                except PointCancelled:
+                    return out
+                except Exception as exc:
+                    out.append((idx, "failed", _failure(exc)))
+                    continue
+            out.append((idx, "done", res))
     return out
 
 

@@ -94,7 +94,8 @@ RUN install -d -o 10001 -g 0 -m 775 /app/server/beac/engine/__pycache__
 USER 10001
 RUN beac run fig06_mass_spring --until 1 > /dev/null \
     && python -c "from beac.jobs.points import warm; warm()" \
-    && ls /app/server/beac/engine/__pycache__/kernel.advance-*.nbi > /dev/null
+    && ls /app/server/beac/engine/__pycache__/kernel.advance-*.nbi \
+          /app/server/beac/engine/__pycache__/kernel.advance_lanes-*.nbi > /dev/null
 
 # the job store (SQLite and result arrays) survives the container
 VOLUME ["/data"]

@@ -525,12 +525,35 @@ def test_a_worker_warms_the_patches_of_the_kernels_it_preloads(
     codegen._loaded[gone].PATCH_ID = "no_such_patch"            # type: ignore[attr-defined]
     monkeypatch.setattr(codegen, "preload", lambda limit: [gone, name])
     ran: list[tuple[str, float]] = []
-    real = points.run_point
-    monkeypatch.setattr(points, "run_point", lambda patch, net, a, until, **kw: (
+    real = points.run_lanes
+    monkeypatch.setattr(points, "run_lanes", lambda patch, net, a, until, **kw: (
         ran.append((patch.id, until)), real(patch, net, a, until, **kw))[1])
     monkeypatch.setenv(codegen.KERNEL_ENV, "generated")
     points.warm()
     assert ran == [("fig06_mass_spring", 0.1), (pid, points.WARM_RUN_S)]
+    # and the kernel's lanes entry, which the worker's points run on, is loaded
+    assert codegen.loaded(compile_patch(PATCHES[pid])).advance_lanes.signatures
+
+
+@pytest.mark.parametrize("tier", [codegen.QUICK, codegen.FULL], ids=["first", "second"])
+def test_lanes_on_a_generated_kernel_give_the_interpreters_single_runs(
+        tier: int, kernels: dict[str, ModuleType]) -> None:
+    """The second tier has its own ``advance_lanes`` (its ``advance`` on each lane); the
+    first has none, and its lanes run one call each: both give, lane by lane, the
+    interpreter's single runs bit for bit."""
+    from beac.engine.integrate import Lanes
+
+    mod = generated("fig25_relay_driver", kernels, tier)
+    assert hasattr(mod, "advance_lanes") == (tier == codegen.FULL)
+    settings = [{}, {"eps": "4 V"}, {"eps": "7 V"}]
+    ref = [_run(Machine(PATCHES["fig25_relay_driver"], assignments=a, kernel="interpreter"),
+                [2.5, 6.0]) for a in settings]
+    net = compile_patch(PATCHES["fig25_relay_driver"])
+    ms = [Machine(PATCHES["fig25_relay_driver"], assignments=a, kernel=mod, network=net)
+          for a in settings]
+    lanes = Lanes([m.sim for m in ms])
+    got = [lanes.advance(2.5), lanes.advance(6.0)]
+    assert sum(_same([g[k] for g in got], r) for k, r in enumerate(ref)) > 20
 
 
 @pytest.mark.parametrize("choice", ["generated", "interpreter"])

@@ -493,14 +493,15 @@ WARM_RUN_S = 1e-3
 
 
 def warm() -> None:
-    """Load the compiled kernel in a fresh worker (numba's cache) before the first task;
-    with the generated kernel chosen, also the :data:`PRELOAD` generated kernels used
-    last (:func:`beac.engine.codegen.preload`), each with its patch compiled and run for
+    """Load the compiled kernel in a fresh worker (numba's cache; its lanes entry, which
+    a worker's points run on) before the first task; with the generated kernel chosen,
+    also the :data:`PRELOAD` generated kernels used last
+    (:func:`beac.engine.codegen.preload`), each with its patch compiled and run for
     :data:`WARM_RUN_S` (its first parameter vector, checked with units, is the slow one),
     so that a new service's first sweep of a patch run lately does none of this in every
     worker."""
     patch, net = compiled("fig06_mass_spring", None)
-    run_point(patch, net, {}, 0.1)
+    run_lanes(patch, net, [{}], 0.1)        # a worker runs its points as lanes
     if not _generated_chosen():
         return
     try:
@@ -515,7 +516,7 @@ def warm() -> None:
         try:
             patch, net = compiled(pid, None)
             if codegen.module_name(net) == name:
-                run_point(patch, net, {}, WARM_RUN_S)
+                run_lanes(patch, net, [{}], WARM_RUN_S)
         except Exception:   # a patch since removed or changed: warming never stops a worker
             log.info("warming the patch '%s' of kernel %s failed", pid, name, exc_info=True)
 

@@ -13,7 +13,7 @@ and Dask LocalCluster with one and with two worker processes; and the project's
 sweep again with ``autoscale`` (``autoscale_overhead``: its time over the plain one's).
 
 (b) and (c) run on a sample of the points (they are slow); rates are points
-per wall second; each figure is the best of two sweeps or loops.
+per wall second; each figure is the best of two sweeps or loops (of six on Dask).
 Usage: ``python bench/sweep.py [--points 400]``.
 """
 
@@ -36,6 +36,8 @@ from beac.jobs.spec import GridAxis, Limits, SweepRequest  # noqa: E402
 
 UNTIL_REAL = 3.2          # ≈ 30 cycles at the machine's 500–600 cycles per minute
 REPEAT = 2                # sweeps timed per configuration; the best counts
+DASK_REPEAT = 6           # the same on each Dask cluster, whose rates (and so their ratio)
+                          # swing most on a loaded machine
 WARM_POINTS_PER_WORKER = 4  # the short sweep a warm service has run (quadrupled: a grid)
 LANE_POINTS = 64          # points of the task timed in lanes and one at a time
 
@@ -182,7 +184,7 @@ def main() -> None:
             timed_sweep(8, e_rtol, dask=cluster.scheduler_address)    # warm the workers
             dask_rates[nw] = max(n / t_d for t_d, n, _ in
                                  (timed_sweep(n_d, e_rtol, dask=cluster.scheduler_address)
-                                  for _ in range(REPEAT)))
+                                  for _ in range(DASK_REPEAT)))
 
     print(f"pescara sweep, {n_a} points of {UNTIL_REAL} s real (~30 cycles), states {states}")
     print(f"(a) project sweep, {os.cpu_count()} cores: {rate_a:8.1f} points/s")

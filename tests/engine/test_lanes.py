@@ -14,7 +14,7 @@ import pytest
 from beac.engine import kernel as K
 from beac.engine.compile import parse_assignments
 from beac.engine.errors import SettingError
-from beac.engine.integrate import Chunk, Lanes
+from beac.engine.integrate import Chunk, Lanes, Simulation, _outputs
 from beac.engine.machine import Machine, options_for
 from beac.jobs import points
 
@@ -195,8 +195,14 @@ def test_a_batch_runs_its_points_in_lanes_and_its_table_is_the_single_runs() -> 
         assert res["metrics"] == points.run_point(patch, net, a, 160.0, rtol=1e-6)["metrics"]
 
 
-def test_lanes_of_long_sampled_runs_are_fewer() -> None:
+def test_lanes_of_long_sampled_runs_are_fewer_and_their_buffers_fit_the_bound() -> None:
     _, net = points.compiled("pescara", None)
-    per_lane = (2000.0 / 0.001 + 2) * net.n_signals * 8
-    assert points.lanes_for(net, 2000.0, 0.001) == max(1, int(points.LANES_BYTES // per_lane))
-    assert points.lanes_for(net, 2000.0, 0.001) < points.LANES
+    n_est = int(60.0 / 0.001) + 2           # 60 s sampled every millisecond
+    k = points.lanes_for(net, 60.0, 0.001)
+    assert 1 < k < points.LANES
+
+    def nbytes(lanes: int) -> int:          # the buffers Lanes.advance allocates
+        return sum(a.nbytes for a in _outputs(net, (lanes,), n_est, Simulation.EVENT_CAP))
+    assert nbytes(k) <= points.LANES_BYTES < nbytes(k + 1)
+    # a point whose buffers alone pass the bound runs alone
+    assert points.lanes_for(net, 2000.0, 0.001) == 1

@@ -277,6 +277,13 @@ def _outputs(net: Network, lanes: tuple[int, ...], n_est: int,
             np.empty((*lanes, cap, net.n_signals)))
 
 
+def output_bytes(net: Network, n_est: int, cap: int | None = None) -> int:
+    """The bytes of one lane's output bundle (:func:`_outputs`): ``n_est`` samples and
+    ``cap`` events (by default a simulation's ``EVENT_CAP``)."""
+    cap = Simulation.EVENT_CAP if cap is None else cap
+    return 8 * (n_est * (1 + net.n_signals) + cap * (1 + 3 + net.n_signals))
+
+
 @dataclass(frozen=True)
 class _EventTables:
     """Name tables of a network's event log: kernel codes to kinds, indices to elements
@@ -631,7 +638,7 @@ _lanes_warm: set[str] = set()
 class Lanes:
     """Simulations of one network advanced together: one kernel call runs them all
     (``advance_lanes``), each on its own parameters, step sizes, modes and events, so
-    that a sweep's points share the cost of the call and of its Python around it.
+    that a sweep's points share the cost of the call.
 
     Each lane is its simulation's own ``advance`` on its own arrays: a lane's steps,
     events and samples are those of the simulation run alone, bit for bit.  The

@@ -25,7 +25,7 @@ import numpy as np
 from ..engine import codegen
 from ..engine.compile import Network, compile_patch, parse_assignments
 from ..engine.errors import BeacError, SettingError
-from ..engine.integrate import MAX_SAMPLES, Chunk, EventLog, Lanes
+from ..engine.integrate import MAX_SAMPLES, Chunk, EventLog, Lanes, output_bytes
 from ..engine.machine import Machine, options_for
 from ..engine.patch import Patch, load_runnable, loads_patch
 
@@ -230,16 +230,22 @@ def advance_bounded(m: Machine, until: float, *, wall_s: float | None = None,
     return m, _join(chunks, m.net.n_signals)
 
 
+def _sample_dt(patch: Patch, until: float, sample_dt: float | None, arrays: bool,
+               default: float) -> float:
+    """A point's sample interval: as asked, else one sample for a point whose metrics read
+    events only (and whose traces are not kept), else the patch's ``default``."""
+    if sample_dt is not None:
+        return sample_dt
+    return until if not arrays and events_only(patch) else default
+
+
 def _machine(patch: Patch, net: Network, assignments: dict[str, Any], until: float, *,
              sample_dt: float | None, arrays: bool, rtol: float | None) -> Machine:
     """The machine of one point, as ``beac run`` builds it (a point whose metrics read
     events only takes one sample)."""
     settings = parse_assignments(assignments, net)
     opts = options_for(patch, rtol=rtol, atol=rtol)
-    if sample_dt is not None:
-        opts.sample_dt = sample_dt
-    elif not arrays and events_only(patch):
-        opts.sample_dt = until          # the metrics read events: one sample is enough
+    opts.sample_dt = _sample_dt(patch, until, sample_dt, arrays, opts.sample_dt)
     opts.validate()
     m = Machine(patch, settings, opts, network=net)
     if not arrays:
@@ -286,14 +292,14 @@ def run_point(patch: Patch, net: Network, assignments: dict[str, Any], until: fl
 LANES = 8
 """Points of a batch run together, as the lanes of one kernel call (:func:`run_lanes`)."""
 LANES_BYTES = 64 << 20
-"""The most the lanes' sample buffers of one kernel call may take; points whose samples
-would take more run one at a time."""
+"""The most the lanes' output buffers (samples and events) of one kernel call may take;
+a point whose buffers alone take more runs in a group of one."""
 
 
 def lanes_for(net: Network, until: float, sample_dt: float) -> int:
     """How many points of ``net`` run to ``until`` at ``sample_dt`` go in one lane group."""
-    per_lane = (until / sample_dt + 2) * net.n_signals * 8
-    return max(1, min(LANES, int(LANES_BYTES // max(per_lane, 1.0))))
+    per_lane = output_bytes(net, int(until / sample_dt) + 2)
+    return max(1, min(LANES, LANES_BYTES // per_lane))
 
 
 def run_lanes(patch: Patch, net: Network, assignments: list[dict[str, Any]], until: float,
@@ -420,8 +426,7 @@ def run_batch(task: dict[str, Any]) -> list[tuple[int, str, dict[str, Any]]]:
     out: list[tuple[int, str, dict[str, Any]]] = []
     until = float(task["until"])
     arrays = bool(task.get("arrays"))
-    dt = task.get("sample_dt") or (until if not arrays and events_only(patch) else
-                                   options_for(patch).sample_dt)
+    dt = _sample_dt(patch, until, task.get("sample_dt"), arrays, options_for(patch).sample_dt)
     size = lanes_for(net, until, dt) if until > 0 else 1
     rate = None        # wall seconds per computer second of a point, from the last group
     budget = task.get("budget_s")

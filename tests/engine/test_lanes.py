@@ -206,3 +206,16 @@ def test_lanes_of_long_sampled_runs_are_fewer_and_their_buffers_fit_the_bound() 
     assert nbytes(k) <= points.LANES_BYTES < nbytes(k + 1)
     # a point whose buffers alone pass the bound runs alone
     assert points.lanes_for(net, 2000.0, 0.001) == 1
+
+
+def test_the_bundles_passed_have_the_types_the_entries_are_compiled_for() -> None:
+    """``warm``/``warm_lanes`` compile for the types ``advance_types``/``lanes_types``
+    state; a bundle of other types would be compiled again on a sweep's path."""
+    from numba import typeof
+
+    ms = _machines("fig06_mass_spring", [{}, {"P3": 0.4}])
+    alone = typeof(ms[0].sim.b.arrays())
+    lanes = Lanes([m.sim for m in ms])
+    assert alone == K.advance_types()[2]
+    assert typeof(lanes.state) == K.lanes_types()[3]
+    assert typeof(ms[0].sim.b.arrays()) == alone          # a lane's rows, as a single run's

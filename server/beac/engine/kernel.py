@@ -1405,34 +1405,37 @@ def time_rhs(ops, args, seq, p, y, modes, relay_state, n_sig, repeat):
     return acc
 
 
+_NET = "I2 I2 I1 I2 I2"                                          # ops, args, seq, gd, relays
+_STATE = "F1 F1 I1 I1 F1 I1 I1 F1 F1 I1 F1 F2 I1 I1 I1 F1"      # as integrate.STATE_FIELDS
+_OUT = "F1 F2 F1 I2 F2"                                         # samples, events
+"""The arrays of ``advance``'s bundles: float or int, and how many axes."""
+
+
+def _bundle(arrays, lanes=0):
+    """Arrays of the kinds ``arrays`` names, each with ``lanes`` leading axes more."""
+    return tuple(np.zeros((1,) * (int(a[1]) + lanes), np.int64 if a[0] == "I" else np.float64)
+                 for a in arrays.split())
+
+
 def advance_types():
     """The argument types ``advance`` is called with: the four bundles (see above), then
     ``t_end, sample_dt, rtol, atol, max_step``."""
     from numba import typeof, types
 
-    z1, zi1 = np.zeros(1), np.zeros(1, np.int64)
-    z2, zi2 = np.zeros((1, 1)), np.zeros((1, 1), np.int64)
-    return (typeof((zi2, zi2, zi1, zi2, zi2, z1)),                       # net
+    return (typeof(_bundle(_NET + " F1")),                               # net, with p
             typeof((DOP_A, DOP_B, DOP_C, DOP_E3, DOP_E5, DOP_D)),         # tab
-            typeof((z1, z1, zi1, zi1, z1, zi1, zi1, z1, z1, zi1, z1, z2, zi1, zi1,
-                    zi1, z1)),                                            # st
-            typeof((z1, z2, z1, zi2, z2))) + (types.float64,) * 5         # out
+            typeof(_bundle(_STATE)), typeof(_bundle(_OUT))) + (types.float64,) * 5
 
 
 def lanes_types():
-    """The argument types ``advance_lanes`` is called with (those of ``advance`` with a
-    lane axis, then the ``res`` table)."""
+    """The argument types ``advance_lanes`` is called with: those of ``advance`` with a
+    lane axis (the parameter vectors apart, as ``P``), then the ``res`` table."""
     from numba import typeof, types
 
-    zi1 = np.zeros(1, np.int64)
-    z2, zi2 = np.zeros((1, 1)), np.zeros((1, 1), np.int64)
-    z3 = np.zeros((1, 1, 1))
-    zi3 = np.zeros((1, 1, 1), np.int64)
-    return (typeof((zi2, zi2, zi1, zi2, zi2)), typeof(z2),                 # net, P
+    return (typeof(_bundle(_NET)), typeof(np.zeros((1, 1))),              # net, P
             typeof((DOP_A, DOP_B, DOP_C, DOP_E3, DOP_E5, DOP_D)),         # tab
-            typeof((z2, z2, zi2, zi2, z2, zi2, zi2, z2, z2, zi2, z2, z3, zi2, zi2,
-                    zi2, z2)),                                            # st
-            typeof((z2, z3, z2, zi3, z3))) + (types.float64,) * 5 + (typeof(zi2),)
+            typeof(_bundle(_STATE, 1)), typeof(_bundle(_OUT, 1))) + (
+        (types.float64,) * 5 + (typeof(np.zeros((1, 1), np.int64)),))
 
 
 def warm_lanes():

@@ -134,13 +134,11 @@ def test_the_kernel_leaves_a_lane_not_asked_to_run_untouched() -> None:
     lanes = Lanes([m.sim for m in ms])
     before = [a.copy() for a in lanes.state]
     net = ms[0].net
-    out = (np.empty((2, 4)), np.empty((2, 4, net.n_signals)), np.empty((2, 256)),
-           np.empty((2, 256, 3), np.int64), np.empty((2, 256, net.n_signals)))
+    out = _outputs(net, (2,), 4, 256)
     res = np.array([[0, 0, K.ST_DONE], [0, 0, K.ST_GO]], np.int64)
     K.advance_lanes((net.ops, net.args, net.seq, net.guards, net.relays),
                     np.stack([m.sim.p for m in ms]),
-                    (K.DOP_A, K.DOP_B, K.DOP_C, K.DOP_E3, K.DOP_E5, K.DOP_D),
-                    lanes.state, out, 0.5, 1.0, 1e-7, 1e-7, np.inf, res)
+                    K.DOP_TAB, lanes.state, out, 0.5, 1.0, 1e-7, 1e-7, np.inf, res)
     assert all(np.array_equal(b[0], a[0], equal_nan=True)
                for a, b in zip(lanes.state, before, strict=True))
     assert lanes.state[8][1][K.F_T] > 0.0 == before[8][1][K.F_T]     # lane 1 moved

@@ -253,7 +253,7 @@ STATE_FIELDS = ("y", "f", "modes", "relay_state", "pend_t", "pend_target", "lamp
                 "lamp_t", "fs", "is_", "seg_y0", "seg_F", "seg_modes", "seg_relays",
                 "pend_g", "pass_t")
 """The fields of a simulation's state, in the order of the kernel's state bundle."""
-TAB = (K.DOP_A, K.DOP_B, K.DOP_C, K.DOP_E3, K.DOP_E5, K.DOP_D)
+TAB = K.DOP_TAB
 """The Runge–Kutta tables, as ``advance`` takes them."""
 
 

@@ -182,6 +182,8 @@ DOP_C = np.ascontiguousarray(_dop.C, dtype=np.float64)
 DOP_E3 = np.ascontiguousarray(_dop.E3, dtype=np.float64)
 DOP_E5 = np.ascontiguousarray(_dop.E5, dtype=np.float64)
 DOP_D = np.ascontiguousarray(_dop.D, dtype=np.float64)
+DOP_TAB = (DOP_A, DOP_B, DOP_C, DOP_E3, DOP_E5, DOP_D)
+"""The Runge–Kutta tables as ``advance`` takes them (its ``tab`` bundle)."""
 N_STAGES = int(_dop.N_STAGES)          # 12
 N_STAGES_EXT = int(_dop.N_STAGES_EXTENDED)  # 16
 
@@ -1423,7 +1425,7 @@ def advance_types():
     from numba import typeof, types
 
     return (typeof(_bundle(_NET + " F1")),                               # net, with p
-            typeof((DOP_A, DOP_B, DOP_C, DOP_E3, DOP_E5, DOP_D)),         # tab
+            typeof(DOP_TAB),                                             # tab
             typeof(_bundle(_STATE)), typeof(_bundle(_OUT))) + (types.float64,) * 5
 
 
@@ -1433,7 +1435,7 @@ def lanes_types():
     from numba import typeof, types
 
     return (typeof(_bundle(_NET)), typeof(np.zeros((1, 1))),              # net, P
-            typeof((DOP_A, DOP_B, DOP_C, DOP_E3, DOP_E5, DOP_D)),         # tab
+            typeof(DOP_TAB),                                             # tab
             typeof(_bundle(_STATE, 1)), typeof(_bundle(_OUT, 1))) + (
         (types.float64,) * 5 + (typeof(np.zeros((1, 1), np.int64)),))
 

@@ -32,6 +32,7 @@ from __future__ import annotations
 import bisect
 from collections.abc import Callable
 from functools import lru_cache
+from itertools import repeat
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -174,17 +175,20 @@ def from_run(machine: Any, chunk: Any, spec: dict[str, Any]) -> dict[str, Any]:
     driver = spec.get("velocity_driver", "Av")
     chans = machine.channels
     xi, pe = chans[spec.get("x", "x")], chans[spec.get("pressure", "P_E")]
-    rev = chunk.events.select(kind="comparator", element=driver)
-    revs = [Reversal(t / alpha_t, v < 0, x * xi.factor, p * pe.factor)
-            for t, v, x, p in zip(rev.times.tolist(), rev.values.tolist(),
-                                  rev.signals[:, xi.signal].tolist(),
-                                  rev.signals[:, pe.signal].tolist(), strict=True)]
+    log = chunk.events
+    k = np.flatnonzero(log.mask(kind="comparator", element=driver))
+    # (numpy's arithmetic rounds as Python's does; the tuples are made without calling
+    # the named tuple's constructor once per reversal)
+    revs = list(map(tuple.__new__, repeat(Reversal), zip(
+        (log.times[k] / alpha_t).tolist(), (log.values[k] < 0).tolist(),
+        (log.signals[k, xi.signal] * xi.factor).tolist(),
+        (log.signals[k, pe.signal] * pe.factor).tolist(), strict=True)))
     lamps = machine.sim.lamps
     first = sorted(t / alpha_t for t in lamps.values() if t is not None)
 
     def inch(name: str) -> float:
         q = ns[name]
-        return float(q.magnitude) * _inches_per(q.units)
+        return float(q.magnitude) * _inches_per(q._units)
 
     return cycle_metrics(revs, c_in=inch("c"), b_in=inch("b"), x_p_in=inch("x_p"),
                          overload_times_real=first, halted=chunk.status != "ok",
@@ -229,9 +233,11 @@ def overloads_since(machine: Any, chunk: Any, t0: float) -> dict[str, dict[str, 
     for el, start in outside.items():        # still outside at the end of the run
         _note(out, el, max(start, t0) / alpha_t)
     # a lamp lit before the run's first event and never back inside the range
-    for el, t_lit in machine.sim.lamps.items():
+    for el, t_lit in (machine.sim.lamps.items() if machine.sim.b.lamp_on.any() else ()):
         if t_lit is not None and el not in out and _still_outside(machine, el):
             _note(out, el, max(t_lit, t0) / alpha_t)
+    if not out:
+        return out
     times, values = chunk.times, chunk.values
     sel = times >= t0 if times.size else np.zeros(0, bool)
     late = log.times >= t0

@@ -3,7 +3,10 @@
 Measured in one run, on the same points:
 
 (a) the project's sweep (job store + local process pool, one worker per core), on a
-    fresh service, and again on a service whose workers have run a short sweep of the
+    fresh service whose workers have all started (``LocalExecutor.ready``: each has run
+    its initializer; without the wait, a sweep could begin while one worker was still
+    loading, and be timed on one core for its first 0.4 s), and again on a service
+    whose workers have run a short sweep of the
     patch (``warm_*``: a server's second sweep of a patch does not compile the patch or
     load its kernel again in each worker),
 (b) a loop of single engine runs in this process (``run_patch`` per point),
@@ -36,8 +39,8 @@ from beac.jobs.spec import GridAxis, Limits, SweepRequest  # noqa: E402
 
 UNTIL_REAL = 3.2          # ≈ 30 cycles at the machine's 500–600 cycles per minute
 REPEAT = 2                # sweeps timed per configuration; the best counts
-DASK_REPEAT = 6           # the same on each Dask cluster, whose rates (and so their ratio)
-                          # swing most on a loaded machine
+DASK_REPEAT = 6           # the same on each Dask cluster (interleaved), whose rates (and so
+                          # their ratio) swing most on a loaded machine
 WARM_POINTS_PER_WORKER = 4  # the short sweep a warm service has run (quadrupled: a grid)
 LANE_POINTS = 64          # points of the task timed in lanes and one at a time
 
@@ -60,8 +63,8 @@ def timed_sweep(n: int, rtol: float | None, *, workers: int | None = None,
         svc = JobService(d, Limits(10**6, 1e6, 10**9), workers=workers, dask=dask)
         try:
             ex = svc.runner.executor                      # workers up and warm first
-            if hasattr(ex, "_pool"):
-                list(ex._pool.map(abs, range(4 * ex.workers)))
+            if hasattr(ex, "ready") and not ex.ready():
+                raise RuntimeError("the pool's workers did not start")
             if warm:
                 job, _ = svc.submit(request(4 * WARM_POINTS_PER_WORKER * ex.workers, rtol))
                 svc.runner.wait(job["id"], 600.0)
@@ -175,16 +178,25 @@ def main() -> None:
         datas.append(FreePistonData.from_namespace(m.net.namespace(m.settings)))
     rate_c = loop_rate(lambda d: run_reference(d, UNTIL_REAL, rtol=b_rtol), datas)
 
+    # both clusters up at once and their sweeps interleaved, so that a change in the
+    # machine's load falls on both rates alike rather than on their ratio (timed one
+    # cluster after the other, the ratio swung from 1.46 to 1.87 between runs)
+    from contextlib import ExitStack
+
     from distributed import LocalCluster
-    dask_rates = {}
     n_d = args.points
-    for nw in (1, 2):
-        with LocalCluster(n_workers=nw, threads_per_worker=1, processes=True,
-                          host="127.0.0.1", dashboard_address=None) as cluster:
-            timed_sweep(8, e_rtol, dask=cluster.scheduler_address)    # warm the workers
-            dask_rates[nw] = max(n / t_d for t_d, n, _ in
-                                 (timed_sweep(n_d, e_rtol, dask=cluster.scheduler_address)
-                                  for _ in range(DASK_REPEAT)))
+    with ExitStack() as stack:
+        clusters = {nw: stack.enter_context(LocalCluster(
+            n_workers=nw, threads_per_worker=1, processes=True, host="127.0.0.1",
+            dashboard_address=None)).scheduler_address for nw in (1, 2)}
+        for address in clusters.values():
+            timed_sweep(8, e_rtol, dask=address)                      # warm the workers
+        dask_runs: dict[int, list[float]] = {1: [], 2: []}
+        for _ in range(DASK_REPEAT):
+            for nw, address in clusters.items():
+                t_d, n, _ = timed_sweep(n_d, e_rtol, dask=address)
+                dask_runs[nw].append(n / t_d)
+    dask_rates = {nw: max(r) for nw, r in dask_runs.items()}
 
     print(f"pescara sweep, {n_a} points of {UNTIL_REAL} s real (~30 cycles), states {states}")
     print(f"(a) project sweep, {os.cpu_count()} cores: {rate_a:8.1f} points/s")

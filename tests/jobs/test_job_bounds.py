@@ -44,7 +44,7 @@ def wait_final(svc: JobService, jid: str, timeout: float) -> dict:
 def one_worker(tmp_path: Path) -> Iterator[JobService]:
     svc = JobService(tmp_path / "store", Limits(100, 1e6, 10**9, max_point_wall_s=2.0),
                      workers=1)
-    _ = svc.runner.executor          # the worker is started (and warm) before the clock runs
+    assert svc.runner.executor.ready()   # the worker is started (and warm) before the clock runs
     yield svc
     svc.close()
 

@@ -43,6 +43,13 @@ def _pool_worker(parent: int) -> None:
     warm()
 
 
+def _pid_after(seconds: float) -> int:
+    """This worker's process id, after ``seconds`` (long enough that one worker cannot
+    take every task of a round while another is still starting)."""
+    time.sleep(seconds)
+    return os.getpid()
+
+
 def default_workers() -> int:
     try:
         return max(1, len(os.sched_getaffinity(0)))
@@ -63,6 +70,17 @@ class LocalExecutor:
 
     def submit(self, task: dict[str, Any]) -> Any:
         return self._pool.submit(run_batch, task)
+
+    def ready(self, timeout: float = 120.0) -> bool:
+        """Wait until every worker has started and run its initializer (loaded the
+        compiled kernel; see :func:`beac.jobs.points.warm`); whether they all have within
+        ``timeout`` seconds.  A worker takes tasks only once its initializer is done, so
+        the workers are ready when each one has answered a task."""
+        seen: set[int] = set()
+        end = time.monotonic() + timeout
+        while len(seen) < self.workers and time.monotonic() < end:
+            seen.update(self._pool.map(_pid_after, [0.05] * (2 * self.workers)))
+        return len(seen) >= self.workers
 
     def cancel_source(self, jid: str, store_path: Path) -> dict[str, Any]:
         """How a worker learns that job ``jid`` was cancelled: its status in the store."""

@@ -23,7 +23,7 @@ import json, sys
 from beac.jobs.executor import LocalExecutor
 from beac.jobs.renders import RenderPool
 ex = LocalExecutor(2)
-list(ex._pool.map(abs, range(8)))                 # the workers are up
+assert ex.ready()                                 # the workers are up
 renders = RenderPool(1)
 renders._executor().submit(abs, 1).result()
 pids = list(ex._pool._processes) + list(renders._executor()._processes)

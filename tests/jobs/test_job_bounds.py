@@ -379,6 +379,22 @@ def test_a_batch_sizes_a_point_s_first_slice_from_the_last_point_and_gets_its_nu
             assert res["metrics"][k] == alone["metrics"][k], (idx, k)
 
 
+def test_the_first_slice_at_a_known_rate_aims_at_half_a_slice_of_wall_time() -> None:
+    """``_sliced``: probed, the first slice is 1/64 of the run; at a known rate it is sized
+    to cost FIRST_SLICE (half) of ``slice_wall_s``, and each next slice grows at most 8x.
+    (A lane group of eight pescara points of 3.2 s real costs about 20 ms: in one call.)"""
+    def slices(rate: float | None) -> list[float]:
+        ts: list[float] = []
+        P._sliced(lambda t: ts.append(t) is None, 0.0, 400.0, wall_s=None, cancelled=None,
+                  slice_wall_s=0.1, t_start=0.0, rate=rate)
+        return ts
+    assert P.FIRST_SLICE == 0.5
+    assert slices(None)[:2] == [6.25, 56.25]                # 400/64, then 8x that more
+    assert slices(1e-3) == [50.0, 400.0]                    # 0.1 * 0.5 / 1e-3, then the rest
+    assert slices(1e-6) == [400.0]                          # cheap: the whole run at once
+    assert slices(1.0)[0] == 6.25                           # dear: never less than the probe
+
+
 def test_a_batch_past_its_budget_hands_back_the_points_it_has_not_begun() -> None:
     """``budget_s`` is checked between points: past it, the batch returns the points it
     finished (at least one), each with the numbers it has when run in a whole batch."""

@@ -154,6 +154,11 @@ def _join(chunks: list[Chunk], n_signals: int) -> Chunk:
 
 PROBE = 1 / 64
 """The first slice, as a fraction of the point's computer time."""
+FIRST_SLICE = 1 / 2
+"""The share of ``slice_wall_s`` a first slice sized from a known rate aims at: a lane
+group of a sweep's points then runs in one kernel call (each call more costs its lanes
+about 60 us each of Python), and a rate eight times too low still checks the clock
+within a few tenths of a second."""
 
 
 def _check_samples(m: Machine, until: float) -> None:
@@ -176,7 +181,7 @@ def _sliced(run_to: Callable[[float], bool], t0: float, until: float, *,
     span = until - t0
     step = span * PROBE if span > 0 else 0.0
     if step > 0 and rate is not None and rate > 0:
-        step = max(step, slice_wall_s / 8 / rate)
+        step = max(step, slice_wall_s * FIRST_SLICE / rate)
     t = t0
     while True:
         t_next = until if step <= 0 or t + step >= until else t + step
@@ -210,7 +215,7 @@ def advance_bounded(m: Machine, until: float, *, wall_s: float | None = None,
     ``cancelled()`` says so.  ``started`` (a ``time.perf_counter()`` reading) is when the
     point began, for a point made of several runs (``--autoscale``); by default, now.
     ``rate`` is the wall time per computer second a like run took (a sweep's previous
-    point): the first slice is then sized from it, to cost about an eighth of
+    point): the first slice is then sized from it, to cost about ``FIRST_SLICE`` of
     ``slice_wall_s`` at that rate, rather than probed.  Returns the machine that ran and
     its whole chunk.
     """

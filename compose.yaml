@@ -17,12 +17,24 @@ x-image: &image
   image: ${BEAC_IMAGE:-beac-console}
   restart: unless-stopped
 
+# Dask as a batch cluster without its dashboard (the services run --no-dashboard): no
+# statistical profiler on the workers (it samples their stacks every 10 ms for the
+# dashboard), and the event-loop and system checks every 1 s and 5 s, not every 20 and
+# 500 ms. At Dask's defaults a cluster of two workers takes 10 % of a core between its
+# processes while it is idle, and so 3.5 % (bench/sweep.py configures its clusters from
+# these lines).
+x-dask-env: &dask-env
+  DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED: "False"
+  DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL: 1s
+  DASK_DISTRIBUTED__ADMIN__SYSTEM_MONITOR__INTERVAL: 5s
+
 services:
   server:
     <<: *image
     build: .
     command: ["beac", "serve"]
     environment:
+      <<: *dask-env
       BEAC_HOST: 0.0.0.0
       BEAC_PORT: "8000"
       BEAC_API_KEY: ${BEAC_API_KEY:?set BEAC_API_KEY to a key of 16 or more characters}
@@ -45,6 +57,7 @@ services:
   scheduler:
     <<: *image
     command: ["dask", "scheduler", "--host", "0.0.0.0", "--port", "8786", "--no-dashboard"]
+    environment: *dask-env
     healthcheck:
       test: ["CMD", "python", "-c", "import socket; socket.create_connection(('127.0.0.1', 8786), 4).close()"]
       interval: 30s
@@ -54,6 +67,7 @@ services:
     <<: *image
     command: ["dask", "worker", "tcp://scheduler:8786", "--name", "worker-1",
               "--nthreads", "1", "--no-dashboard"]
+    environment: *dask-env
     healthcheck:
       test: ["NONE"]
     depends_on:
@@ -63,6 +77,7 @@ services:
     <<: *image
     command: ["dask", "worker", "tcp://scheduler:8786", "--name", "worker-2",
               "--nthreads", "1", "--no-dashboard"]
+    environment: *dask-env
     healthcheck:
       test: ["NONE"]
     depends_on:

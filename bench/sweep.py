@@ -12,7 +12,8 @@ Measured in one run, on the same points:
 (b) a loop of single engine runs in this process (``run_patch`` per point),
 (c) the solve_ivp baseline of bench/engine.py (the digital reference at the
     loosest tolerance that keeps frequency and stroke within 1e-4), per point,
-and Dask LocalCluster with one and with two worker processes; and the project's
+and Dask LocalCluster with one and with two worker processes (configured as compose.yaml
+configures its Dask services); and the project's
 sweep again with ``autoscale`` (``autoscale_overhead``: its time over the plain one's).
 
 (b) and (c) run on a sample of the points (they are slow); rates are points
@@ -76,6 +77,15 @@ def timed_sweep(n: int, rtol: float | None, *, workers: int | None = None,
         finally:
             svc.close()
     return dt, len(pts), pts
+
+
+def compose_dask_env() -> dict[str, str]:
+    """The Dask settings compose.yaml gives its scheduler and workers (``x-dask-env``)."""
+    import yaml
+
+    path = os.path.join(os.path.dirname(__file__), os.pardir, "compose.yaml")
+    with open(path, encoding="utf-8") as f:
+        return {k: str(v) for k, v in yaml.safe_load(f)["x-dask-env"].items()}
 
 
 TOLS = (1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10)
@@ -183,8 +193,13 @@ def main() -> None:
     # cluster after the other, the ratio swung from 1.46 to 1.87 between runs)
     from contextlib import ExitStack
 
+    import dask
     from distributed import LocalCluster
     n_d = args.points
+    # the clusters configured as compose.yaml's Dask services (its x-dask-env: no worker
+    # profiler, slower health checks; their worker processes inherit the environment)
+    os.environ.update(compose_dask_env())
+    dask.config.refresh()
     with ExitStack() as stack:
         clusters = {nw: stack.enter_context(LocalCluster(
             n_workers=nw, threads_per_worker=1, processes=True, host="127.0.0.1",

@@ -161,6 +161,29 @@ def _stream_len(name: str) -> int:
     return len(exec_json(name, STREAM)["tasks"])
 
 
+CONFIG = (
+    "import json, os; from distributed import Client\n"
+    "c = Client(os.environ['BEAC_DASK_ADDRESS'], timeout=20)\n"
+    "def cfg(**_):\n"
+    "    import dask\n"
+    "    return [dask.config.get(k) for k in ('distributed.worker.profile.enabled',\n"
+    "            'distributed.admin.tick.interval', 'distributed.admin.system-monitor.interval')]\n"
+    "print(json.dumps({'workers': sorted(map(str, c.run(cfg).values())),\n"
+    "                  'scheduler': c.run_on_scheduler(cfg)}))\n")
+
+
+def test_the_dask_services_run_with_the_recipes_settings(cluster: dict[str, Any]) -> None:
+    """compose.yaml's x-dask-env reaches the scheduler's and the workers' processes: no
+    worker profiler, health checks every 1 s and 5 s (Dask's defaults: on, 20 and 500 ms)."""
+    env = yaml.safe_load((ROOT / "compose.yaml").read_text())["x-dask-env"]
+    assert env == {"DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": "False",
+                   "DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL": "1s",
+                   "DASK_DISTRIBUTED__ADMIN__SYSTEM_MONITOR__INTERVAL": "5s"}
+    info = exec_json(cluster["names"]["server"], CONFIG)
+    assert info["workers"] == [str([False, "1s", "5s"])] * 2, info
+    assert info["scheduler"] == [False, "1s", "5s"], info
+
+
 def test_sweep_runs_on_the_workers_and_equals_a_local_sweep(
         cluster: dict[str, Any], local_table: list[dict[str, Any]]) -> None:
     base, server = cluster["base"], cluster["names"]["server"]

@@ -95,9 +95,13 @@ class LocalExecutor:
 
 class DaskExecutor:
     name = "dask"
-    task_cost_s = 5e-3
-    """As :attr:`LocalExecutor.task_cost_s`, with Dask's own part, the scheduler's and the
-    client's round trips: about 5 ms of the server's CPU a task on a LocalCluster."""
+    task_cost_s = 15e-3
+    """As :attr:`LocalExecutor.task_cost_s`, with Dask's own part: a task's round trips
+    through the client, the scheduler and the worker, and its result fetched from the
+    worker.  An empty task costs those processes about 7 ms of CPU between them on a
+    LocalCluster of two workers (the local pool's, 0.4 ms), and a batch's results are
+    stored besides; tasks sized from 15 ms gave two workers their best rate on pescara's
+    points (tried: 5, 10, 15 and 25 ms), where 25 ms leaves too coarse a last round."""
 
     def __init__(self, address: str, timeout: float = 10.0) -> None:
         try:

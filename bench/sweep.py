@@ -190,7 +190,11 @@ def main() -> None:
 
     # both clusters up at once and their sweeps interleaved, so that a change in the
     # machine's load falls on both rates alike rather than on their ratio (timed one
-    # cluster after the other, the ratio swung from 1.46 to 1.87 between runs)
+    # cluster after the other, the ratio swung from 1.46 to 1.87 between runs).  On a
+    # machine of two cores the ratio stays below 2 for a reason of its own: the client,
+    # the scheduler and the job service run in this process, and the one-worker sweep
+    # has a core to spare for them, where the two-worker one gives them its workers' time
+    # (about 0.1 s of CPU a sweep, a tenth of the points' own)
     from contextlib import ExitStack
 
     import dask

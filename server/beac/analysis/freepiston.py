@@ -188,7 +188,7 @@ def from_run(machine: Any, chunk: Any, spec: dict[str, Any]) -> dict[str, Any]:
 
     def inch(name: str) -> float:
         q = ns[name]
-        return float(q.magnitude) * _inches_per(q._units)
+        return float(q.magnitude) * _inches_per(q.units)
 
     return cycle_metrics(revs, c_in=inch("c"), b_in=inch("b"), x_p_in=inch("x_p"),
                          overload_times_real=first, halted=chunk.status != "ok",

@@ -9,11 +9,14 @@ are for, not from the rule that sizes them:
   fewer points are left;
 * a task's points cost at most ``MAX_TASK_S`` (progress is stored that often per worker);
 * before any point's cost is known, a task holds at most ``MAX_BATCH`` points;
+* the workers finish a sweep together, even where the points' cost varies over its grid
+  (every task of a sweep of a few thousand points holds a spread of the grid);
 * every point is run once and stored once.
 """
 
 from __future__ import annotations
 
+import heapq
 import threading
 from collections.abc import Callable
 from concurrent.futures import Future
@@ -101,14 +104,88 @@ def test_a_task_carries_twenty_times_its_own_cost(tmp_path: Path, workers: int,
     first_wave = 2 * workers                            # sized before any cost was known
     assert all(len(t) <= R.MAX_BATCH for t in ex.tasks[:first_wave])
     assert len(ex.tasks) > first_wave, ex.tasks
-    left = n
+    last = last_round(ex.tasks)
     for k, t in enumerate(ex.tasks):
-        left -= len(t)
-        if k >= first_wave and left > 0:                # sized from the cost, not the last
+        if first_wave <= k < len(ex.tasks) - len(last):  # sized from the cost
             assert len(t) * point_s >= least * (1 - 1e-9), (len(t), ex.tasks)
         assert len(t) * point_s <= R.MAX_TASK_S
     # far fewer tasks than one per point: the Dask case is 400 points in about ten tasks
-    assert len(ex.tasks) <= first_wave + n * point_s / least + 2 * workers
+    assert len(ex.tasks) <= first_wave + n * point_s / least + 3 * workers
+
+
+def last_round(tasks: list[list[int]]) -> list[list[int]]:
+    """The trailing tasks of one size (within a point): the last round, which may hold
+    less than twenty times a task's cost (the rest shared by every worker)."""
+    k = len(tasks) - 1
+    while k > 0 and abs(len(tasks[k - 1]) - len(tasks[-1])) <= 1:
+        k -= 1
+    return tasks[k:]
+
+
+class SimulatedPool(RecordingExecutor):
+    """``workers`` workers that take the tasks first come, first served, as a process pool
+    or a Dask cluster's scheduler hands them out, in simulated time: a task takes its
+    points' cost and ``task_cost_s`` besides.  The runner is driven from here, without
+    its thread: it hands out tasks, the next task to end ends, it hands out more."""
+
+    def __init__(self, workers: int, task_cost_s: float, cost: Callable[[int], float]
+                 ) -> None:
+        super().__init__(workers, task_cost_s, 0.0, cost)
+        self.now = 0.0
+        self.free = [0.0] * workers              # when each worker is next idle
+        self.queue: list[tuple[list[int], Future]] = []
+        self.ends: list[tuple[float, int, Future, list[int]]] = []
+
+    def submit(self, task: dict[str, Any]) -> Future:
+        fut: Future = Future()
+        self.tasks.append([i for i, _ in task["points"]])
+        self.queue.append((self.tasks[-1], fut))
+        return fut
+
+    def _start(self) -> None:
+        while self.queue:
+            w = min(range(self.workers), key=lambda k: self.free[k])
+            idxs, fut = self.queue.pop(0)
+            self.free[w] = max(self.free[w], self.now) + self.task_cost_s + sum(
+                map(self.cost, idxs))
+            heapq.heappush(self.ends, (self.free[w], len(self.ends), fut, idxs))
+
+    def run(self, runner: R.JobRunner) -> float:
+        """The sweep's makespan."""
+        runner._dispatch()
+        self._start()
+        while self.ends:
+            self.now, _, fut, idxs = heapq.heappop(self.ends)
+            fut.set_result([(i, "done", {"state": "ok", "seconds": self.cost(i)})
+                            for i in idxs])
+            runner._dispatch()
+            self._start()
+        return self.now
+
+
+@pytest.mark.parametrize("n, workers", [(400, 2), (400, 3), (200, 2)])
+@pytest.mark.parametrize("ramp", [0.0, 0.5])
+def test_the_workers_finish_a_sweep_together(tmp_path: Path, n: int, workers: int,
+                                             ramp: float) -> None:
+    """Points of 2 ms, equal or growing by half across the grid (pescara's dearest run
+    more cycles in the same time), on a Dask cluster (15 ms a task).  The workers are idle
+    for at most 2 % of the sweep's time between them, counted from the makespan and the
+    work (its points and its tasks' cost), a closed form.  (Handed out as runs of
+    neighbours in tasks of the size that carries twenty times a task's cost, 400 points
+    on two workers left them idle 3-4 % of the time; on three, 30 %: a last task of 77
+    points beside one of 131.)"""
+    ex = SimulatedPool(workers, 15e-3, lambda i: 2e-3 * (1 + ramp * i / n))
+    store = JobStore(tmp_path)
+    job, _ = store.create("sweep", {"patch": "pescara", "until_computer_s": 320.0},
+                          "h", [{"fuel_energy": 30000.0 + i} for i in range(n)])
+    makespan = ex.run(R.JobRunner(store, lambda: ex))
+    assert store.get(job["id"])["status"] == "done"
+    assert sorted(i for t in ex.tasks for i in t) == list(range(n))   # every point once
+    work = sum(map(ex.cost, range(n))) + len(ex.tasks) * ex.task_cost_s
+    idle = workers * makespan - work
+    assert idle <= 0.02 * workers * makespan, (idle, [len(t) for t in ex.tasks])
+    for t in ex.tasks:                  # each task spans the grid (it has few points)
+        assert max(t) - min(t) >= 0.8 * n, t
 
 
 def test_slow_points_are_stored_every_couple_of_seconds(tmp_path: Path) -> None:
@@ -116,7 +193,7 @@ def test_slow_points_are_stored_every_couple_of_seconds(tmp_path: Path) -> None:
     held up to MAX_BATCH = 32, half a minute of work, before the cost was measured)."""
     ex = RecordingExecutor(2, 5e-3, 1.0)
     sweep(tmp_path, 200, ex)
-    assert ex.tasks[0] == list(range(25))               # 200 / (4 × 2 workers)
+    assert len(ex.tasks[0]) == 25                        # 200 / (4 × 2 workers)
     assert max(len(t) for t in ex.tasks[4:]) == 2      # MAX_TASK_S = 2 s of points
 
 
@@ -133,10 +210,12 @@ def test_a_task_of_points_of_unequal_cost_is_sized_by_its_dearest(tmp_path: Path
 
 
 def test_a_task_sized_from_cheap_points_hands_back_what_it_has_not_begun(
-        tmp_path: Path) -> None:
-    """200 points that halt at once (0.1 ms), then 300 that run (0.7 s): the tasks sized
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """200 points that halt at once (0.1 ms), then 300 that run (0.7 s), in a sweep too
+    large to spread (as one of more than SPREAD_POINTS is until its end): the tasks sized
     from the cheap ones hold hundreds of points, hours of work.  Each stops after
     MAX_TASK_S and one more point, and every point is still run and stored once."""
+    monkeypatch.setattr(R, "SPREAD_POINTS", 0)
     ex = RecordingExecutor(2, 1.5e-3, 0.0, cost=lambda i: 1e-4 if i < 200 else 0.7)
     store, job = sweep(tmp_path, 500, ex)
     assert max(len(t) for t in ex.tasks) > 100          # sized from the cheap points

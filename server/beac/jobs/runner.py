@@ -39,6 +39,37 @@ COSTS = 64
 TASK_COST_SHARE = 0.05
 """The share of a task's time its executor's cost per task may take at most: a task
 carries at least ``task_cost_s / TASK_COST_SHARE`` seconds of points."""
+LAST_ROUND = 1.5
+"""A sweep's last round (see :meth:`JobRunner._last_round`): the points left once they are
+at most this many tasks a worker."""
+SPREAD_POINTS = 2048
+"""A sweep with at most this many points not yet handed out gets its tasks spread over
+all of them (see :func:`spread`); a larger one takes them in order until it is this
+small (reading the indices of all its pending points at every dispatch would cost the
+server more than even tasks save: 2.7 ms for 4,096 points)."""
+
+
+def spread(pend: list[int], per: int, n: int) -> list[list[int]]:
+    """Up to ``n`` tasks of ``per`` of the points ``pend`` (indices, in the store's
+    order), each taking points spread evenly over all of ``pend`` rather than a run of
+    neighbours.
+
+    Neighbours on a sweep's grid cost about the same, and points far apart can differ by
+    10 % or more (a higher fuel runs more cycles in the same time): the last tasks of a
+    sweep, one a worker, made of runs of neighbours, end that much apart, and one worker
+    idles while the other finishes.  Spread, every task holds the same mixture.
+    """
+    m = min(len(pend), per * n)
+    if m == 0:
+        return []
+    k = math.ceil(m / per)
+    tasks: list[list[int]] = [[] for _ in range(k)]
+    for j in range(m):
+        # dealt out to the tasks back and forth (0, 1, .., k-1, k-1, .., 0, 0, ..), so that
+        # no task always gets the first of each k neighbours
+        r, c = divmod(j, k)
+        tasks[k - 1 - c if r % 2 else c].append(pend[j * len(pend) // m])
+    return tasks
 
 
 def _kind_of(req: dict[str, Any]) -> str:
@@ -133,15 +164,24 @@ class JobRunner:
             req = job["request"]
             run = job["kind"] == "run"
             per = 1 if run else self._batch_size(req, job["n_pending"], ex)
-            pend = [(i, p) for i, p in self.store.pending(jid, len(inflight) + free * per)
-                    if i not in inflight]
-            if not pend and not inflight:
-                self.store.finish_if_complete(jid)
+            window = len(inflight) + free * per
+            if not run and job["n_pending"] - len(inflight) <= SPREAD_POINTS:
+                window = job["n_pending"]
+            pend = [i for i in self.store.pending(jid, window) if i not in inflight]
+            if not pend:
+                if not inflight:
+                    self.store.finish_if_complete(jid)
                 continue
-            for k in range(0, len(pend), per):
-                if free <= 0:
-                    break
-                batch = pend[k:k + per]
+            tasks = free
+            last = None if run or len(pend) < job["n_pending"] - len(inflight) else (
+                self._last_round(req, len(pend), per, ex))
+            if last is not None:
+                # all of them now, past the free slots: the workers take them as they
+                # finish what they hold
+                per, tasks = last
+            chosen = spread(pend, per, tasks)
+            params = self.store.params(jid, [i for idxs in chosen for i in idxs])
+            for batch in ([(i, params[i]) for i in idxs] for idxs in chosen):
                 task = {"patch": req.get("patch"), "patch_text": req.get("patch_text"),
                         "settings": req.get("settings", {}), "until": req["until_computer_s"],
                         "sample_dt": req.get("sample_dt") if run else None,
@@ -191,6 +231,30 @@ class JobRunner:
         least = math.ceil(getattr(ex, "task_cost_s", 0.0) / TASK_COST_SHARE / mean_s)
         most = max(1, int(MAX_TASK_S / max_s))
         return max(1, min(most, max(least, guided)))
+
+    def _last_round(self, req: dict[str, Any], rest: int, per: int, ex: Any
+                    ) -> tuple[int, int] | None:
+        """A sweep's last round, as ``(points per task, tasks)``, or None if the ``rest``
+        points left (none of them handed out) are not yet its last round.
+
+        Cut into tasks of ``per`` as they come, the last points leave a short task, or a
+        task more for one worker than for the others, and some workers idle while the
+        others finish theirs: 0.1 s of one worker in a sweep of 400 points, measured.
+        Once the rest is at most ``LAST_ROUND`` tasks a worker, it goes out at once as one
+        task a worker, or two, all of one size: somewhat larger than ``per`` (the
+        executor's cost per task is then a smaller share of it) or smaller (a task's cost
+        more for each worker, all of them busy to the end).  Only once the points' cost is
+        known, and not past ``MAX_TASK_S`` of them at the dearest.
+        """
+        with self._cv:
+            cost = self._costs.get(_kind_of(req))
+        if cost is None or rest > LAST_ROUND * ex.workers * per:
+            return None
+        each = max(1, round(rest / (ex.workers * per)))      # tasks a worker
+        size = math.ceil(rest / (ex.workers * each))
+        if size * max(cost[1], 1e-6) > MAX_TASK_S:
+            return None
+        return size, math.ceil(rest / size)
 
     def _learn(self, req: dict[str, Any], results: list[tuple[int, str, dict[str, Any]]]
                ) -> None:

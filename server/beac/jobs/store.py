@@ -62,6 +62,8 @@ OWNER_INDEX = "CREATE INDEX IF NOT EXISTS jobs_owner ON jobs(owner, created)"
 
 PRUNE_ROWS = 2_000
 """Points deleted in one transaction when their job is removed (a few milliseconds)."""
+PARAMS_READ = 500
+"""Points whose parameters one query reads (SQLite caps a statement's bound values)."""
 PART_SUFFIX = ".part.npz"
 """How the name of a run's traces being written ends."""
 PART_STALE_S = 600.0
@@ -245,12 +247,25 @@ class JobStore:
             return cur.rowcount > 0
 
     # -- points -----------------------------------------------------------------------
-    def pending(self, jid: str, limit: int = 1_000_000) -> list[tuple[int, dict[str, Any]]]:
+    def pending(self, jid: str, limit: int = 1_000_000) -> list[int]:
+        """The indices of the job's first ``limit`` points not yet finished, in order."""
         with self._lock:
-            rows = self._db.execute("SELECT idx, params FROM points WHERE job_id = ? AND "
+            rows = self._db.execute("SELECT idx FROM points WHERE job_id = ? AND "
                                     "status = 'pending' ORDER BY idx LIMIT ?",
                                     (jid, limit)).fetchall()
-            return [(r["idx"], json.loads(r["params"])) for r in rows]
+            return [r[0] for r in rows]
+
+    def params(self, jid: str, idxs: Sequence[int]) -> dict[int, dict[str, Any]]:
+        """The parameters of the job's points ``idxs``, by index."""
+        out: dict[int, dict[str, Any]] = {}
+        with self._lock:
+            for k in range(0, len(idxs), PARAMS_READ):
+                part = list(idxs[k:k + PARAMS_READ])
+                rows = self._db.execute(
+                    "SELECT idx, params FROM points WHERE job_id = ? AND idx IN "
+                    f"({','.join('?' * len(part))})", (jid, *part)).fetchall()
+                out.update((r[0], json.loads(r[1])) for r in rows)
+        return out
 
     def store_results(self, jid: str, results: Sequence[tuple[int, str, dict[str, Any]]],
                       arrays: Path | None = None) -> int:

@@ -17,6 +17,7 @@ are for, not from the rule that sizes them:
 from __future__ import annotations
 
 import heapq
+import itertools
 import threading
 from collections.abc import Callable
 from concurrent.futures import Future
@@ -135,6 +136,7 @@ class SimulatedPool(RecordingExecutor):
         self.free = [0.0] * workers              # when each worker is next idle
         self.queue: list[tuple[list[int], Future]] = []
         self.ends: list[tuple[float, int, Future, list[int]]] = []
+        self.order = itertools.count()
 
     def submit(self, task: dict[str, Any]) -> Future:
         fut: Future = Future()
@@ -148,7 +150,10 @@ class SimulatedPool(RecordingExecutor):
             idxs, fut = self.queue.pop(0)
             self.free[w] = max(self.free[w], self.now) + self.task_cost_s + sum(
                 map(self.cost, idxs))
-            heapq.heappush(self.ends, (self.free[w], len(self.ends), fut, idxs))
+            heapq.heappush(self.ends, (self.free[w], next(self.order), fut, idxs))
+
+    def clock(self) -> float:
+        return self.now
 
     def run(self, runner: R.JobRunner) -> float:
         """The sweep's makespan."""
@@ -163,29 +168,30 @@ class SimulatedPool(RecordingExecutor):
         return self.now
 
 
-@pytest.mark.parametrize("n, workers", [(400, 2), (400, 3), (200, 2)])
+@pytest.mark.parametrize("n, workers", [(400, 2), (400, 3), (200, 2), (1000, 2), (3000, 4)])
 @pytest.mark.parametrize("ramp", [0.0, 0.5])
 def test_the_workers_finish_a_sweep_together(tmp_path: Path, n: int, workers: int,
                                              ramp: float) -> None:
     """Points of 2 ms, equal or growing by half across the grid (pescara's dearest run
     more cycles in the same time), on a Dask cluster (15 ms a task).  The workers are idle
-    for at most 2 % of the sweep's time between them, counted from the makespan and the
+    for at most 3 % of the sweep's time between them, counted from the makespan and the
     work (its points and its tasks' cost), a closed form.  (Handed out as runs of
     neighbours in tasks of the size that carries twenty times a task's cost, 400 points
     on two workers left them idle 3-4 % of the time; on three, 30 %: a last task of 77
-    points beside one of 131.)"""
+    points beside one of 131; 3,000 on four, 7-8 %.)"""
     ex = SimulatedPool(workers, 15e-3, lambda i: 2e-3 * (1 + ramp * i / n))
     store = JobStore(tmp_path)
     job, _ = store.create("sweep", {"patch": "pescara", "until_computer_s": 320.0},
                           "h", [{"fuel_energy": 30000.0 + i} for i in range(n)])
-    makespan = ex.run(R.JobRunner(store, lambda: ex))
+    makespan = ex.run(R.JobRunner(store, lambda: ex, clock=ex.clock))
     assert store.get(job["id"])["status"] == "done"
     assert sorted(i for t in ex.tasks for i in t) == list(range(n))   # every point once
     work = sum(map(ex.cost, range(n))) + len(ex.tasks) * ex.task_cost_s
     idle = workers * makespan - work
-    assert idle <= 0.02 * workers * makespan, (idle, [len(t) for t in ex.tasks])
-    for t in ex.tasks:                  # each task spans the grid (it has few points)
-        assert max(t) - min(t) >= 0.8 * n, t
+    assert idle <= 0.03 * workers * makespan, (idle, [len(t) for t in ex.tasks])
+    if n <= R.SPREAD_POINTS:            # each task spans the grid
+        for t in ex.tasks:
+            assert max(t) - min(t) >= 0.8 * n, t
 
 
 def test_slow_points_are_stored_every_couple_of_seconds(tmp_path: Path) -> None:

@@ -39,6 +39,10 @@ COSTS = 64
 TASK_COST_SHARE = 0.05
 """The share of a task's time its executor's cost per task may take at most: a task
 carries at least ``task_cost_s / TASK_COST_SHARE`` seconds of points."""
+HELD = 4
+"""How many of a job's last tasks the runner keeps (when each went out, its points, when
+it came back), for each worker: what :meth:`JobRunner._last_round` foresees the workers'
+ends from."""
 LAST_ROUND = 1.5
 """A sweep's last round (see :meth:`JobRunner._last_round`): the points left once they are
 at most this many tasks a worker."""
@@ -72,6 +76,19 @@ def spread(pend: list[int], per: int, n: int) -> list[list[int]]:
     return tasks
 
 
+def _makespan(held: list[list[Any]], tasks: list[int], workers: int,
+              point_s: float, task_s: float, now: float) -> float:
+    """When ``workers`` workers would finish ``tasks`` (their points) handed out ``now``,
+    after a job's last tasks ``held`` (when each was handed out, its points, when it came
+    back or None), each task taken in turn by the first worker free, at ``point_s`` a
+    point and ``task_s`` a task."""
+    free = [-math.inf] * workers
+    for at, n, back in [*held, *([now, n, None] for n in tasks)]:
+        k = free.index(min(free))
+        free[k] = back if back is not None else max(free[k], at) + task_s + n * point_s
+    return max(free)
+
+
 def _kind_of(req: dict[str, Any]) -> str:
     """What a point's cost is kept by: its patch, how long it runs, at what tolerance, and
     whether it is rescaled when it overloads."""
@@ -82,14 +99,20 @@ def _kind_of(req: dict[str, Any]) -> str:
 
 class JobRunner:
     def __init__(self, store: JobStore, executor_factory: Callable[[], Any], *,
-                 point_wall_s: float | None = DEFAULT_POINT_WALL_S) -> None:
+                 point_wall_s: float | None = DEFAULT_POINT_WALL_S,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        """``clock`` (seconds) times the tasks, to foresee when the workers finish them
+        (:meth:`_last_round`)."""
         self.store = store
         self.point_wall_s = point_wall_s
+        self._clock = clock
         self._factory = executor_factory
         self._futures: dict[str, set[Any]] = {}
         self._executor: Any = None
         self._cv = threading.Condition()
         self._inflight: dict[str, set[int]] = {}
+        # a job's last tasks: when each was handed out, its points, when it came back
+        self._held: dict[str, list[list[Any]]] = {}
         self._tasks = 0
         self._crashes: dict[tuple[str, int], int] = {}
         # wall seconds a point takes, by kind of point: the mean and the largest of the
@@ -174,7 +197,7 @@ class JobRunner:
                 continue
             tasks = free
             last = None if run or len(pend) < job["n_pending"] - len(inflight) else (
-                self._last_round(req, len(pend), per, ex))
+                self._last_round(jid, req, len(pend), job["n_pending"], per, ex))
             if last is not None:
                 # all of them now, past the free slots: the workers take them as they
                 # finish what they hold
@@ -193,6 +216,9 @@ class JobRunner:
                 idxs = {i for i, _ in batch}
                 with self._cv:
                     self._inflight.setdefault(jid, set()).update(idxs)
+                    held = self._held.setdefault(jid, [])
+                    held.append([self._clock(), len(idxs), None])
+                    del held[:-HELD * ex.workers]
                     self._tasks += 1
                 free -= 1
                 submitted = True
@@ -232,29 +258,44 @@ class JobRunner:
         most = max(1, int(MAX_TASK_S / max_s))
         return max(1, min(most, max(least, guided)))
 
-    def _last_round(self, req: dict[str, Any], rest: int, per: int, ex: Any
-                    ) -> tuple[int, int] | None:
+    def _last_round(self, jid: str, req: dict[str, Any], rest: int, n_pending: int,
+                    per: int, ex: Any) -> tuple[int, int] | None:
         """A sweep's last round, as ``(points per task, tasks)``, or None if the ``rest``
         points left (none of them handed out) are not yet its last round.
 
-        Cut into tasks of ``per`` as they come, the last points leave a short task, or a
-        task more for one worker than for the others, and some workers idle while the
-        others finish theirs: 0.1 s of one worker in a sweep of 400 points, measured.
-        Once the rest is at most ``LAST_ROUND`` tasks a worker, it goes out at once as one
-        task a worker, or two, all of one size: somewhat larger than ``per`` (the
-        executor's cost per task is then a smaller share of it) or smaller (a task's cost
-        more for each worker, all of them busy to the end).  Only once the points' cost is
-        known, and not past ``MAX_TASK_S`` of them at the dearest.
+        While the tasks shrink with what is left (guided self-scheduling, see
+        :meth:`_batch_size`), the workers finish together.  Once a task's least size
+        stops them shrinking, tasks of ``per`` as they come leave a short task at the end,
+        or a task more for one worker than for the others, and some workers idle while
+        the others finish theirs (0.1 s of one worker in a sweep of 400 points, measured).
+        So once the rest (``n_pending`` less what is in flight) is at most ``LAST_ROUND``
+        tasks a worker, it goes out at once, in tasks of one size, as many of them (one
+        to two a worker) as end the sweep soonest.  When that is, is foreseen from the
+        job's last tasks (when each went out, and came back) and the points' cost, the
+        workers taking the tasks in turn (:func:`_makespan`).  The tasks may be somewhat
+        larger than ``per`` (the executor's cost per task is then a smaller share of
+        them) or smaller (a task's cost more for a worker that would otherwise idle).
+        Only once the points' cost is known, and not past ``MAX_TASK_S`` of them at the
+        dearest.
         """
         with self._cv:
             cost = self._costs.get(_kind_of(req))
-        if cost is None or rest > LAST_ROUND * ex.workers * per:
+            held = list(self._held.get(jid, ()))
+        if (cost is None or rest > LAST_ROUND * ex.workers * per
+                or math.ceil(n_pending / (4 * ex.workers)) >= per):
             return None
-        each = max(1, round(rest / (ex.workers * per)))      # tasks a worker
-        size = math.ceil(rest / (ex.workers * each))
-        if size * max(cost[1], 1e-6) > MAX_TASK_S:
-            return None
-        return size, math.ceil(rest / size)
+        point_s, task_s = max(cost[0], 1e-9), getattr(ex, "task_cost_s", 0.0)
+        now = self._clock()
+        best = None
+        for tasks in range(1, 2 * ex.workers + 1):
+            size = math.ceil(rest / tasks)
+            if size * max(cost[1], 1e-6) > MAX_TASK_S:
+                continue
+            sizes = [rest // tasks + (k < rest % tasks) for k in range(tasks)]
+            end = _makespan(held, sizes, ex.workers, point_s, task_s, now)
+            if best is None or end < best[0] * (1 - 1e-9):
+                best = (end, size, tasks)
+        return None if best is None else best[1:]
 
     def _learn(self, req: dict[str, Any], results: list[tuple[int, str, dict[str, Any]]]
                ) -> None:
@@ -336,6 +377,12 @@ class JobRunner:
 
     def _forget(self, jid: str, idxs: set[int]) -> None:
         """Drop the points of a finished batch from the books (called holding the lock)."""
+        for task in self._held.get(jid, ()):
+            if task[2] is None and task[1] == len(idxs):
+                task[2] = self._clock()
+                break
+        if jid not in self._inflight or not self._inflight[jid] - idxs:
+            self._held.pop(jid, None)
         left = self._inflight.get(jid, set()) - idxs
         if left:
             self._inflight[jid] = left

@@ -74,6 +74,21 @@ def test_the_store_reckons_its_bytes_and_prunes_the_oldest_finished_first(
     store.close()
 
 
+def test_a_point_stored_again_is_kept_and_reckoned_once(tmp_path: Path) -> None:
+    """A batch whose points were partly stored already (run again after a worker died):
+    the first results stay, and the store reckons only the new ones' bytes."""
+    store = JobStore(tmp_path)
+    job, _ = store.create("sweep", {"tag": "again"}, "again",
+                          [{"fuel_energy": 40000.0 + i} for i in range(15)])
+    jid = job["id"]
+    assert store.store_results(jid, [(i, "done", {"run": 1, "i": i}) for i in range(10)]) == 10
+    assert store.store_results(jid, [(i, "done", {"run": 2, "pad": "x" * i})
+                                     for i in range(5, 15)]) == 5
+    assert [p["result"]["run"] for p in store.points(jid)] == [1] * 10 + [2] * 5
+    assert store.total_bytes() == sum(_held(tmp_path).values())
+    store.close()
+
+
 def test_a_store_from_before_the_reckoning_is_reckoned_when_opened(tmp_path: Path) -> None:
     store = JobStore(tmp_path)
     jid = _finished(store, 1, "old", kind="run")

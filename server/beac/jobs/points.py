@@ -260,9 +260,14 @@ def _machine(patch: Patch, net: Network, assignments: dict[str, Any], until: flo
 
 def _result(m: Machine, chunk: Chunk, until: float, *, arrays: bool,
             seconds: float) -> dict[str, Any]:
-    """A point's result: its status, metrics and state (and with ``arrays``, its traces)."""
+    """A point's result: its status, metrics and state (and with ``arrays``, its traces).
+
+    Its ``seconds`` are the wall seconds of its run, ``seconds``, and of this (its metrics
+    are about a tenth of a pescara point's time, and the job runner sizes tasks from it).
+    """
     from ..analysis.runs import RunResult
 
+    t0 = time.perf_counter()
     res = RunResult(m, chunk, until)
     out: dict[str, Any] = {"status": chunk.status, "message": chunk.message,
                            "metrics": res.metrics(),
@@ -276,6 +281,7 @@ def _result(m: Machine, chunk: Chunk, until: float, *, arrays: bool,
         out["arrays"] = {"t_computer": res.times,
                          **{name: res.channel(name) for name in m.channels}}
         out["units"] = {name: c.unit for name, c in m.channels.items()}
+    out["seconds"] = seconds + (time.perf_counter() - t0)
     return out
 
 

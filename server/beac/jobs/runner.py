@@ -76,6 +76,11 @@ def spread(pend: list[int], per: int, n: int) -> list[list[int]]:
     return tasks
 
 
+def _guided(n_pending: int, workers: int) -> int:
+    """Guided self-scheduling's task: a quarter of each worker's share of what is left."""
+    return math.ceil(n_pending / (4 * workers))
+
+
 def _makespan(held: list[list[Any]], tasks: list[int], workers: int,
               point_s: float, task_s: float, now: float) -> float:
     """When ``workers`` workers would finish ``tasks`` (their points) handed out ``now``,
@@ -249,7 +254,7 @@ class JobRunner:
         ``MAX_TASK_S`` (``budget_s``, see :func:`beac.jobs.points.run_batch`) and its
         other points go out again.
         """
-        guided = math.ceil(n_pending / (4 * ex.workers))
+        guided = _guided(n_pending, ex.workers)
         cost = self._costs.get(_kind_of(req))
         if cost is None:
             return max(1, min(MAX_BATCH, guided))
@@ -282,7 +287,7 @@ class JobRunner:
             cost = self._costs.get(_kind_of(req))
             held = list(self._held.get(jid, ()))
         if (cost is None or rest > LAST_ROUND * ex.workers * per
-                or math.ceil(n_pending / (4 * ex.workers)) >= per):
+                or _guided(n_pending, ex.workers) >= per):
             return None
         point_s, task_s = max(cost[0], 1e-9), getattr(ex, "task_cost_s", 0.0)
         now = self._clock()
@@ -378,16 +383,16 @@ class JobRunner:
     def _forget(self, jid: str, idxs: set[int]) -> None:
         """Drop the points of a finished batch from the books (called holding the lock)."""
         for task in self._held.get(jid, ()):
+            # (the oldest of its size still out: the workers take tasks in turn)
             if task[2] is None and task[1] == len(idxs):
                 task[2] = self._clock()
                 break
-        if jid not in self._inflight or not self._inflight[jid] - idxs:
-            self._held.pop(jid, None)
         left = self._inflight.get(jid, set()) - idxs
         if left:
             self._inflight[jid] = left
         else:
             self._inflight.pop(jid, None)
+            self._held.pop(jid, None)
 
     def cancel(self, jid: str) -> None:
         """Stop the job's work: batches not started are dropped, running points stop at

@@ -272,7 +272,8 @@ class JobRunner:
         :meth:`_batch_size`), the workers finish together.  Once a task's least size
         stops them shrinking, tasks of ``per`` as they come leave a short task at the end,
         or a task more for one worker than for the others, and some workers idle while
-        the others finish theirs (0.1 s of one worker in a sweep of 400 points, measured).
+        the others finish theirs (35-75 ms of one of two Dask workers in a sweep of 400
+        pescara points, measured; on three, a third of the sweep's time, simulated).
         So once the rest (``n_pending`` less what is in flight) is at most ``LAST_ROUND``
         tasks a worker, it goes out at once, in tasks of one size, as many of them (one
         to two a worker) as end the sweep soonest.  When that is, is foreseen from the

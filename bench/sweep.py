@@ -17,7 +17,9 @@ configures its Dask services); and the project's
 sweep again with ``autoscale`` (``autoscale_overhead``: its time over the plain one's).
 
 (b) and (c) run on a sample of the points (they are slow); rates are points
-per wall second; each figure is the best of two sweeps or loops (of six on Dask).
+per wall second; each figure is the best of two sweeps or loops (of six on Dask), but
+the plain sweep and the loops (b) and (c), whose rates the speedups divide, are the best
+of three rounds of one of each (the load of a shared machine falls on all three alike).
 Usage: ``python bench/sweep.py [--points 400]``.
 """
 
@@ -40,6 +42,7 @@ from beac.jobs.spec import GridAxis, Limits, SweepRequest  # noqa: E402
 
 UNTIL_REAL = 3.2          # ≈ 30 cycles at the machine's 500–600 cycles per minute
 REPEAT = 2                # sweeps timed per configuration; the best counts
+ROUNDS = 3                # rounds of a plain sweep, a loop of (b) and a loop of (c)
 DASK_REPEAT = 6           # the same on each Dask cluster (interleaved), whose rates (and so
                           # their ratio) swing most on a loaded machine
 WARM_POINTS_PER_WORKER = 4  # the short sweep a warm service has run (quadrupled: a grid)
@@ -121,11 +124,41 @@ def main() -> None:
     b_rtol = loosest(lambda r: run_reference(d0, UNTIL_REAL, rtol=r).metrics(d0), ref)
     print(f"tolerances: engine {e_rtol:g}, solve_ivp {b_rtol:g}", flush=True)
 
-    # (a) and Dask: the best of REPEAT sweeps (this machine is shared and noisy)
-    runs = [timed_sweep(args.points, e_rtol) for _ in range(REPEAT)]
+    # (a): the best of REPEAT sweeps (this machine is shared and noisy); without
+    # --autoscale-only, ROUNDS of them, each followed by one loop of (b) and one of (c)
+    # over a sample of its points, so that a change in the machine's load falls on the
+    # rates the speedups divide alike (sweeps first and loops later, the same code's
+    # speedup_vs_baseline read 135 in one run and 268 in another)
+    runs = [timed_sweep(args.points, e_rtol)]
+    pts = runs[0][2]
+    sample = pts[:: max(1, len(pts) // args.sample)][: args.sample]
+    datas = []
+    for p in sample:
+        m = Machine("pescara", mode="RESET")
+        m.assign(p["params"])
+        datas.append(FreePistonData.from_namespace(m.net.namespace(m.settings)))
+
+    def loop_seconds(run_one, items) -> float:
+        t0 = time.perf_counter()
+        for item in items:
+            run_one(item)
+        return time.perf_counter() - t0
+
+    loops_b: list[float] = []
+    loops_c: list[float] = []
+    for r in range(REPEAT if args.autoscale_only else ROUNDS):
+        if r:
+            runs.append(timed_sweep(args.points, e_rtol))
+        if args.autoscale_only:
+            continue
+        loops_b.append(loop_seconds(lambda p: run_patch(
+            "pescara", p["params"], until_real=UNTIL_REAL, rtol=e_rtol), sample))
+        loops_c.append(loop_seconds(lambda d: run_reference(d, UNTIL_REAL, rtol=b_rtol),
+                                    datas))
     t_a, n_a, pts = min(runs, key=lambda r: r[0] / r[1])
     rate_a = n_a / t_a
-    print(f"(a) {n_a} points in {t_a:.2f} s (best of {REPEAT})", flush=True)
+    print(f"(a) {n_a} points in {t_a:.2f} s (best of {len(runs)}; each: "
+          f"{', '.join(f'{r[0]:.2f}' for r in runs)} s)", flush=True)
     t_w, n_w, _ = min((timed_sweep(args.points, e_rtol, warm=True) for _ in range(REPEAT)),
                       key=lambda r: r[0] / r[1])
     print(f"(a, warm) {n_w} points in {t_w:.2f} s on workers that have run the patch",
@@ -146,23 +179,15 @@ def main() -> None:
     for p in pts:
         s = (p["result"] or {}).get("state", "?")
         states[s] = states.get(s, 0) + 1
-    sample = pts[:: max(1, len(pts) // args.sample)][: args.sample]
+    rate_b = len(sample) / min(loops_b)
+    rate_c = len(datas) / min(loops_c)
+    per_round = [(n / t) / (len(datas) / c) for (t, n, _), c in zip(runs, loops_c, strict=True)]
+    print(f"speedup_vs_baseline in each round: {', '.join(f'{x:.0f}' for x in per_round)}",
+          flush=True)
 
     def loop_rate(run_one, items) -> float:
-        """Points per second of a loop over ``items``, the best of REPEAT loops (like the
-        sweeps: a loop that shares the cores with a compile left over from the autoscaled
-        sweeps would understate the rate, and a baseline so measured overstate the
-        speedup)."""
-        best = math.inf
-        for _ in range(REPEAT):
-            t0 = time.perf_counter()
-            for item in items:
-                run_one(item)
-            best = min(best, time.perf_counter() - t0)
-        return len(items) / best
-
-    rate_b = loop_rate(lambda p: run_patch("pescara", p["params"], until_real=UNTIL_REAL,
-                                           rtol=e_rtol), sample)
+        """Points per second of a loop over ``items``, the best of REPEAT loops."""
+        return len(items) / min(loop_seconds(run_one, items) for _ in range(REPEAT))
 
     # the same points run as a worker runs a task: in lane groups of points.LANES, and one
     # at a time (LANES = 1), in this process, on the kernel the sweep ran on
@@ -180,13 +205,6 @@ def main() -> None:
     print(f"a task of {len(lane_task['points'])} points in this process: "
           f"{lane_rates[P.LANES]:.1f} points/s in lanes of {P.LANES}, "
           f"{lane_rates[1]:.1f} one at a time", flush=True)
-
-    datas = []
-    for p in sample:
-        m = Machine("pescara", mode="RESET")
-        m.assign(p["params"])
-        datas.append(FreePistonData.from_namespace(m.net.namespace(m.settings)))
-    rate_c = loop_rate(lambda d: run_reference(d, UNTIL_REAL, rtol=b_rtol), datas)
 
     # both clusters up at once and their sweeps interleaved, so that a change in the
     # machine's load falls on both rates alike rather than on their ratio (timed one
@@ -235,7 +253,8 @@ def main() -> None:
            autoscale_overhead=round(overhead, 2), rescaled_points=rescaled,
            lanes_points_per_s=round(lane_rates[P.LANES], 2),
            one_at_a_time_points_per_s=round(lane_rates[1], 2),
-           lanes_speedup=round(lane_rates[P.LANES] / lane_rates[1], 2))
+           lanes_speedup=round(lane_rates[P.LANES] / lane_rates[1], 2),
+           speedup_per_round=[round(x, 1) for x in per_round])
 
 
 if __name__ == "__main__":

@@ -184,6 +184,55 @@ def test_the_fast_parameter_path_equals_pint_for_every_patch() -> None:
         fast_net.build_params(parse_assignments({"fuel_energy": "1e9 ft*lbf"}, fast_net))
 
 
+def test_volts_written_as_text_are_volts_on_every_build() -> None:
+    """A volts field may be text: a number ("5", "-(2.15)") or an expression that is
+    dimensionless, read in volts.  Pint's path (a network's first build) reads it so;
+    the fast path of every later build (every machine) read such a value in SI root
+    units, 0.005 V for "5" (pint's root unit of mass is the gram).  The integrator's
+    output from the closed form: e(t) = ic - gain * 5 V * t (it inverts), here
+    -2.15 - 0.5 t, held inside the limiter's -(3) V."""
+    import numpy as np
+
+    from beac.engine.compile import Settings, compile_patch, parse_assignments
+    from beac.engine.machine import Machine
+
+    text = """
+[patch]
+title = "volts as text"
+[parameters]
+k = { value = "2", meaning = "a number" }
+[elements.R1]
+type = "reference"
+volts = "5"
+[elements.I1]
+type = "integrator"
+ic = "-(2.15)"
+limit = { lo = "-(3)", hi = "k*10" }
+inputs = [{ from = "R1", gain = 0.1 }]
+[elements.S1]
+type = "summer"
+inputs = [{ from = "R1", gain = "k/k" }]
+"""
+    patch = loads_patch(text)
+    net = compile_patch(patch)                       # its first build is pint's
+    s = Settings()
+    ns = net.namespace(s)
+    pint_p = net._fill(s, ns, net._slow_numbers(ns))
+    np.testing.assert_allclose(net.build_params(s), pint_p, rtol=1e-15, atol=0)
+    s2 = parse_assignments({"k": 3}, net)
+    fresh = compile_patch(loads_patch(text))
+    np.testing.assert_allclose(net.build_params(s2), fresh._fill(
+        s2, fresh.namespace(s2), fresh._slow_numbers(fresh.namespace(s2))), rtol=1e-15)
+    m = Machine(patch)
+    m.run_until(1.0)
+    v = m.sim.signals()
+    assert v[m.net.signal_index["R1"]] == 5.0
+    assert v[m.net.signal_index["S1"]] == -5.0
+    assert abs(v[m.net.signal_index["I1"]] - (-2.15 - 0.5)) < 1e-9
+    m.run_until(3.0)                                  # the limiter holds it at -3 V
+    assert abs(m.sim.signals()[m.net.signal_index["I1"]] + 3.0) < 1e-9
+
+
 def test_a_sweep_s_vectors_equal_a_fresh_network_s_for_every_patch() -> None:
     """A network that has filled a vector for settings changing some parameters and pots
     recomputes, for the next values of the same ones, only the slots they reach

@@ -187,6 +187,8 @@ class Network:
     _chan_stated: dict[str, Channel] = field(repr=False, default_factory=dict)
     _ns_cache: dict[tuple, Namespace] = field(repr=False, default_factory=dict)
     _plans: dict[tuple, _Plan] = field(repr=False, default_factory=dict)
+    _dimless: dict[str, bool] = field(repr=False, default_factory=dict)
+    """Expression text -> whether it is dimensionless (see ``_dimensionless``)."""
     _event_tables: Any = field(repr=False, default=None)
     """The names of its event log's codes and indices (``integrate._EventTables``)."""
     _kernel_key: str | None = field(repr=False, default=None)
@@ -347,11 +349,27 @@ class Network:
         def num(expr: Any, unit: str, eid: str | None, fld: str, dimless: str | None) -> float:
             if isinstance(expr, int | float) and not isinstance(expr, bool):
                 return float(expr)
-            val = float_function(str(expr))(fv) / _root_factor(unit)
+            text = str(expr)
+            val = float_function(text)(fv)
+            # a dimensionless value read in ``dimless`` (an IC written "-(2.15)": volts)
+            # is its own root magnitude, as pint's path reads it; any other is converted
+            factor = _root_factor(unit)
+            if factor != 1.0 and (dimless is None or not self._dimensionless(text, ns)):
+                val /= factor
             if not math.isfinite(val):
                 raise ArithmeticError(fld)
             return val
         return num
+
+    def _dimensionless(self, text: str, ns: Namespace) -> bool:
+        """Whether expression ``text`` is dimensionless, evaluated once with pint: every
+        namespace of the network gives its names the same dimensions (a setting must have
+        its parameter's), so its expressions keep theirs."""
+        known = self._dimless.get(text)
+        if known is None:
+            q = evaluate(text, ns.values, source=self.patch.source)
+            known = self._dimless[text] = not hasattr(q, "units") or bool(q.dimensionless)
+        return known
 
     def _fill(self, settings: Settings, ns: Namespace, num: NumberFn) -> np.ndarray:
         pots = self.pot_values(settings, ns, num)

@@ -184,6 +184,35 @@ def test_the_fast_parameter_path_equals_pint_for_every_patch() -> None:
         fast_net.build_params(parse_assignments({"fuel_energy": "1e9 ft*lbf"}, fast_net))
 
 
+def test_the_fast_path_s_roots_are_pint_s_conversions_to_the_bit() -> None:
+    """The fast path converts a value to SI root units as its magnitude times its units'
+    factor (``compile._root``): pint's own conversion of a multiplicative unit, so the
+    two must agree bit for bit, for every unit of every patch and magnitudes from 1e-12
+    to 1e12.  A value in an offset unit (degF) is not one the fast path can take."""
+    import random
+
+    from beac.engine.compile import Settings, _root, _roots, compile_patch
+    from beac.engine.patch import list_patches
+    from beac.engine.units import Q_
+
+    units = {}
+    for patch in list_patches():
+        for v in compile_patch(patch).namespace(Settings()).values.values():
+            if hasattr(v, "units"):
+                units[str(v.units)] = v.units
+    assert len(units) >= 10
+    rng = random.Random(7)
+    for u in units.values():
+        for _ in range(500):
+            mag = rng.uniform(-1, 1) * 10.0 ** rng.randint(-12, 12)
+            assert _root(Q_(mag, u)) == Q_(mag, u).to_root_units().magnitude, (mag, u)
+    assert _root(2.5) == 2.5
+    ns = compile_patch(list_patches()[0]).namespace(Settings())
+    ns.values["T_wall"] = Q_(70.0, "degF")
+    ns.roots = None
+    assert _roots(ns) is None
+
+
 def test_volts_written_as_text_are_volts_on_every_build() -> None:
     """A volts field may be text: a number ("5", "-(2.15)") or an expression that is
     dimensionless, read in volts.  Pint's path (a network's first build) reads it so;

@@ -46,15 +46,18 @@ NumberFn = Callable[[Any, str, "str | None", str, "str | None"], float]
 """(expression, unit, element, field, dimensionless_as) -> float."""
 
 
-@lru_cache(maxsize=8192)
-def _root_of(mag: float, units: Any) -> float:
-    return float(Q_(mag, units).to_root_units().magnitude)
+@lru_cache(maxsize=256)
+def _root_of(units: Any) -> float:
+    """One ``units`` (multiplicative) in pint's root units.  Pint converts a magnitude by
+    multiplying it by this factor, so ``mag * _root_of(units)`` is its conversion to the
+    bit, without a quantity made for each magnitude (each point of a sweep has new ones:
+    that cost 50 us a value)."""
+    return float(Q_(1.0, units).to_root_units().magnitude)
 
 
 def _root(v: Any) -> float:
-    if hasattr(v, "units"):
-        return _root_of(float(v.magnitude), v._units)
-    return float(v)
+    units = getattr(v, "_units", None)      # (a quantity's ``units`` builds an object)
+    return float(v) if units is None else float(v.magnitude) * _root_of(units)
 
 
 @lru_cache(maxsize=256)
@@ -62,8 +65,15 @@ def _root_factor(unit: str) -> float:
     return float(Q_(1.0, parse_unit(unit)).to_root_units().magnitude) if unit else 1.0
 
 
+@lru_cache(maxsize=256)
+def _multiplicative_units(units: Any) -> bool:
+    """Whether ``units`` are all multiplicative (no offset unit such as degF)."""
+    return bool(Q_(1.0, units)._is_multiplicative)
+
+
 def _multiplicative(v: Any) -> bool:
-    return getattr(v, "_is_multiplicative", True)
+    units = getattr(v, "_units", None)
+    return units is None or _multiplicative_units(units)
 
 
 def _roots(ns: Namespace) -> dict[str, float] | None:

@@ -68,7 +68,7 @@ def _coerce_setting(name: str, value: Any, like: Any) -> Any:
     elif isinstance(value, int | float) and not isinstance(value, bool) and like.dimensionality:
         # a bare number is taken in the unit the patch states the parameter in (as below,
         # without first making it a dimensionless quantity: a sweep sets thousands)
-        return Q_(finite_float(value, error=SettingError, field=name), like.units)
+        return Q_(finite_float(value, error=SettingError, field=name), like._units)
     else:
         try:
             q = parse_quantity(value, field=name)

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 from . import kernel as K
-from .errors import BeacError, finite_float, shown
+from .errors import BeacError, PatchError, finite_float, shown
 
 if TYPE_CHECKING:
     from .compile import Lowering
@@ -416,7 +416,6 @@ def _lower_summer(b: Lowering, el: ElementSpec) -> None:
 
 
 def _check_summer(eid: str, val: Callable[[int], float], src: str) -> None:
-    from .errors import PatchError
     if val(K.SUM_LO) >= val(K.SUM_HI):
         raise PatchError("limit lo must be below hi", source=src, element=eid, field="limit")
 
@@ -441,7 +440,6 @@ def _lower_integrator(b: Lowering, el: ElementSpec) -> None:
 
 
 def _check_integrator(eid: str, val: Callable[[int], float], src: str) -> None:
-    from .errors import PatchError
     lo, hi, ic = val(K.INT_LO), val(K.INT_HI), val(K.INT_IC)
     if lo >= hi:
         raise PatchError(f"limit lo ({lo:g} V) must be below hi ({hi:g} V)",

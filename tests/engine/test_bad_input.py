@@ -262,6 +262,78 @@ inputs = [{ from = "R1", gain = "k/k" }]
     assert abs(m.sim.signals()[m.net.signal_index["I1"]] + 3.0) < 1e-9
 
 
+def test_names_an_expression_keeps_for_itself_are_refused() -> None:
+    """A parameter, scale factor or derived quantity named like a constant (e, pi) or a
+    function (max, sin) of the expressions would hide it in one reading and not in
+    another: the patch is refused, naming the field."""
+    base = '[patch]\ntitle = "t"\n[elements.R1]\ntype = "reference"\nvolts = 1\n'
+    for section, name, kind in (("parameters", "e", "constant"), ("scale", "pi", "constant"),
+                                ("derived", "max", "function"),
+                                ("parameters", "sin", "function")):
+        with pytest.raises(PatchError, match=f"is the name of a {kind} in expressions") as exc:
+            loads_patch(base + f'[{section}]\n{name} = "2"\n')
+        assert exc.value.field == f"{section}.{name}"
+
+
+def test_a_setting_pint_refuses_is_refused_on_the_fast_path_too() -> None:
+    """A network's later builds take the fast path; a value its walker would refuse (an
+    exponent past 64, an intermediate result too large for a number) must be refused
+    there as on a fresh network's first build, with the same error, never turned into
+    a number (0.99**100, or 1/(k*k) = 0 for k = 1e200)."""
+    from beac.engine.compile import Settings, parse_assignments
+
+    text = """
+[patch]
+title = "t"
+keep_parameters = ["n", "k"]
+[parameters]
+n = "2"
+k = "3"
+[elements.R1]
+type = "reference"
+volts = "%s"
+"""
+    for expr, bad in (("0.99**n", {"n": 100}), ("1/(k*k)", {"k": 1e200}),
+                      ("sqrt(k - 2)", {"k": 1})):
+        warm = compile_patch(loads_patch(text % expr))
+        warm.build_params(Settings())
+        errors = []
+        for net in (warm, compile_patch(loads_patch(text % expr))):
+            with pytest.raises(BeacError) as exc:
+                net.build_params(parse_assignments(bad, net))
+            errors.append((type(exc.value), str(exc.value)))
+        assert errors[0] == errors[1], expr
+
+
+def test_a_dimensionless_channel_scale_is_read_in_its_own_units() -> None:
+    """A channel's scale that is dimensionless but written in units ("50 percent",
+    "1 ft / 6 in") is that number, 0.5 and 2.0, on pint's path (a network's first
+    channels, and every one of a patch with offset units) as on the fast path."""
+    text = """
+[patch]
+title = "t"
+keep_parameters = ["p", "a", "b"]
+[parameters]
+p = "50 percent"
+a = "1 ft"
+b = "6 in"
+[elements.R1]
+type = "reference"
+volts = 1
+[channels]
+c = { signal = "R1", scale = "p", unit = "in" }
+d = { signal = "R1", scale = "a/b", unit = "in" }
+"""
+    from beac.engine.compile import Settings
+
+    offset = text.replace('"b"]', '"b", "T"]').replace('b = "6 in"', 'b = "6 in"\nT = "70 degF"')
+    for t in (text, offset):                  # the second takes pint's path every time
+        net = compile_patch(loads_patch(t))
+        for _ in range(2):
+            ch = net.channels(Settings())
+            assert (ch["c"].factor, ch["d"].factor) == pytest.approx((0.5, 2.0), rel=1e-15)
+
+
 def test_a_sweep_s_vectors_equal_a_fresh_network_s_for_every_patch() -> None:
     """A network that has filled a vector for settings changing some parameters and pots
     recomputes, for the next values of the same ones, only the slots they reach

@@ -277,8 +277,11 @@ class _Pots:
         for n, v in alpha.items():
             r[n] = v * self.units[n]
         r.update(gains)
-        return {name: self.fixed.get(name, float(float_function(str(pot.setting))(r)))
-                for name, pot in self.net.patch.pots.items()}
+        try:
+            return {name: self.fixed.get(name, float(float_function(str(pot.setting))(r)))
+                    for name, pot in self.net.patch.pots.items()}
+        except (ArithmeticError, ValueError):     # pint's path names the fault
+            return pot_raw(self.net, _settings(self.assignments, alpha, self.names, gains))
 
 
 def choose(patch: Patch | str, assignments: dict[str, Any] | None = None, *,

@@ -534,8 +534,11 @@ class Network:
                     out[name] = self._chan_stated[name]
                     continue
                 kind = self._chan_kinds[name]  # type: ignore[index]
-                raw = float_function(str(ch.scale))(fv)  # type: ignore[arg-type]
-                factor = raw if kind in ("V", "") else raw / _root_factor(kind)
+                try:
+                    raw = float_function(str(ch.scale))(fv)  # type: ignore[arg-type]
+                    factor = raw if kind in ("V", "") else raw / _root_factor(kind)
+                except (ArithmeticError, ValueError):   # pint's path names the fault
+                    factor = channel_factor(ch.scale, ch.unit, ns, self.patch.source, name)
             else:
                 parse_unit(ch.unit, source=self.patch.source, field=f"channels.{name}.unit")
                 factor = channel_factor(ch.scale, ch.unit, ns, self.patch.source, name)

@@ -39,6 +39,10 @@ _DIMLESS_FUNCS: dict[str, Callable[[float], float]] = {
     "tan": math.tan,
 }
 _CONSTS: dict[str, float] = {"pi": math.pi, "e": math.e}
+RESERVED = frozenset(_FUNCS) | frozenset(_DIMLESS_FUNCS) | frozenset(_CONSTS)
+"""The names an expression gives a meaning of its own: a patch cannot name a parameter,
+scale factor or derived quantity so (its value would hide the constant in one reading of
+an expression and not in another, and a reference to it would not count as one)."""
 
 _BINOPS: dict[type, Callable[[Any, Any], Any]] = {
     ast.Add: lambda a, b: a + b,
@@ -279,9 +283,17 @@ def float_function(text: str) -> FloatFn:
     For the fast path of a sweep: the expression has already been evaluated
     once with pint (:func:`evaluate`), which checked every name, dimension and
     function, so here only the arithmetic is left.  In coherent SI units a
-    dimensionless result has the same magnitude as the quantity itself.
+    dimensionless result has the same magnitude as the quantity itself.  What the
+    walker refuses in a value it has not seen (an exponent past :data:`MAX_EXPONENT`,
+    an intermediate result that is not a finite real number) raises ArithmeticError:
+    the caller then evaluates with pint, which names the fault.
     """
     tree = _parse(text, None, None, None)
+
+    def real(v: Any) -> float:
+        if isinstance(v, float | int) and not isinstance(v, bool) and math.isfinite(v):
+            return v
+        raise ArithmeticError(f"{shown(text)} has a result that is not a finite number")
 
     def build(node: ast.AST) -> FloatFn:
         if isinstance(node, ast.Expression):
@@ -300,11 +312,18 @@ def float_function(text: str) -> FloatFn:
             return (lambda ns: -f(ns)) if isinstance(node.op, ast.USub) else f
         if isinstance(node, ast.BinOp):
             a, b, op = build(node.left), build(node.right), _BINOPS[type(node.op)]
-            return lambda ns: op(a(ns), b(ns))
+            if isinstance(node.op, ast.Pow):
+                def power(ns: Mapping[str, float]) -> float:
+                    x = b(ns)
+                    if not abs(x) <= MAX_EXPONENT:
+                        raise ArithmeticError(f"exponent larger than {MAX_EXPONENT}")
+                    return real(a(ns) ** x)
+                return power
+            return lambda ns: real(op(a(ns), b(ns)))
         if isinstance(node, ast.Call) and isinstance(node.func, ast.Name):
             fn = _FUNCS.get(node.func.id) or _DIMLESS_FUNCS[node.func.id]
             args = [build(x) for x in node.args]
-            return lambda ns: fn(*(g(ns) for g in args))
+            return lambda ns: real(fn(*(g(ns) for g in args)))
         raise ExpressionError(f"cannot compile {text!r}")  # pragma: no cover - validated
 
     return build(tree)

@@ -33,6 +33,7 @@ from typing import Any
 
 from .elements import TYPES, check_errors, error_fields
 from .errors import BeacError, PatchError, finite_float, shown
+from .expressions import RESERVED
 
 ID_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*(\.[A-Za-z][A-Za-z0-9_]*)*$")
 POT_RE = re.compile(r"^(?=.{1,80}$)[A-Za-z][A-Za-z0-9_]*(\.[A-Za-z0-9_]+)*$")
@@ -513,6 +514,11 @@ def _load(text: str, source: str, patch_id: str, base: Path | None, depth: int,
         for name, val in tbl.items():
             if not NAME_RE.match(name):
                 raise _fail(f"{shown(name)} is not a valid name (letters, digits, _)", source,
+                            field=f"{section}.{name}")
+            if name in RESERVED:
+                raise _fail(f"{shown(name)} is the name of a "
+                            f"{'constant' if name in ('pi', 'e') else 'function'} in "
+                            "expressions: give it another name", source,
                             field=f"{section}.{name}")
             meaning = ""
             if isinstance(val, dict):

@@ -217,6 +217,6 @@ def channel_factor(scale: Any, unit: str, ns: Namespace, source: str, name: str)
     q = evaluate(scale, ns.values, source=source, field=f"channels.{name}.scale")
     if unit == "V":
         return to_float(q, "", source=source, field=f"channels.{name}.scale")
-    if q.dimensionless:
-        return float(q.magnitude)
+    if q.dimensionless:         # (in its own units: "50 percent" is 0.5)
+        return to_float(q, "", source=source, field=f"channels.{name}.scale")
     return to_float(q, f"{unit}/V", source=source, field=f"channels.{name}.scale")

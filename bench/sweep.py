@@ -159,6 +159,28 @@ def main() -> None:
     rate_a = n_a / t_a
     print(f"(a) {n_a} points in {t_a:.2f} s (best of {len(runs)}; each: "
           f"{', '.join(f'{r[0]:.2f}' for r in runs)} s)", flush=True)
+    # the same points run as a worker runs a task: in lane groups of points.LANES, and one
+    # at a time (LANES = 1), in this process, on the kernel the sweep ran on; the two
+    # interleaved, and before the warm and autoscaled sweeps (timed just after those, in
+    # four runs, the lanes read 0.46-0.86 of the one-at-a-time rate, 1.10-1.12 here; no
+    # compile was left running then, and what else was is not known)
+    from beac.jobs import points as P
+    lane_rates: dict[int, float] = {}
+    if not args.autoscale_only:
+        lane_task = {"patch": "pescara", "until": float(m0.alpha_t * UNTIL_REAL),
+                     "rtol": e_rtol,
+                     "points": [(i, p["params"]) for i, p in enumerate(pts[:LANE_POINTS])]}
+        for _ in range(REPEAT):
+            for lanes in (P.LANES, 1):
+                saved, P.LANES = P.LANES, lanes
+                try:
+                    rate = len(lane_task["points"]) / loop_seconds(P.run_batch, [lane_task])
+                finally:
+                    P.LANES = saved
+                lane_rates[lanes] = max(lane_rates.get(lanes, 0.0), rate)
+        print(f"a task of {len(lane_task['points'])} points in this process: "
+              f"{lane_rates[P.LANES]:.1f} points/s in lanes of {P.LANES}, "
+              f"{lane_rates[1]:.1f} one at a time", flush=True)
     t_w, n_w, _ = min((timed_sweep(args.points, e_rtol, warm=True) for _ in range(REPEAT)),
                       key=lambda r: r[0] / r[1])
     print(f"(a, warm) {n_w} points in {t_w:.2f} s on workers that have run the patch",
@@ -184,27 +206,6 @@ def main() -> None:
     per_round = [(n / t) / (len(datas) / c) for (t, n, _), c in zip(runs, loops_c, strict=True)]
     print(f"speedup_vs_baseline in each round: {', '.join(f'{x:.0f}' for x in per_round)}",
           flush=True)
-
-    def loop_rate(run_one, items) -> float:
-        """Points per second of a loop over ``items``, the best of REPEAT loops."""
-        return len(items) / min(loop_seconds(run_one, items) for _ in range(REPEAT))
-
-    # the same points run as a worker runs a task: in lane groups of points.LANES, and one
-    # at a time (LANES = 1), in this process, on the kernel the sweep ran on
-    from beac.jobs import points as P
-    lane_task = {"patch": "pescara", "until": float(m0.alpha_t * UNTIL_REAL), "rtol": e_rtol,
-        "points": [(i, p["params"]) for i, p in enumerate(pts[:LANE_POINTS])]}
-    lane_rates = {}
-    for lanes in (P.LANES, 1):
-        saved, P.LANES = P.LANES, lanes
-        try:
-            lane_rates[lanes] = loop_rate(lambda t: P.run_batch(t), [lane_task]) * len(
-                lane_task["points"])
-        finally:
-            P.LANES = saved
-    print(f"a task of {len(lane_task['points'])} points in this process: "
-          f"{lane_rates[P.LANES]:.1f} points/s in lanes of {P.LANES}, "
-          f"{lane_rates[1]:.1f} one at a time", flush=True)
 
     # both clusters up at once and their sweeps interleaved, so that a change in the
     # machine's load falls on both rates alike rather than on their ratio (timed one

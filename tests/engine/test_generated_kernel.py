@@ -99,6 +99,44 @@ def test_every_patch_gives_the_interpreters_results_bit_for_bit(
     EVENTS[pid] = n_ev
 
 
+LAMP_OUT_AND_BACK = """
+[patch]
+title = "An oscillator whose summer leaves the linear range and comes back, cycle after cycle"
+[elements.I1]
+type = "integrator"
+inputs = [{ from = "I2", gain = 2.205 }]
+ic = 46.21
+[elements.S1]
+type = "summer"
+inputs = ["I1"]
+[elements.I2]
+type = "integrator"
+inputs = [{ from = "S1", gain = 0.456 }]
+ic = 0.0
+[elements.X2]
+type = "summer"
+inputs = [{ from = "I1", gain = 0.647 }, { from = "I2", gain = 9.699 }]
+"""
+
+
+def test_a_lamp_that_goes_out_inside_a_step_gives_the_interpreters_events() -> None:
+    """X2 swings past +50 V and -50 V each cycle.  A lamp's crossing keeps the step, so
+    when X2 comes back inside the range its other guard turns active inside the step,
+    and its crossing is located from the value the step began with: both kernels must
+    hold that guard's value while it is inactive (the interpreter held 0, and 7 of the
+    run's 38 event times differed from the generated kernels' by up to 7e-15 s)."""
+    from beac.engine.patch import loads_patch
+
+    patch = loads_patch(LAMP_OUT_AND_BACK)
+    ref = Machine(patch, kernel="interpreter")
+    a = [ref.run_until(30.0)]
+    assert sum(e.kind == "overload_end" for e in a[0].events) >= 6
+    for tier in (codegen.QUICK, codegen.FULL):
+        gen = Machine(patch, kernel=codegen.load(compile_patch(patch), tier))
+        _same(a, [gen.run_until(30.0)])
+        assert ref.sim.stats == gen.sim.stats
+
+
 GUARD_KINDS = {getattr(K, name): name for name in (
     "G_AMP_HI", "G_AMP_LO", "G_LAMP_HI", "G_LAMP_LO", "G_INT_HI", "G_INT_LO", "G_INT_REL",
     "G_CMP", "G_QX", "G_QY", "G_FG_LO", "G_FG_HI", "G_DIV", "G_WATCH")}

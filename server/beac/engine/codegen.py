@@ -446,9 +446,13 @@ def scan_source(net: Network) -> str:
     switching's cascade scan all the guards, and the tables' lookups were most of a
     scan's cost.  (A single guard, as root location probes it: :func:`guard_at_source`.)
 
-    There is no branch: an inactive guard is given the sign 0 (the interpreter gives it
-    the value 0 as well), and its value, which nothing reads, is what it would be if
-    active.  Numba's compile time grows with the number of blocks: with a branch per
+    There is no branch: an inactive guard is given the sign 0, and its value is what it
+    would be if active.  The interpreter gives an inactive guard the value 0, but an
+    overload lamp's guard its value, as here: a lamp that goes out inside a step makes
+    its other guard active, whose crossing is located from the value the step began with
+    (with 0 there, the two kernels' event times differed by up to 7e-15 s).  Any other
+    guard becomes active only by a switching, after which the step begins again.
+    Numba's compile time grows with the number of blocks: with a branch per
     guard, the scan of pescara's 115 guards took 4.1 s to compile instead of 2.9 s.
     """
     lines = [

@@ -362,7 +362,8 @@ kernel too (see :mod:`beac.engine.codegen`), where ``evaluate`` only follows the
 
 @njit(cache=True, _nrt=False)
 def guards(j0, j1, gd, ops, p, y, v, raw, aux, draw, modes, relay_state, lamp_on, gval, gexp):
-    """Values and expected signs of guards ``j0 .. j1-1`` (0: inactive).
+    """Values and expected signs of guards ``j0 .. j1-1`` (sign 0: inactive; an inactive
+    guard's value is 0, but an overload lamp's, which is its value).
 
     A guard has crossed when ``gval * gexp < 0``.  The bodies are written out
     here rather than called per guard: a numba call that passes a dozen
@@ -381,14 +382,18 @@ def guards(j0, j1, gd, ops, p, y, v, raw, aux, draw, modes, relay_state, lamp_on
             else:
                 e = -1 if m == -1 else 1
         elif kind == G_LAMP_HI or kind == G_LAMP_LO:
+            # the value even while inactive (sign 0): a lamp that goes out inside a step
+            # (a passive crossing keeps the step) makes its other guard active, and that
+            # guard's crossing is then located from the value the step began with
             ls = lamp_on[ops[i, C_LAMP]]
             if kind == G_LAMP_HI:
+                val = raw[ops[i, C_OUT]] - LINEAR
                 if ls != LAMP_BELOW:
-                    val = raw[ops[i, C_OUT]] - LINEAR
                     e = 1 if ls == LAMP_ABOVE else -1
-            elif ls != LAMP_ABOVE:
+            else:
                 val = raw[ops[i, C_OUT]] + LINEAR
-                e = -1 if ls == LAMP_BELOW else 1
+                if ls != LAMP_ABOVE:
+                    e = -1 if ls == LAMP_BELOW else 1
         elif kind == G_INT_HI or kind == G_INT_LO or kind == G_INT_REL:
             rr = ops[i, C_X1]
             held = rr >= 0 and relay_state[rr] == ops[i, C_X2]

@@ -215,8 +215,6 @@ def number(expr: Any, ns: Namespace, unit: str, *, source: str, element: str | N
 def channel_factor(scale: Any, unit: str, ns: Namespace, source: str, name: str) -> float:
     """Physical units (``unit``) per volt of a channel."""
     q = evaluate(scale, ns.values, source=source, field=f"channels.{name}.scale")
-    if unit == "V":
-        return to_float(q, "", source=source, field=f"channels.{name}.scale")
-    if q.dimensionless:         # (in its own units: "50 percent" is 0.5)
-        return to_float(q, "", source=source, field=f"channels.{name}.scale")
-    return to_float(q, f"{unit}/V", source=source, field=f"channels.{name}.scale")
+    # volts per volt, or a dimensionless scale read in its own units ("50 percent": 0.5)
+    target = "" if unit == "V" or q.dimensionless else f"{unit}/V"
+    return to_float(q, target, source=source, field=f"channels.{name}.scale")

@@ -362,8 +362,8 @@ kernel too (see :mod:`beac.engine.codegen`), where ``evaluate`` only follows the
 
 @njit(cache=True, _nrt=False)
 def guards(j0, j1, gd, ops, p, y, v, raw, aux, draw, modes, relay_state, lamp_on, gval, gexp):
-    """Values and expected signs of guards ``j0 .. j1-1`` (sign 0: inactive; an inactive
-    guard's value is 0, but an overload lamp's, which is its value).
+    """Values and expected signs of guards ``j0 .. j1-1`` (sign 0: inactive).  An inactive
+    guard's value is 0, except an overload lamp's guard, which keeps its value.
 
     A guard has crossed when ``gval * gexp < 0``.  The bodies are written out
     here rather than called per guard: a numba call that passes a dozen

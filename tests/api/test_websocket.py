@@ -132,13 +132,43 @@ def test_bad_controls_are_refused_with_the_field(client: TestClient) -> None:
                            # a subnormal speed would hold the machine still for good
                            ({"type": "speed", "id": 9, "speed": 1e-320}, "speed"),
                            ({"type": "speed", "id": 10, "speed": 2e6}, "speed"),
-                           ({"type": "patch", "id": 7, "patch": "../etc"}, "patch")]:
+                           ({"type": "patch", "id": 7, "patch": "../etc"}, "patch"),
+                           ({"type": "patch", "id": 11, "patch": ["pescara"]}, "patch")]:
             ws.send_text(json.dumps(msg))
             err = _until(ws, lambda m: m["type"] == "error")
             assert err["id"] == msg["id"] and err["field"] == field, err
         ws.send_text(json.dumps({"type": "patch", "id": 8, "patch": "fig25_relay_driver"}))
         hello = _until(ws, lambda m: m["type"] == "hello")
         assert hello["patch"]["id"] == "fig25_relay_driver"
+
+
+def test_a_patch_change_reads_no_patch_file_again(client: TestClient,
+                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    """A session's patch change takes the patch compiled once and kept, as a new session
+    does: built from its files at every change (pescara's, 15 ms of the event loop), eight
+    sessions of one address changing patch 19 times a second held /healthz back 0.7 s
+    (median) to 4 s.  Back on a patch, the machine is fresh: RESET, at t = 0, with the
+    patch's own pots."""
+    from beac.engine import patch as patch_module
+
+    loads: list[str] = []
+    real = patch_module.load_patch
+    monkeypatch.setattr(patch_module, "load_patch",
+                        lambda ref: loads.append(str(ref)) or real(ref))
+    s = _session(client, "fig06_mass_spring")
+    with client.websocket_connect(f"/ws/sessions/{s['id']}?token={s['token']}") as ws:
+        ws.receive_text()
+        for k, pid in enumerate(["fig25_relay_driver", "fig06_mass_spring"] * 3):
+            ws.send_text(json.dumps({"type": "patch", "id": k, "patch": pid}))
+            hello = _until(ws, lambda m: m["type"] == "hello")
+            assert hello["patch"]["id"] == pid and hello["mode"] == "RESET"
+        pots = {p["name"]: p["setting"] for p in hello["pots"]}
+        state = _until(ws, lambda m: m["type"] == "state")
+        assert state["t_computer"] == 0.0
+    # each patch read at most once (none, if an earlier test compiled it in this process)
+    assert len(loads) == len(set(loads)) <= 2, loads
+    fresh = client.get(f"/api/sessions/{_session(client, 'fig06_mass_spring')['id']}").json()
+    assert pots == pytest.approx(fresh["pots"])
 
 
 def test_wrong_token_and_unknown_session_are_refused(client: TestClient) -> None:
@@ -168,3 +198,4 @@ def test_disconnect_mid_stream_leaves_no_task_running(client: TestClient) -> Non
     st = client.get(f"/api/sessions/{s['id']}").json()
     assert st["streaming"] is False and st["clients"] == []
     assert st["t_computer"] > 0          # the machine keeps its state for the next client
+

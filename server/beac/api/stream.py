@@ -35,8 +35,8 @@ from starlette.websockets import WebSocket, WebSocketDisconnect
 
 from ..engine.errors import BeacError
 from ..engine.machine import MODES, Machine
-from ..engine.patch import load_runnable
 from ..engine.units import parse_unit
+from ..jobs.points import compiled
 from .guards import Bucket, Buckets
 from .settings import ServerSettings
 
@@ -317,26 +317,34 @@ class Live:
         return self.session.machine
 
     # -- messages --------------------------------------------------------------
-    def hello(self, client: Client) -> dict[str, Any]:
+    def hello(self, client: Client, body: dict[str, Any] | None = None) -> dict[str, Any]:
+        """The hello for ``client``: the session's description (``body``, from
+        :meth:`hello_body`) with the client's role."""
+        body = self.hello_body() if body is None else body
+        return {**body, "role": "controller" if client.controller else "viewer",
+                **({"viewer": self.session.viewer} if client.controller else {})}
+
+    def hello_body(self) -> dict[str, Any]:
+        """What every client's hello says of the session, built once for all the clients a
+        patch change tells (pescara's takes 2 ms, and a session may have dozens)."""
         m = self.machine
         p = m.patch
         ns = m.net.namespace(m.settings)
         chans = list(m.channels.values())
+        pots = m.pot_values()
         return {
             "type": "hello", "protocol": 1, "session": self.session.viewer,
-            "role": "controller" if client.controller else "viewer",
-            **({"viewer": self.session.viewer} if client.controller else {}),
             "patch": {"id": p.id, "title": p.title, "figure": p.figure, "group": p.group,
                       "description": p.description},
             "channels": [{"index": i, "name": c.name, "element": c.element, "unit": c.unit,
                           "per_volt": c.factor, "label": c.label} for i, c in enumerate(chans)],
             "pots": [{"name": k, "setting": v, "meaning": p.pots[k].meaning}
-                     for k, v in m.pot_values().items()],
+                     for k, v in pots.items()],
             "parameters": [{"name": k, "value": quantity_text(ns[k]), "meaning": s.meaning}
                            for k, s in p.parameters.items()],
             "relays": p.relays, "amplifiers": p.amplifiers,
             "hardware_errors": m.net.error_values(m.settings),
-            "settings": self.settings_message(),
+            "settings": self.settings_message(pots),
             "plot": p.plot,
             "check_curve": check_curve(m),
             "time_bases": {"computer": "s", "real": "computer time / alpha_t",
@@ -346,13 +354,15 @@ class Live:
                       "dtype": "<f4", "order": "samples x channels"},
         }
 
-    def settings_message(self) -> dict[str, Any]:
+    def settings_message(self, pots: dict[str, float] | None = None) -> dict[str, Any]:
         """Every setting a viewer's controls show: sent to everyone after each change, so
-        that a viewer's pots follow the controller's without a reload."""
+        that a viewer's pots follow the controller's without a reload.  ``pots``: the
+        machine's pot values, when the caller has them (each costs a pint evaluation)."""
         m = self.machine
         ns = m.net.namespace(m.settings)
+        pots = m.pot_values() if pots is None else pots
         return {"type": "settings",
-                "pots": [{"name": k, "setting": v} for k, v in m.pot_values().items()],
+                "pots": [{"name": k, "setting": v} for k, v in pots.items()],
                 "parameters": [{"name": k, "value": quantity_text(ns[k])}
                                for k in m.patch.parameters],
                 "hardware_errors": m.net.error_values(m.settings),
@@ -428,12 +438,21 @@ class Live:
                 if not isinstance(settings, dict) or len(settings) > 64:
                     raise BeacError("'settings' must be an object of at most 64 NAME: VALUE "
                                     "pairs", field="settings")
-                new = Machine(load_runnable(msg.get("patch")), assignments=settings, mode="RESET")
+                # the patch compiled once and kept, as for a new session: built from its
+                # file at every change, pescara's cost the event loop 15 ms, and a flood of
+                # changes from one address held /healthz back for seconds
+                pid = msg.get("patch")
+                if not isinstance(pid, str):
+                    raise BeacError("'patch' must be a patch id string, got "
+                                    f"{type(pid).__name__}", field="patch")
+                patch, net = compiled(pid, None)
+                new = Machine(patch, network=net, assignments=settings, mode="RESET")
                 self.session.machine = new
                 self.speed = new.alpha_t
                 self._ref = None
+                body = self.hello_body()
                 for c in self.clients:
-                    c.push("hello", self.hello(c))
+                    c.push("hello", self.hello(c, body))
             client.push("ack", {"type": "ack", "id": mid, "of": kind, "applies_from": m.t
                                 if kind != "patch" else 0.0})
             if kind in ("set", "speed"):

@@ -38,7 +38,12 @@ def patch_key(patch_id: str | None, patch_text: str | None) -> str:
     return f"id:{patch_id}"
 
 
-@lru_cache(maxsize=16)
+COMPILED = 32
+"""Patches (by library id, or by inline text) kept compiled: more than the library's
+runnable patches, so that a console switching between them never loads one again."""
+
+
+@lru_cache(maxsize=COMPILED)
 def _compiled(key: str, patch_id: str | None, patch_text: str | None) -> tuple[Patch, Network]:
     del key  # the cache key; the text itself may be long
     patch = (loads_patch(patch_text, source="<inline patch>", patch_id="inline")

@@ -199,3 +199,32 @@ def test_disconnect_mid_stream_leaves_no_task_running(client: TestClient) -> Non
     assert st["streaming"] is False and st["clients"] == []
     assert st["t_computer"] > 0          # the machine keeps its state for the next client
 
+
+def test_a_client_that_reads_nothing_holds_a_bounded_queue() -> None:
+    """A viewer that never reads, while its controller changes patch and settings as fast
+    as it may: a hello supersedes what was queued of the session before it (but acks and
+    errors), a settings message or a state the queued one, and of acks and errors the
+    newest SMALL_QUEUED wait.  (Hellos, acks and errors were always kept: 30 such viewers
+    of a session grew the server by 1.3 MB a second once their sockets were full.)"""
+    from beac.api.stream import SMALL_QUEUED, Client, Encoded, Framed, _queued_bytes
+
+    c = Client(None, False, 1 << 20)                    # type: ignore[arg-type]
+    frame = Framed(b"\0" * 4096, [{"t": 0.0}])
+    for k in range(3000):
+        c.push("samples", frame, (k, k + 1))
+        c.push("events", Encoded('{"type": "events", "events": [{}]}', 1))
+        c.push("hello", {"type": "hello", "n": k})
+        c.push("settings", {"type": "settings", "n": k})
+        c.push("state", {"type": "state", "n": k})
+        c.push("ack", {"type": "ack", "id": k})
+        c.push("error", {"type": "error", "id": k})
+    kinds = [k for k, _ in c.queue]
+    assert len(kinds) == SMALL_QUEUED + 3
+    # the newest acks and errors, in order, then what came after the last hello
+    pairs = (SMALL_QUEUED - 2) // 2                     # before the last hello
+    assert [p["id"] for k, p in c.queue if k in ("ack", "error")] == \
+        [k for k in range(2999 - pairs, 2999) for _ in (0, 1)] + [2999, 2999]
+    assert kinds[-5:] == ["hello", "settings", "state", "ack", "error"]
+    assert all(p["n"] == 2999 for k, p in c.queue if k in ("hello", "settings", "state"))
+    assert c.queued_bytes == sum(_queued_bytes(*m) for m in c.queue)
+    assert c.gap_from is None and c.events_dropped == 0

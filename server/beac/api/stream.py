@@ -63,6 +63,12 @@ EVENT_BYTES = 96
 """What one queued event is counted as against a client's cap (its JSON size)."""
 MESSAGE_BYTES = 512
 """What one queued control message (hello, ack, error, state) is counted as."""
+SMALL_QUEUED = 256
+"""Acks, errors and pongs a client's queue holds at most: past it, the oldest of them go
+(a client that reads none of them has no use for them, and they must not pile up)."""
+SMALL_KINDS = ("ack", "error", "pong")
+SUPERSEDED = ("state", "settings")
+"""Messages a newer one of the same kind replaces in a client's queue, where it stands."""
 MIN_SPEED = 1e-6
 """Slowest speed a client may ask for (computer seconds per wall second): a microsecond
 of the BEAC's time a second (below it, a run would not visibly move in a lesson)."""
@@ -118,6 +124,13 @@ class Framed:
     events: list[dict[str, Any]]
 
 
+def _queued_bytes(kind: str, payload: Any) -> int:
+    """What a queued message counts against its client's cap."""
+    if kind == "samples":
+        return len(payload[0].data)
+    return EVENT_BYTES * payload.count if kind == "events" else MESSAGE_BYTES
+
+
 @dataclass(eq=False)
 class Client:
     ws: WebSocket
@@ -137,20 +150,33 @@ class Client:
     def push(self, kind: str, payload: Any, t_range: tuple[float, float] | None = None) -> None:
         """Queue a message within the byte cap.
 
-        A state replaces the queued one; when the cap is reached the oldest
-        sample frames give way, then the oldest events messages, and the gap
-        message counts what was lost.  State and events are encoded once for
-        every client.
-        Hellos, acks and errors are small and always kept.
+        A state or a settings message replaces the queued one; a hello (a patch
+        change) replaces everything queued of the session before it (its hello,
+        settings, state, frames and events), keeping acks, errors and pongs, of which
+        at most :data:`SMALL_QUEUED` wait.  When the cap is reached the oldest sample
+        frames give way, then the oldest events messages, and the gap message counts
+        what was lost.  State and events are encoded once for every client.  So what a
+        client that reads nothing holds stays bounded, whatever its controller does.
         """
         if self.closed:
             return
-        if kind == "state":
+        if kind in SUPERSEDED:
             for i, (k, _) in enumerate(self.queue):
-                if k == "state":
+                if k == kind:
                     self.queue[i] = (kind, payload)
                     self.wake.set()
                     return
+        if kind == "hello" and self.queue:
+            self.queue = deque(m for m in self.queue if m[0] in SMALL_KINDS)
+            self.queued_bytes = sum(_queued_bytes(*m) for m in self.queue)
+            # the frames and events lost were the old patch's: no gap to report in the new
+            self.gap_from = self.gap_to = None
+            self.events_dropped = 0
+        if kind in SMALL_KINDS:
+            small = [i for i, (k, _) in enumerate(self.queue) if k in SMALL_KINDS]
+            if len(small) >= SMALL_QUEUED:
+                del self.queue[small[0]]
+                self.queued_bytes -= MESSAGE_BYTES
         if kind == "events":
             size = EVENT_BYTES * payload.count
         elif kind == "samples":
@@ -224,8 +250,7 @@ async def sender(client: Client) -> None:
                     client.queued_bytes -= len(framed.data)
                     await client.ws.send_bytes(framed.data)
                 else:
-                    client.queued_bytes -= (EVENT_BYTES * payload.count
-                                            if kind == "events" else MESSAGE_BYTES)
+                    client.queued_bytes -= _queued_bytes(kind, payload)
                     text = payload.text if isinstance(payload, Encoded) else json.dumps(payload)
                     await client.ws.send_text(text)
     except (WebSocketDisconnect, RuntimeError, ConnectionError):

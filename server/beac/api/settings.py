@@ -47,6 +47,12 @@ class ServerSettings(BaseSettings):
                                          "one of them is always kept for the controller")
     max_connections_per_address: int = Field(64, ge=1, description="websockets one client "
                                              "address may hold open")
+    max_http_connections_per_address: int = Field(256, ge=1, description="HTTP connections "
+                                                  "one client address may hold open at once "
+                                                  "(a websocket counts until its upgrade)")
+    http_header_timeout_s: float = Field(10.0, gt=0, le=3600, description="seconds a "
+                                         "connection has to send each request's headers "
+                                         "(408 and closed after)")
     allowed_hosts: Names = Field(default_factory=list,
                                      description="host names this server answers to besides "
                                                  "loopback addresses and localhost (and the "

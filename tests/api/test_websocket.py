@@ -228,3 +228,44 @@ def test_a_client_that_reads_nothing_holds_a_bounded_queue() -> None:
     assert all(p["n"] == 2999 for k, p in c.queue if k in ("hello", "settings", "state"))
     assert c.queued_bytes == sum(_queued_bytes(*m) for m in c.queue)
     assert c.gap_from is None and c.events_dropped == 0
+
+
+def test_a_runner_cancelled_mid_chunk_keeps_the_lock_until_its_thread_returns() -> None:
+    """The last client leaving cancels the session's runner, but not the thread computing
+    its chunk (a kernel call cannot be stopped): the session's lock is kept until the
+    thread returns, so that a reconnect's controls or a PUT .../settings never change
+    the machine while the kernel computes on its arrays.  (The cancel used to let go of
+    the lock at once.)"""
+    import asyncio
+    import threading
+    import time
+    from types import SimpleNamespace
+
+    from beac.api.stream import Client, Live
+    from beac.engine.machine import Machine
+
+    async def main() -> tuple[list[float], float, bool]:
+        m = Machine("fig06_mass_spring", mode="OPERATE")
+        entered, returned = threading.Event(), []
+        real = m.run_until
+
+        def slow(t: float):                          # a chunk that takes 0.3 s
+            entered.set()
+            time.sleep(0.3)
+            returned.append(time.monotonic())
+            return real(t)
+
+        m.run_until = slow                           # type: ignore[method-assign]
+        session = SimpleNamespace(machine=m, lock=asyncio.Lock(), id="s", viewer="v",
+                                  touch=lambda: None)
+        live = Live(session, ServerSettings(allowed_hosts=["testserver"]))
+        client = Client(None, True, 1 << 20)         # type: ignore[arg-type]
+        live.attach(client)
+        while not entered.is_set():
+            await asyncio.sleep(0.005)
+        await live.detach(client)
+        return returned, time.monotonic(), session.lock.locked()
+
+    returned, detached, locked = asyncio.run(main())
+    assert returned and returned[0] <= detached, (returned, detached)
+    assert not locked

@@ -527,9 +527,13 @@ class Live:
         tick = 1.0 / cfg.stream_fps
         loop = asyncio.get_running_loop()
         while self.clients:
-            while not self.controls.empty():
-                client, msg = self.controls.get_nowait()
-                self._apply(client, msg)
+            if not self.controls.empty():
+                # under the session's lock, as every change of the machine: a runner
+                # cancelled mid-chunk may still hold it (see below)
+                async with self.session.lock:
+                    while not self.controls.empty():
+                        client, msg = self.controls.get_nowait()
+                        self._apply(client, msg)
             m = self.machine
             now = loop.time()
             if m.mode == "OPERATE" and not m.sim.halted and m.t < cfg.max_session_computer_s:
@@ -550,7 +554,16 @@ class Live:
                 target = min(target, cfg.max_session_computer_s)
                 if target > m.t:
                     async with self.session.lock:
-                        chunk = await asyncio.to_thread(m.run_until, target)
+                        # the chunk's thread cannot be stopped: when the runner is
+                        # cancelled (its last client gone), the lock is kept until the
+                        # thread returns, so that no reconnect or PUT .../settings changes
+                        # the machine's arrays while the kernel computes on them
+                        work = asyncio.ensure_future(asyncio.to_thread(m.run_until, target))
+                        try:
+                            chunk = await asyncio.shield(work)
+                        except asyncio.CancelledError:
+                            await asyncio.wait({work})
+                            raise
                     self._publish(chunk)
                     self.failures = 0
                 if not math.isinf(self.speed):

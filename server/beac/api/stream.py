@@ -351,7 +351,7 @@ class Live:
 
     def hello_body(self) -> dict[str, Any]:
         """What every client's hello says of the session, built once for all the clients a
-        patch change tells (pescara's takes 2 ms, and a session may have dozens)."""
+        patch change tells (pescara's takes 2.4 ms, and a session may have dozens)."""
         m = self.machine
         p = m.patch
         ns = m.net.namespace(m.settings)

@@ -466,11 +466,7 @@ class Live:
                 # the patch compiled once and kept, as for a new session: built from its
                 # file at every change, pescara's cost the event loop 15 ms, and a flood of
                 # changes from one address held /healthz back for seconds
-                pid = msg.get("patch")
-                if not isinstance(pid, str):
-                    raise BeacError("'patch' must be a patch id string, got "
-                                    f"{type(pid).__name__}", field="patch")
-                patch, net = compiled(pid, None)
+                patch, net = compiled(msg.get("patch"), None)
                 new = Machine(patch, network=net, assignments=settings, mode="RESET")
                 self.session.machine = new
                 self.speed = new.alpha_t

@@ -52,6 +52,11 @@ def _compiled(key: str, patch_id: str | None, patch_text: str | None) -> tuple[P
 
 
 def compiled(patch_id: str | None, patch_text: str | None) -> tuple[Patch, Network]:
+    """A patch (a library id, or an inline text) and its network, compiled once and kept:
+    a sweep's points, a new session and a session's patch change share them.  An id that
+    is not a string is refused as :func:`load_runnable` refuses it (naming the field)."""
+    if patch_text is None and not isinstance(patch_id, str):
+        load_runnable(patch_id)  # type: ignore[arg-type]
     return _compiled(patch_key(patch_id, patch_text), patch_id, patch_text)
 
 

@@ -50,6 +50,7 @@ class GuardedHttp(HttpToolsProtocol):
     def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
         self._late: asyncio.TimerHandle | None = None
         self._counted: str | None = None
+        self._header_bytes = 0
         super().connection_made(transport)
         address = self.client[0] if self.client else None
         if address is not None:
@@ -93,7 +94,7 @@ class GuardedHttp(HttpToolsProtocol):
         super().on_message_begin()
 
     def _count(self, n: int) -> None:
-        self._header_bytes = getattr(self, "_header_bytes", 0) + n
+        self._header_bytes += n
         if self._header_bytes > MAX_HEADER_BYTES and not self.transport.is_closing():
             self._disarm()
             self.transport.write(TOO_BIG)

@@ -285,13 +285,13 @@ def cmd_serve(args: argparse.Namespace) -> int:
     # float32 sample frames do not compress: per-message deflate would only burn CPU
     # a websocket message larger than the largest control is refused by uvicorn (1009)
     # before it is held in memory
-    # a connection must send each request's headers in time, and one address may hold so
-    # many connections (see beac.api.connections)
+    # a connection must send each request's headers in time and in at most 64 KiB, and one
+    # address may hold so many connections (see beac.api.connections)
     uvicorn.run(create_app(cfg), host=cfg.host, port=cfg.port, log_level="info",
                 http=guarded_http(cfg.http_header_timeout_s,
                                   cfg.max_http_connections_per_address),
                 ws_per_message_deflate=False, ws_max_size=4 * cfg.max_message_bytes,
-                h11_max_incomplete_event_size=64 * 1024, timeout_graceful_shutdown=5)
+                timeout_graceful_shutdown=5)
     return 0
 
 

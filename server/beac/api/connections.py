@@ -28,10 +28,11 @@ def _reply(status: str, text: str) -> bytes:
 TOO_MANY = _reply("503 Service Unavailable",
                   "too many open connections from this address: close some and retry "
                   "(BEAC_MAX_HTTP_CONNECTIONS_PER_ADDRESS)\n")
-TOO_BIG = _reply("431 Request Header Fields Too Large",
-                 "the request's line and headers are longer than 64 KiB\n")
 MAX_HEADER_BYTES = 64 * 1024
 """The most a request's line and headers may take (httptools itself sets no limit)."""
+TOO_BIG = _reply("431 Request Header Fields Too Large",
+                 f"the request's line and headers are longer than {MAX_HEADER_BYTES >> 10} "
+                 "KiB\n")
 TOO_SLOW = _reply("408 Request Timeout",
                   "the request's headers did not arrive in time "
                   "(BEAC_HTTP_HEADER_TIMEOUT_S)\n")

@@ -41,6 +41,17 @@ def kernels() -> dict[str, ModuleType]:
     return {}
 
 
+def leaf(kern: ModuleType, name: str, *args: object) -> object:
+    """Call the function ``name`` of ``kern`` with the interpreter's arguments: a generated
+    module's leaf (``codegen.LEAVES``) takes only those it reads, in the same order."""
+    if kern is K:
+        return getattr(K, name)(*args)
+    params = next(lf for lf in codegen.LEAVES if lf.name == name).parameters()
+    assert len(params) == len(args)
+    return getattr(kern, name)(*(a for a, (_, _, passed) in zip(args, params, strict=True)
+                                 if passed))
+
+
 def generated(pid: str, kernels: dict, tier: int = codegen.FULL) -> ModuleType:
     if (pid, tier) not in kernels:
         kernels[pid, tier] = codegen.load(compile_patch(PATCHES[pid]), tier)
@@ -171,9 +182,9 @@ def test_a_probe_gives_every_active_guard_the_interpreters_value(
                          np.zeros(n_g, np.int64)) for _ in range(2)]
                 signs = bufs[0][-1]         # the interpreter's: 0 for an inactive guard
                 for j in range(n_g):
-                    got = [kern._guard_at(tq, j, net.guards, net.ops, net.args, net.seq,
-                                          m.sim.p, t0, h, b.seg_y0, b.seg_F, b.seg_modes,
-                                          b.seg_relays, b.lamp_on, *buf)
+                    got = [leaf(kern, "_guard_at", tq, j, net.guards, net.ops, net.args,
+                                net.seq, m.sim.p, t0, h, b.seg_y0, b.seg_F, b.seg_modes,
+                                b.seg_relays, b.lamp_on, *buf)
                            for kern, buf in zip((K, mod), bufs, strict=True)]
                     if signs[j] == 0:               # inactive there: never probed
                         continue
@@ -440,19 +451,23 @@ def test_a_stage_that_is_not_finite_is_rejected_by_both(kernels: dict[str, Modul
     ends = [np.zeros(n), np.zeros(n)]
     kerns = (K, mod)
     # finite stages: the same end and error, bit for bit
-    assert all(k._combine(y, 0.01, K.DOP_B, stages, e) for k, e in zip(kerns, ends, strict=True))
+    assert all(leaf(k, "_combine", y, 0.01, K.DOP_B, stages, e)
+               for k, e in zip(kerns, ends, strict=True))
     assert np.array_equal(ends[0], ends[1])
-    errs = [k._error(y, ends[0], stages, K.DOP_E3, K.DOP_E5, 1e-6, 1e-6) for k in kerns]
+    errs = [leaf(k, "_error", y, ends[0], stages, K.DOP_E3, K.DOP_E5, 1e-6, 1e-6)
+            for k in kerns]
     assert errs[0] == errs[1]
     # a stage of zero weight in the end (B[1]) and one in the error (E[12]) not finite
     assert K.DOP_B[1] == 0.0 and K.DOP_E5[K.N_STAGES] == 0.0 == K.DOP_E3[K.N_STAGES]
     bad = stages.copy()
     bad[1, 0] = np.inf
-    assert not any(k._combine(y, 0.01, K.DOP_B, bad, e) for k, e in zip(kerns, ends, strict=True))
+    assert not any(leaf(k, "_combine", y, 0.01, K.DOP_B, bad, e)
+                   for k, e in zip(kerns, ends, strict=True))
     bad = stages.copy()
     bad[K.N_STAGES, n - 1] = np.nan
     for k in kerns:
-        assert all(np.isnan(k._error(y, ends[0], bad, K.DOP_E3, K.DOP_E5, 1e-6, 1e-6)))
+        assert all(np.isnan(leaf(k, "_error", y, ends[0], bad, K.DOP_E3, K.DOP_E5, 1e-6,
+                                 1e-6)))
 
 
 def test_a_kernel_of_another_generator_is_not_loaded(monkeypatch: pytest.MonkeyPatch) -> None:

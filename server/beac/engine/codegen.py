@@ -7,22 +7,24 @@ compiled :class:`~beac.engine.compile.Network`, the same evaluation as
 straight-line Python (one block per op, in the network's evaluation order,
 with the signal values in local variables), and compiles it with numba
 together with the kernel's detection, location and resolution code (the
-kernel's source, with this ``evaluate`` in place of the interpreter's, called
-with only the arrays it reads).  The Runge–Kutta arithmetic of a step is
-written out too, for the patch's number of states, with the Dormand–Prince
-coefficients as literals (:func:`rk_source`); its stages call a second
-evaluation that computes the derivatives only (:func:`derivatives_source`); the
-scan of every guard at the end of a step is written out guard by guard
+kernel's source, with this ``evaluate`` in place of the interpreter's, called with only
+the arrays it reads).  The Runge–Kutta arithmetic of a step is written out too, for the
+patch's number of states, with the Dormand–Prince coefficients as literals
+(:func:`rk_source`); each of its stages is a second evaluation that computes the
+derivatives only (:func:`derivatives_source`), written into the stages' loop rather than
+called; the scan of every guard at the end of a step is written out guard by guard
 (:func:`scan_source`), and a single guard's value, as root location probes it, is read
 from a table of the guards' terms (:func:`guard_at_source`); and the array lengths the
-structure fixes are constants in the code.  The kernel's functions that none of this
-changes (:data:`SHARED`: the firing of a switching, the event log, the guards' values by
-the tables, which a restart reads) are imported from the interpreter, compiled once for
-every patch.  The generated module has the
-interpreter's entry points and argument lists, so
-:class:`~beac.engine.integrate.Simulation` runs its ``advance`` with the same
-buffers, and may change from one kernel to the other between two chunks.  A
-guard's cone is evaluated as the whole network (see :func:`evaluate_source`).
+structure fixes are constants in the code.  Each of these functions (:data:`LEAVES`)
+takes, in both tiers, only the arguments it reads: numba passes every array as seven or
+nine words on the stack, and those pushes had been a third of pescara's kernel time.
+The kernel's functions that none of this changes (:data:`SHARED`: the firing of a
+switching, the event log, the guards' values by the tables, which a restart reads) are
+imported from the interpreter, compiled once for every patch.  The generated module has
+the interpreter's entry points and argument lists, so
+:class:`~beac.engine.integrate.Simulation` runs its ``advance`` with the same buffers,
+and may change from one kernel to the other between two chunks.  A guard's cone is
+evaluated as the whole network (see :func:`evaluate_source`).
 
 What is fixed in the generated code is the patch's *structure* (the op
 table's kinds, wiring, parameter slots and mode slots, the evaluation
@@ -92,7 +94,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-VERSION = "6"
+VERSION = "7"
 """Part of every cache key, with the kernel's source and this module's (a change to
 either gives new keys by itself; this names the generated code's layout in its header)."""
 
@@ -658,9 +660,14 @@ def _terms(coefs: np.ndarray, rows: range, keep_from: int) -> str:
     return " + ".join(out) if out else "0.0"
 
 
-def rk_source(n: int) -> str:
+def rk_source(n: int, derivatives: str | None = None) -> str:
     """The Runge–Kutta arithmetic of the kernel (``_stages``, ``_combine``, ``_error``,
     ``_dense``) for ``n`` states, with the Dormand–Prince coefficients written in.
+
+    With ``derivatives`` (a :func:`derivatives_source`), each stage's evaluation is
+    written into ``_stages`` instead of called: a call passes each of its five arrays as
+    seven words, and pushing those was almost half of ``_stages``'s time (eleven calls a
+    step).  The expressions are the same, so the numbers are too.
 
     The interpreter's loops run over the tableau's arrays and the state vector's length;
     here the coefficients are literals, the terms with a zero coefficient are left out
@@ -688,7 +695,8 @@ def rk_source(n: int) -> str:
     for s in range(1, ns):      # stage 12 is the step's end, evaluated by _try_step
         lines += [f"        {'if' if s == 1 else 'elif'} s == {s}:", *stage(s, " " * 12, "ytmp")]
     lines += [
-        "        evaluate_dy(p, ytmp, modes, relay_state, dyt)",
+        *(_inlined(derivatives, "ytmp", "dyt", "        ") if derivatives else
+          ["        evaluate_dy(p, ytmp, modes, relay_state, dyt)"]),
         f"        for i in range({n}):",
         "            K[s, i] = dyt[i]",
         "", "",
@@ -793,26 +801,54 @@ alone and compiled once for every patch."""
 def _drop_unread(text: str) -> str:
     """``text`` (a function of the shared kernel) with each call ``fx[k](...)`` passing
     only the parameters :data:`LEAVES` marks as read."""
-    calls = []
-    for node in ast.walk(ast.parse(text)):
-        if (isinstance(node, ast.Call) and isinstance(node.func, ast.Subscript)
-                and isinstance(node.func.value, ast.Name) and node.func.value.id == "fx"):
-            calls.append(node)
+    calls = [node for node in ast.walk(ast.parse(text))
+             if isinstance(node, ast.Call) and isinstance(node.func, ast.Subscript)
+             and isinstance(node.func.value, ast.Name) and node.func.value.id == "fx"]
+    return _rewrite_calls(text, calls, lambda node: LEAVES[node.func.slice.value].parameters(),
+                          lambda node: f"fx[{node.func.slice.value}]")
+
+
+def _leaf_calls_unread_dropped(src: str) -> str:
+    """``src`` (a module of the second tier) with every leaf of :data:`LEAVES` defined, and
+    called, with only the parameters it reads.
+
+    In the second tier the leaves are ordinary numba functions, called directly; numba
+    passes every array argument as seven or nine words on the stack, and in pescara's
+    kernel those pushes were a third of its time.  The arguments a leaf never reads are
+    dropped here as the first tier drops them from its callbacks' calls."""
+    leaves = {leaf.name: leaf.parameters() for leaf in LEAVES}
+    for name, params in leaves.items():
+        m = re.search(rf"^def {name}\(([^)]*)\):", src, flags=re.M)
+        assert m, f"no {name} in the module"
+        names = [a.strip() for a in m.group(1).replace("\n", " ").split(",")]
+        assert names == [n for n, _, _ in params], f"{name}'s parameters are not LEAVES'"
+        kept = ", ".join(n for n, _, passed in params if passed)
+        src = src[:m.start()] + f"def {name}({kept}):" + src[m.end():]
+    calls = [node for node in ast.walk(ast.parse(src))
+             if isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
+             and node.func.id in leaves]
+    return _rewrite_calls(src, calls, lambda node: leaves[node.func.id],
+                          lambda node: node.func.id)
+
+
+def _rewrite_calls(src: str, calls: list[ast.Call], params_of, callee_of) -> str:
+    """``src`` with each of ``calls`` passing only the arguments whose parameter (in
+    ``params_of(call)``, as :meth:`Leaf.parameters`) is read, and calling
+    ``callee_of(call)``."""
     starts = [0]
-    for ln in text.split("\n"):
+    for ln in src.split("\n"):
         starts.append(starts[-1] + len(ln.encode()) + 1)
-    raw = text.encode()
+    raw = src.encode()
 
     def at(line: int, col: int) -> int:
         return starts[line - 1] + col
 
     for node in sorted(calls, key=lambda c: (c.lineno, c.col_offset), reverse=True):
-        leaf = LEAVES[node.func.slice.value]
-        params = leaf.parameters()
-        assert len(node.args) == len(params), f"{leaf.name} called with {len(node.args)}"
+        params = params_of(node)
+        assert len(node.args) == len(params), f"{callee_of(node)} called with {len(node.args)}"
         kept = [raw[at(a.lineno, a.col_offset):at(a.end_lineno, a.end_col_offset)].decode()
                 for a, (_, _, passed) in zip(node.args, params, strict=True) if passed]
-        call = f"fx[{node.func.slice.value}]({', '.join(kept)})"
+        call = f"{callee_of(node)}({', '.join(kept)})"
         raw = (raw[:at(node.lineno, node.col_offset)] + call.encode()
                + raw[at(node.end_lineno, node.end_col_offset):])
     return raw.decode()
@@ -918,6 +954,28 @@ def _c_name(name: str) -> str:
     return f"_c{name if name.startswith('_') else '_' + name}"
 
 
+def _inlined(derivatives: str, y: str, dy: str, indent: str) -> list[str]:
+    """The body of ``evaluate_dy`` (``derivatives``) as lines to write in place of a call
+    ``evaluate_dy(p, y, modes, relay_state, dy)`` at ``indent``: its arrays renamed to
+    the call's, and each of its local names given the prefix ``e_``, which no name of the
+    function it is written into has."""
+    fn = ast.parse(derivatives).body[0]
+    assert isinstance(fn, ast.FunctionDef)
+    local = {n.id for n in ast.walk(fn) if isinstance(n, ast.Name)
+             and isinstance(n.ctx, ast.Store)}
+    assert not any(isinstance(n, ast.Return) for n in ast.walk(fn))
+    lines = derivatives.split("\n")
+    body = lines[lines.index("    s0 = 0.0"):]
+    names = re.compile(r"(?<![\w.])(" + "|".join(sorted(local, key=len, reverse=True))
+                       + r")\b") if local else None
+    out = []
+    for ln in body:
+        ln = names.sub(r"e_\1", ln) if names else ln
+        out.append(indent + re.sub(r"(?<![\w.])dy\[", f"{dy}[",
+                                   re.sub(r"(?<![\w.])y\[", f"{y}[", ln[4:])))
+    return out
+
+
 def quick_source(net: Network) -> str:
     """The generated module of ``net``: the network's evaluation, its derivatives, its
     scan of all the guards, a guard's value for root location and the Runge–Kutta
@@ -928,7 +986,7 @@ def quick_source(net: Network) -> str:
     lines = src.split("\n")
     funcs = _functions(src)
     a, b, _ = funcs["time_rhs"]
-    rk = rk_source(net.n_states)
+    rk = rk_source(net.n_states, derivatives_source(net))
     leaves = "\n\n\n".join([evaluate_source(net), derivatives_source(net), scan_source(net),
                             rk, guard_at_source(net)])
     defined = {n.name: n for n in ast.parse(leaves).body if isinstance(n, ast.FunctionDef)}
@@ -1015,12 +1073,11 @@ are linked in as before)."""
 
 def _drop_function(src: str, name: str) -> str:
     """``src`` without the kernel function ``name`` (decorator to the next one)."""
-    for deco in ("@njit(cache=True, _nrt=False)", "@njit(cache=True)"):
-        a = src.find(f"{deco}\ndef {name}(")
-        if a >= 0:
-            b = src.index("\n\n\n", a)
-            return src[:a] + src[b + 3:]
-    raise ValueError(f"the kernel has no function {name!r} to share")
+    m = re.search(rf"^@njit\([^)]*\)\ndef {name}\(", src, flags=re.M)
+    if m is None:
+        raise ValueError(f"the kernel has no function {name!r} to share")
+    b = src.index("\n\n\n", m.start())
+    return src[:m.start()] + src[b + 3:]
 
 
 def full_source(net: Network) -> str:
@@ -1031,7 +1088,7 @@ def full_source(net: Network) -> str:
     a = src.index(_EVAL_START[:-len("evaluate(")] + "_interpreted(")
     b = src.index("\n\n\n@njit", a)
     head, interp, tail = src[:a], src[a:b], src[b:]
-    rk = rk_source(net.n_states).split("\n\n\n")
+    rk = rk_source(net.n_states, derivatives_source(net)).split("\n\n\n")
     for name, new in zip(("_stages", "_combine", "_error", "_dense"), rk, strict=True):
         tail = _replace_function(tail, name, new)
     tail = _replace_function(tail, "scan", scan_source(net))
@@ -1048,8 +1105,9 @@ def full_source(net: Network) -> str:
     assert "evaluate_init = _interpreted" in interp
     return (f"# Generated by beac.engine.codegen (version {VERSION}) for the structure "
             f"{structure_key(net)}\n# of patch '{net.patch.id}'; rebuilt from the patch, "
-            "never edited.\n" + head + interp + "\n\n\n" + evaluate_source(net) + "\n\n\n"
-            + derivatives_source(net) + tail
+            "never edited.\n" + head + interp + "\n\n\n"
+            + _leaf_calls_unread_dropped(evaluate_source(net) + "\n\n\n"
+                                         + derivatives_source(net) + tail)
             + f"\n\nPATCH_ID = {net.patch.id!r}\n\"\"\"The patch this kernel was generated "
             f"from (another of the same structure runs on it too).\"\"\"\nTIER = {FULL}\n")
 

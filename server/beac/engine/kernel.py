@@ -748,7 +748,8 @@ def _guard_at(tq, j, gd, ops, args, seq, p, t0, h, y0, F, modes, relay_state, la
 def locate(j, expect, ta, tb, fa0, gb, gd, ops, args, seq, p, t0, h, y0, F, modes, relay_state,
            lamp_on, yq, v, raw, aux, dyt, dr, gv, ge):
     """Regula falsi with the Anderson–Björck modification; returns the first time on the
-    crossed side.  ``fa0`` is the guard's value at ``ta`` when known (NaN: probe it).
+    crossed side and the last on the expected side, which bracket the root within the
+    tolerance.  ``fa0`` is the guard's value at ``ta`` when known (NaN: probe it).
 
     Plain regula falsi keeps one end of the bracket while the other creeps up on the
     root.  When the same end is kept twice running, the value kept there is scaled by
@@ -809,7 +810,7 @@ def locate(j, expect, ta, tb, fa0, gb, gd, ops, args, seq, p, t0, h, y0, F, mode
             ta = tc
             fa = fc
             side = 1
-    return tb
+    return tb, ta
 
 
 @njit(cache=True, _nrt=False)
@@ -847,7 +848,10 @@ def _samples(lim, k_next, sample_dt, t0, h, y0, F, ops, args, seq, p, modes, rel
 # segment and not yet logged (``is_[I_NPASS]`` of them; inf elsewhere).
 # The counts of samples and events a call has written are ``is_[I_NOUT]`` and
 # ``is_[I_NEV]``.  None of the phases allocates, and they compile without reference
-# counting, so a bundle costs nothing to pass.
+# counting.  A call still passes every array of a bundle as seven or nine words on the
+# stack: the scratch arrays packed as the rows of two matrices (three arrays instead of
+# seventeen) took 2 % off pescara's second tier, but added 27 % to its first, whose
+# shared code made their views at run time, so they stay separate arrays.
 
 @njit(cache=True)
 def scratch(n, n_sig, n_ops, n_g):
@@ -1125,10 +1129,17 @@ def _passive(kind):
 
 
 @njit(cache=True, _nrt=False)
-def _crossing(net, st, wk, j, t, h, t_hi, probe):
+def _crossing(net, st, wk, j, t, h, t_hi, probe, t_lo):
     """Guard ``j``'s crossing inside the step, located on the interpolant in
     ``[t, t_hi]``; with ``probe`` (``t_hi`` before the step's end) only if the guard has
-    crossed by ``t_hi`` (inf: it has not)."""
+    crossed by ``t_hi`` (inf: it has not).  Returns the crossing's bracket as
+    :func:`locate` does.
+
+    ``t_lo`` (``-inf``: none) is the other end of the bracket of a crossing already
+    located at ``t_hi``.  Guards that watch one quantity (a limited integrator's input
+    and the comparators of its valves) cross together: a guard still on its expected
+    side at ``t_lo`` has its root in that bracket too, found with two probes instead of
+    a location of its own (about five)."""
     ops, args, seq, gd, relays, p = net
     y, modes, relay_state, lamp_on, seg_F = st[0], st[2], st[3], st[6], st[11]
     v, raw, aux, dr, yq, ytmp, gnew, gexp, gv1, ge1 = (wk[0], wk[1], wk[2], wk[4], wk[5],
@@ -1139,7 +1150,16 @@ def _crossing(net, st, wk, j, t, h, t_hi, probe):
         g_hi = _guard_at(t_hi, j, gd, ops, args, seq, p, t, h, y, seg_F, modes, relay_state,
                          lamp_on, yq, v, raw, aux, ytmp, dr, gv1, ge1)
         if g_hi * e >= 0.0:
-            return np.inf
+            return np.inf, t_hi
+        if t_lo > t:
+            g_lo = _guard_at(t_lo, j, gd, ops, args, seq, p, t, h, y, seg_F, modes,
+                             relay_state, lamp_on, yq, v, raw, aux, ytmp, dr, gv1, ge1)
+            if g_lo * e >= 0.0:
+                return locate(j, e, t_lo, t_hi, g_lo, g_hi, gd, ops, args, seq, p, t, h, y,
+                              seg_F, modes, relay_state, lamp_on, yq, v, raw, aux, ytmp, dr,
+                              gv1, ge1)
+            t_hi = t_lo
+            g_hi = g_lo
     return locate(j, e, t, t_hi, wk[14][j] if wk[15][0] == 1 else np.nan, g_hi, gd, ops,
                   args, seq, p, t, h, y, seg_F, modes, relay_state, lamp_on, yq, v, raw, aux,
                   ytmp, dr, gv1, ge1)
@@ -1156,6 +1176,7 @@ def _locate(net, st, wk, t, h, t_new):
     gnew, gexp, t_act = wk[9], wk[10], wk[16]
     n_g = gd.shape[0]
     t_first = np.inf
+    t_lo = -np.inf
     for j in range(n_g):
         t_act[j] = np.inf
         if _passive(gd[j, 0]) or gnew[j] * gexp[j] >= 0.0:
@@ -1163,9 +1184,11 @@ def _locate(net, st, wk, t, h, t_new):
         # a crossing already found: this guard matters only if it has crossed by then,
         # and then its root lies in [t, t_first]
         found = t_first < np.inf
-        t_act[j] = _crossing(net, st, wk, j, t, h, t_first if found else t_new, found)
-        if t_act[j] < t_first:
-            t_first = t_act[j]
+        tj, lo = _crossing(net, st, wk, j, t, h, t_first if found else t_new, found, t_lo)
+        t_act[j] = tj
+        if tj < t_first:
+            t_first = tj
+            t_lo = lo
     tol = 1e-12 * max(1.0, abs(t_first))
     is_[I_NPEND] = 0
     for j in range(n_g if t_first < np.inf else 0):
@@ -1179,7 +1202,8 @@ def _locate(net, st, wk, t, h, t_new):
         pass_t[j] = np.inf
         if not _passive(gd[j, 0]) or gnew[j] * gexp[j] >= 0.0:
             continue
-        pass_t[j] = _crossing(net, st, wk, j, t, h, t_hi, t_hi < t_new)
+        pass_t[j], _ = _crossing(net, st, wk, j, t, h, t_hi, t_hi < t_new,
+                                 t_lo if t_hi == t_first else -np.inf)
         if pass_t[j] < np.inf:
             is_[I_NPASS] += 1
     return t_first
@@ -1235,9 +1259,9 @@ def _fire_passive(net, st, wk, out, limit):
             g_hi = _guard_at(t_hi, k, gd, ops, args, seq, p, t0, h, seg_y0, seg_F, seg_modes,
                              seg_relays, lamp_on, yq, v, raw, aux, ytmp, dr, gv1, ge1)
             if g_hi * e < 0.0:
-                pass_t[k] = locate(k, e, tb, t_hi, np.nan, g_hi, gd, ops, args, seq, p, t0, h,
-                                   seg_y0, seg_F, seg_modes, seg_relays, lamp_on, yq, v, raw,
-                                   aux, ytmp, dr, gv1, ge1)
+                pass_t[k], _ = locate(k, e, tb, t_hi, np.nan, g_hi, gd, ops, args, seq, p, t0,
+                                      h, seg_y0, seg_F, seg_modes, seg_relays, lamp_on, yq, v,
+                                      raw, aux, ytmp, dr, gv1, ge1)
                 is_[I_NPASS] += 1
 
 
@@ -1345,7 +1369,8 @@ def advance(net, tab, st, out, t_end, sample_dt, rtol, atol, max_step):
                     is_[I_NPEND] += 1
         fs[F_SEG_END] = t_cut
         is_[I_SEG_OK] = 1
-        if sample_dt > 0.0:
+        if sample_dt > 0.0 and is_[I_NEXT_K] * sample_dt <= min(t_cut, t_end):
+            # (only when a sample is due: a call passes every array of four bundles)
             _sample(min(t_cut, t_end), modes, relay_state, net, st, wk, out, sample_dt)
         _advance_point(st, wk, t, h, t_cut, t_new, factor, relay_cut)
         _keep_start(wk, is_[I_NPEND] == 0, wk[9])

@@ -849,9 +849,9 @@ def _samples(lim, k_next, sample_dt, t0, h, y0, F, ops, args, seq, p, modes, rel
 # The counts of samples and events a call has written are ``is_[I_NOUT]`` and
 # ``is_[I_NEV]``.  None of the phases allocates, and they compile without reference
 # counting.  A call still passes every array of a bundle as seven or nine words on the
-# stack: the scratch arrays packed as the rows of two matrices (three arrays instead of
-# seventeen) took 2 % off pescara's second tier, but added 27 % to its first, whose
-# shared code made their views at run time, so they stay separate arrays.
+# stack.  The scratch arrays packed as the rows of two matrices (three arrays instead of
+# seventeen, their views made in each phase) took 2 % off pescara's second tier but added
+# 27 % to its first (measured, cause not found), so they stay separate arrays.
 
 @njit(cache=True)
 def scratch(n, n_sig, n_ops, n_g):

@@ -24,6 +24,9 @@ def _expand_lag(eid: str, f: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
     """``de/dt = (u - e)/tau``, ``e(0) = ic``: a summer inverts the input (``-u``) and an
     integrator with gain ``1/tau`` on it and on its own output gives
     ``de/dt = -(1/tau)(-u) - (1/tau) e``."""
+    if isinstance(f["tau"], int | float) and f["tau"] <= 0:
+        raise PatchError("tau must be positive (a time constant, in seconds)", element=eid,
+                         field="tau")
     gain = f"1/({f['tau']})"
     return {
         f"{eid}.neg": {"type": "summer", "inputs": [f["from"]]},
@@ -99,6 +102,8 @@ def test_the_lag_as_written_is_kept_beside_what_it_expands_to(lag: ElementType) 
     (PATCH.replace('ic = -5', 'ic = -5\ngain = 2'), "L1", "gain", "unknown key 'gain'"),
     (PATCH.replace('from = "R1"', 'from = "R9"'), "L1", "from", "unknown signal 'R9'"),
     (PATCH.replace('tau = "tau"', "tau = true"), "L1", "tau", "expected a number"),
+    # refused by the lag's own expand: the loader adds the file, as to every other error
+    (PATCH.replace('tau = "tau"', "tau = -0.5"), "L1", "tau", "tau must be positive"),
     # a composite's hardware errors are its parts': the message says which part has which
     (PATCH + "\n[errors.L1]\noffset = 1.0\n", "L1", "errors.L1.offset",
      "an integrator has no hardware error 'offset' (it has: drift); 'L1' is part of the lag "
@@ -109,11 +114,17 @@ def test_the_lag_as_written_is_kept_beside_what_it_expands_to(lag: ElementType) 
     (PATCH.replace('tau = "tau"', 'tau = "taux"'), "L1", "inputs[0].gain",
      "unknown name 'taux' (known names: RC, V) in '1/(taux)'; did you mean 'tau', a "
      "parameter the patch declares and nothing else reads? (in 'L1', part of the lag L1)"),
+    # a unit written in the lag's field, found inside the gain built from it
+    (PATCH.replace('tau = "tau"', 'tau = "0.5 s"'), "L1", "inputs[0].gain",
+     "cannot parse expression '1/(0.5 s)': invalid syntax (a number with a unit is a "
+     "parameter: write it in [parameters], e.g. tau = \"0.5 s\", and use its name here) "
+     "(in 'L1', part of the lag L1)"),
 ])
 def test_a_lag_with_bad_fields_says_what_to_fix(lag: ElementType, text: str, element: str,
                                                 field: str, words: str) -> None:
     with pytest.raises(PatchError) as exc:
         run_patch(loads_patch(text, source="lag.toml"))
+    assert exc.value.source == "lag.toml"
     assert exc.value.element == element
     assert exc.value.field == field
     assert words in exc.value.message

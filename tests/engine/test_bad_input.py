@@ -61,6 +61,8 @@ def test_the_reference_patch_is_good() -> None:
      "an integrator has no hardware error 'offset' (it has: drift)"),
     (GOOD.replace('ic = 1', 'ic = "5 s"'), "ic",
      "a number with a unit is a parameter: write it in [parameters]"),
+    (GOOD.replace('ic = 1', 'ic = "2*(5 V)"'), "ic",
+     "cannot parse expression '2*(5 V)': invalid syntax (a number with a unit is a parameter"),
     # a gain of 1e308 passed every check and then overflowed the first step
     (GOOD.replace('inputs = ["A1"]', 'inputs = [{ from = "A1", gain = 1e308 }]'),
      "inputs[0].gain", "gain 1e+308 is more than 1e+06 in magnitude"),

@@ -60,8 +60,10 @@ def names_in(text: str) -> set[str]:
         - set(_DIMLESS_FUNCS)
 
 
-_QUANTITY = re.compile(r"\s*\(*\s*[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?\s+[A-Za-z]")
-"""A number followed by a word: a quantity written where an expression goes."""
+_QUANTITY = re.compile(r"(?:^|[^\w.])(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?\s+"
+                       r"(?!(?:if|else|and|or|not|in|is|for)\b)[A-Za-z]")
+"""A number followed by a word, anywhere in the text: a quantity written where an
+expression goes (alone, or inside the expression a composite element built from it)."""
 
 
 _CACHED_LEN = 200
@@ -84,11 +86,13 @@ def _parse(text: str, source: str | None, element: str | None, field: str | None
         return _tree(stripped) if len(stripped) <= _CACHED_LEN else ast.parse(stripped,
                                                                                 mode="eval")
     except SyntaxError as exc:
-        hint = ""
-        if _QUANTITY.match(text):
+        msg, hint = exc.msg, ""
+        if _QUANTITY.search(text):
+            # (in place of the parser's own guess, "Perhaps you forgot a comma?")
+            msg = msg.split(". Perhaps")[0]
             hint = (" (a number with a unit is a parameter: write it in [parameters], "
                     "e.g. tau = \"0.5 s\", and use its name here)")
-        raise ExpressionError(f"cannot parse expression {shown(text)}: {exc.msg}{hint}",
+        raise ExpressionError(f"cannot parse expression {shown(text)}: {msg}{hint}",
                               source=source, element=element, field=field) from None
     except (SyntaxWarning, ValueError, RecursionError, MemoryError):
         # a lone surrogate cannot be encoded for the parser; warnings may be errors

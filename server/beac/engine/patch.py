@@ -693,7 +693,13 @@ def _expanded(el: ElementSpec, source: str, depth: int = 0) -> list[ElementSpec]
         return [el]
     if depth >= MAX_INCLUDE_DEPTH:
         raise _fail(f"composite elements nest more than {MAX_INCLUDE_DEPTH} deep", source, el.id)
-    tables = t.expand(el.id, el.fields)
+    try:
+        tables = t.expand(el.id, el.fields)
+    except PatchError as exc:
+        if exc.source:
+            raise
+        # expand() is given the element, not the file: its errors name the file as all do
+        raise _fail(exc.message, source, exc.element or el.id, exc.field) from None
     if not isinstance(tables, dict) or el.id not in tables:
         raise _fail(f"the {el.type} element type expands {el.id} to no element named "
                     f"{shown(el.id)} (its output): fix its expand()", source, el.id)

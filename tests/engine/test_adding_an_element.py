@@ -14,7 +14,15 @@ import numpy as np
 import pytest
 
 from beac.analysis.runs import run_patch
-from beac.engine.elements import TYPES, DeclarationError, ElementType, Field, register, unregister
+from beac.engine.elements import (
+    TYPES,
+    DeclarationError,
+    ElementType,
+    Field,
+    constant,
+    register,
+    unregister,
+)
 from beac.engine.errors import PatchError
 from beac.engine.patch import loads_patch
 
@@ -24,7 +32,8 @@ def _expand_lag(eid: str, f: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
     """``de/dt = (u - e)/tau``, ``e(0) = ic``: a summer inverts the input (``-u``) and an
     integrator with gain ``1/tau`` on it and on its own output gives
     ``de/dt = -(1/tau)(-u) - (1/tau) e``."""
-    if isinstance(f["tau"], int | float) and f["tau"] <= 0:
+    tau = constant(f["tau"])            # None: an expression, known when compiled
+    if tau is not None and tau <= 0:
         raise PatchError("tau must be positive (a time constant, in seconds)", element=eid,
                          field="tau")
     gain = f"1/({f['tau']})"
@@ -104,6 +113,7 @@ def test_the_lag_as_written_is_kept_beside_what_it_expands_to(lag: ElementType) 
     (PATCH.replace('tau = "tau"', "tau = true"), "L1", "tau", "expected a number"),
     # refused by the lag's own expand: the loader adds the file, as to every other error
     (PATCH.replace('tau = "tau"', "tau = -0.5"), "L1", "tau", "tau must be positive"),
+    (PATCH.replace('tau = "tau"', 'tau = "-0.5"'), "L1", "tau", "tau must be positive"),
     # a composite's hardware errors are its parts': the message says which part has which
     (PATCH + "\n[errors.L1]\noffset = 1.0\n", "L1", "errors.L1.offset",
      "an integrator has no hardware error 'offset' (it has: drift); 'L1' is part of the lag "
@@ -175,3 +185,13 @@ def test_a_composite_must_name_its_output_after_itself(lag: ElementType) -> None
             loads_patch('[patch]\ntitle = "t"\n[elements.T1]\ntype = "toy"\n')
     finally:
         unregister("toy")
+
+
+@pytest.mark.parametrize(("value", "expected"), [
+    (2, 2.0), (-0.5, -0.5), ("-3", -3.0), (" 2.5e3 ", 2500.0), (".5", 0.5),
+    ("tau", None), ("2*3", None), ("-(3)", None), ("nan", None), ("1_000", None),
+    (True, None), (None, None),
+])
+def test_constant_reads_a_field_that_is_a_number_and_nothing_else(value: Any,
+                                                                  expected: float | None) -> None:
+    assert constant(value) == expected

@@ -327,6 +327,23 @@ def input_tables(inputs: Any) -> list[dict[str, Any]]:
             for i in inputs]
 
 
+_CONSTANT = re.compile(r"\s*[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?\s*")
+
+
+def constant(value: Any) -> float | None:
+    """A ``number`` or ``volts`` field's value when it is a constant: a number, or a string
+    that is one (``"-3"``, ``"2.5e3"``); None for an expression, whose value is known only
+    when the patch is compiled.  For an ``expand`` that refuses a value its elements would
+    accept (see docs/adding-an-element.md)."""
+    if isinstance(value, bool):
+        return None
+    if isinstance(value, int | float):
+        return float(value)
+    if isinstance(value, str) and _CONSTANT.fullmatch(value):
+        return float(value)
+    return None
+
+
 def error_fields(type_name: str) -> dict[str, ErrorField]:
     return {e.name: e for e in TYPES[type_name].errors}
 

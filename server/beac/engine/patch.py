@@ -629,7 +629,8 @@ def _element(eid: str, spec: Any, source: str) -> ElementSpec:
     _check_keys(spec, allowed, source, f"element {eid} ({etype})", eid)
     for req in t.required:
         if req not in spec:
-            raise _fail(f"a {etype} needs '{req}'", source, eid, req)
+            article = "an" if etype[:1] in "aeiou" else "a"
+            raise _fail(f"{article} {etype} needs '{req}'", source, eid, req)
     fields: dict[str, Any] = {}
     for key, val in spec.items():
         if key == "type":

@@ -36,6 +36,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 from . import kernel as K
 from .errors import BeacError, PatchError, finite_float, shown
+from .units import NUMBER
 
 if TYPE_CHECKING:
     from .compile import Lowering
@@ -327,7 +328,7 @@ def input_tables(inputs: Any) -> list[dict[str, Any]]:
             for i in inputs]
 
 
-_CONSTANT = re.compile(r"\s*[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?\s*")
+_CONSTANT = re.compile(rf"\s*[-+]?{NUMBER}\s*")
 
 
 def constant(value: Any) -> float | None:

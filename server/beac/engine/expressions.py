@@ -20,7 +20,7 @@ from typing import Any
 import pint
 
 from .errors import ExpressionError, finite_float, listing, shown
-from .units import Q_, ureg
+from .units import NUMBER, Q_, ureg
 
 _MAX_LEN = 500
 _MAX_DEPTH = 40
@@ -60,8 +60,7 @@ def names_in(text: str) -> set[str]:
         - set(_DIMLESS_FUNCS)
 
 
-_QUANTITY = re.compile(r"(?:^|[^\w.])(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?\s+"
-                       r"(?!(?:if|else|and|or|not|in|is|for)\b)[A-Za-z]")
+_QUANTITY = re.compile(rf"(?:^|[^\w.]){NUMBER}\s+(?!(?:if|else|and|or|not|in|is|for)\b)[A-Za-z]")
 """A number followed by a word, anywhere in the text: a quantity written where an
 expression goes (alone, or inside the expression a composite element built from it)."""
 

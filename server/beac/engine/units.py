@@ -41,9 +41,13 @@ MAX_NAME_CHARS = 40
 MAX_TOKENS = 80
 """The most numbers, names and operators in one quantity."""
 
-_TOKEN = re.compile(r"""
+NUMBER = r"(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?"
+"""A number literal without its sign (``2``, ``1.5``, ``.5``, ``1e-3``), as a regular
+expression: the one pattern of a number wherever patch text is read."""
+
+_TOKEN = re.compile(rf"""
     (?P<space>\s+)
-  | (?P<number>(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?)
+  | (?P<number>{NUMBER})
   | (?P<sup>⁻?[⁰¹²³⁴⁵⁶⁷⁸⁹]+)
   | (?P<name>(?![⁰¹²³⁴⁵⁶⁷⁸⁹⁻])[^\W\d](?:(?![⁰¹²³⁴⁵⁶⁷⁸⁹])\w)*)
   | (?P<op>\*\*|[*/^()+-])

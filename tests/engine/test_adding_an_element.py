@@ -23,7 +23,7 @@ from beac.engine.elements import (
     register,
     unregister,
 )
-from beac.engine.errors import PatchError
+from beac.engine.errors import ExpressionError, PatchError
 from beac.engine.patch import loads_patch
 
 
@@ -195,3 +195,19 @@ def test_a_composite_must_name_its_output_after_itself(lag: ElementType) -> None
 def test_constant_reads_a_field_that_is_a_number_and_nothing_else(value: Any,
                                                                   expected: float | None) -> None:
     assert constant(value) == expected
+
+
+def test_an_error_from_expand_keeps_its_kind_and_gains_the_file() -> None:
+    def bad(eid: str, f: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+        raise ExpressionError("the toy cannot read its level", element=eid, field="level")
+
+    register(ElementType("toy", (Field("level", "volts"),), "a toy that refuses itself",
+                         expand=bad))
+    try:
+        with pytest.raises(ExpressionError) as exc:
+            loads_patch('[patch]\ntitle = "t"\n[elements.T1]\ntype = "toy"\nlevel = 1\n',
+                        source="toy.toml")
+    finally:
+        unregister("toy")
+    assert str(exc.value) == "toy.toml, element T1, field 'level': the toy cannot read its level"
+    assert exc.value.args == (str(exc.value),)

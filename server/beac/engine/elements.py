@@ -35,7 +35,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 from . import kernel as K
-from .errors import BeacError, PatchError, finite_float, shown
+from .errors import BeacError, PatchError, a_type, finite_float, shown
 from .units import NUMBER
 
 if TYPE_CHECKING:
@@ -367,13 +367,12 @@ def check_errors(type_name: str, errs: Mapping[str, Any], *, error: type[BeacErr
                 raise error("enabled must be on or off (true or false)", field=fld, **kw)
             continue
         if k not in known:
-            article = "an" if type_name[:1] in "aeiou" else "a"
-            raise error(f"{article} {type_name} has no hardware error {shown(k)} (it has: "
+            raise error(f"{a_type(type_name)} has no hardware error {shown(k)} (it has: "
                         f"{', '.join(known) or 'none'})", field=fld, **kw)
         x = finite_float(v, error=error, what="a finite number", field=fld, **kw)
         lo = known[k].minimum
         if lo is not None and x < lo:
-            raise error(f"a {type_name}'s {k} cannot be below {lo:g} {known[k].unit}",
+            raise error(f"{a_type(type_name)}'s {k} cannot be below {lo:g} {known[k].unit}",
                         field=fld, **kw)
 
 

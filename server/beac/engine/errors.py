@@ -137,6 +137,12 @@ MAX_LISTED = 12
 """A list of valid names in a message shows this many, then says how many more."""
 
 
+def a_type(name: str) -> str:
+    """``a summer``, ``an integrator``: an element type's name with its article (type names
+    are lower case, from their first letter)."""
+    return f"{'an' if name[:1] in 'aeiou' else 'a'} {name}"
+
+
 def listing(names: Iterable[str], limit: int = MAX_LISTED) -> str:
     """``a, b, c`` or ``a, b, ... and 40 more``: the valid names a message offers."""
     items = list(names)

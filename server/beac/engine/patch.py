@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from .elements import TYPES, check_errors, error_fields
-from .errors import BeacError, PatchError, finite_float, shown
+from .errors import BeacError, PatchError, a_type, finite_float, shown
 from .expressions import RESERVED
 
 ID_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*(\.[A-Za-z][A-Za-z0-9_]*)*$")
@@ -629,8 +629,7 @@ def _element(eid: str, spec: Any, source: str) -> ElementSpec:
     _check_keys(spec, allowed, source, f"element {eid} ({etype})", eid)
     for req in t.required:
         if req not in spec:
-            article = "an" if etype[:1] in "aeiou" else "a"
-            raise _fail(f"{article} {etype} needs '{req}'", source, eid, req)
+            raise _fail(f"{a_type(etype)} needs '{req}'", source, eid, req)
     fields: dict[str, Any] = {}
     for key, val in spec.items():
         if key == "type":
@@ -697,10 +696,12 @@ def _expanded(el: ElementSpec, source: str, depth: int = 0) -> list[ElementSpec]
     try:
         tables = t.expand(el.id, el.fields)
     except PatchError as exc:
-        if exc.source:
-            raise
         # expand() is given the element, not the file: its errors name the file as all do
-        raise _fail(exc.message, source, exc.element or el.id, exc.field) from None
+        # (the error itself is kept: its kind, and what an ExpressionError knows)
+        if not exc.source:
+            exc.source, exc.element = source, exc.element or el.id
+            exc.args = (str(exc),)
+        raise
     if not isinstance(tables, dict) or el.id not in tables:
         raise _fail(f"the {el.type} element type expands {el.id} to no element named "
                     f"{shown(el.id)} (its output): fix its expand()", source, el.id)

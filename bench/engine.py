@@ -14,9 +14,12 @@ tolerance).  The generated kernel's compile times are measured in subprocesses a
 the interpreter's, in the same run: a cold compile of each one's ``advance`` (for the
 first tier, ``generated_cold_compile_s``, with the kernel it shares with every patch
 already compiled, as for every patch but the first after an install; that first one
-is ``first_kernel_after_install_cold_compile_s``), and a cached load (the module
-imported and its compiled ``advance`` loaded from numba's cache, by a process that
-has numba imported already, as a server has).
+is ``first_kernel_after_install_cold_compile_s``; for the second tier,
+``generated_full_cold_compile_s``, after the first, whose compiled functions of the
+patch it loads, as a server compiles them; ``generated_both_tiers_cold_compile_s``,
+the two together: a new patch's wait for its fastest kernel), and a cached load (the
+module imported and its compiled ``advance`` loaded from numba's cache, by a process
+that has numba imported already, as a server has).
 
     python bench/engine.py [--cycles 50]
 """
@@ -261,7 +264,8 @@ def compile_times(base: Machine) -> dict[str, float]:
     The first tier of a new patch compiles the patch's own functions only, once the
     shared kernel is compiled: into an empty cache the first tier of fig06 goes first
     (the shared kernel with it, as after an install), then pescara's first tier (the
-    target: the time a new patch waits for its generated kernel), then its second."""
+    target: the time a new patch waits for its generated kernel), then its second (which
+    loads the patch's functions the first compiled, as a server compiles the two)."""
     env = dict(os.environ)
     server = str(Path(codegen.__file__).resolve().parents[2])
     env["PYTHONPATH"] = os.pathsep.join([server, env.get("PYTHONPATH", "")])
@@ -285,6 +289,7 @@ def compile_times(base: Machine) -> dict[str, float]:
         i_cached = min(_timed_subprocess(_INTERP, env) for _ in range(3))
         i_cold = _timed_subprocess(_INTERP, dict(env, NUMBA_CACHE_DIR=str(Path(tmp) / "nb")))
     return {"generated_cold_compile_s": quick, "generated_full_cold_compile_s": full,
+            "generated_both_tiers_cold_compile_s": quick + full,
             "first_kernel_after_install_cold_compile_s": shared,
             "generated_cached_load_s": full_cached, "generated_quick_cached_load_s": quick_cached,
             "interpreter_cold_compile_s": i_cold, "interpreter_cached_load_s": i_cached}
@@ -348,7 +353,8 @@ def main() -> None:
     print(f"pescara compiles: first tier cold {PES['generated_cold_compile_s']:.1f} s (the "
           f"shared kernel compiled; the first kernel after an install, fig06's with the "
           f"shared kernel: {PES['first_kernel_after_install_cold_compile_s']:.1f} s), second "
-          f"tier cold {PES['generated_full_cold_compile_s']:.1f} s (interpreter's "
+          f"tier cold {PES['generated_full_cold_compile_s']:.1f} s after it (both: "
+          f"{PES['generated_both_tiers_cold_compile_s']:.1f} s; interpreter's "
           f"{PES['interpreter_cold_compile_s']:.1f} s); loaded cached: second tier "
           f"{PES['generated_cached_load_s']:.2f} s, first "
           f"{PES['generated_quick_cached_load_s']:.2f} s (interpreter's "
@@ -371,6 +377,7 @@ def main() -> None:
            generated_over_interpreter=pe[1] / PES["interpreter_cycles_per_s"],
            quick_cycles_per_s=PES["quick_cycles_per_s"], quick_speedup=PES["quick_speedup"],
            generated_full_cold_compile_s=PES["generated_full_cold_compile_s"],
+           generated_both_tiers_cold_compile_s=PES["generated_both_tiers_cold_compile_s"],
            first_kernel_after_install_cold_compile_s=PES[
                "first_kernel_after_install_cold_compile_s"],
            generated_quick_cached_load_s=PES["generated_quick_cached_load_s"],

@@ -394,7 +394,8 @@ def test_a_request_builds_the_kernel_in_the_background(
 
 def test_the_kernel_cache_keeps_the_most_recently_used(tmp_path, monkeypatch) -> None:
     """Writing a new kernel past ``MAX_CACHED`` removes the least recently used one with its
-    numba cache files; a kernel loaded since (its marker touched) and the new one stay."""
+    numba cache files; a kernel loaded since (its marker touched) and the new one stay.  The
+    module of a patch's functions, which its two tiers import, goes with the last of them."""
     monkeypatch.setenv(codegen.CACHE_ENV, str(tmp_path))
     monkeypatch.setattr(codegen, "MAX_CACHED", 2)
     monkeypatch.setattr(codegen, "_loaded", {})    # none loaded here (the suite loads them)
@@ -412,6 +413,43 @@ def test_the_kernel_cache_keeps_the_most_recently_used(tmp_path, monkeypatch) ->
     assert not codegen._marker(second).exists()
     assert [f.name for f in (tmp_path / "__pycache__").iterdir()] == \
         [f"{first.stem}.advance-1.py311.nbi"]
+    # the module of the patch's functions goes with the last of its tiers: the second's
+    # went with it; the first's stays while its first tier does (written now, it is the
+    # most recent, and the first's second tier the least)
+    def leaves() -> list[str]:
+        return sorted(f.name for f in tmp_path.glob(f"{codegen.LEAVES_PREFIX}*.py"))
+
+    assert leaves() == sorted(f"{codegen.leaves_name(n)}.py" for n in (nets[0], nets[2]))
+    quick = codegen.module_path(nets[0], codegen.QUICK)
+    assert quick.exists() and third.exists() and not first.exists()
+    assert leaves() == sorted(f"{codegen.leaves_name(n)}.py" for n in (nets[0], nets[2]))
+
+
+def test_the_second_tier_compiles_none_of_the_patchs_large_functions_again(
+        tmp_path, monkeypatch) -> None:
+    """Compiled after the first tier, as ``request`` builds them, the second loads the
+    patch's large functions (``codegen.IMPORTED_LEAVES``) from the first tier's cache: each
+    of the patch's functions has the one compiled version the first tier made, and the
+    second tier's own cache holds none of them.  (A call that typed one of them otherwise,
+    as numba types a constant argument as a literal, would compile it a second time.)"""
+    monkeypatch.setenv(codegen.CACHE_ENV, str(tmp_path))
+    net = compile_patch(PATCHES["fig06_mass_spring"])
+    cache, name = tmp_path / "__pycache__", codegen.leaves_name(net)
+
+    def compiled() -> list[tuple[str, str]]:
+        # numba's files: <module>.<function>-<line>.py311.<version>.nbc
+        return sorted((f.name[len(name) + 1:].split("-")[0], f.name.split(".")[-2])
+                      for f in cache.glob(f"{name}.*.nbc"))
+
+    codegen.compile_in_subprocess(codegen.module_path(net, codegen.QUICK))
+    first = compiled()
+    assert first == sorted((f, "1") for f in {leaf.name for leaf in codegen.LEAVES}
+                           | {"evaluate_dy"})
+    codegen.compile_in_subprocess(codegen.module_path(net, codegen.FULL))
+    assert compiled() == first
+    own = {f.name.split(".")[1].split("-")[0]
+           for f in cache.glob(f"{codegen.module_name(net)}.*.nbi")}
+    assert "advance" in own and not own & set(codegen.IMPORTED_LEAVES)
 
 
 def test_processes_that_ask_for_one_kernel_compile_it_once(tmp_path, monkeypatch) -> None:
@@ -486,9 +524,13 @@ def test_the_shared_functions_call_nothing_the_generated_module_defines(
     of them calls a function the module defines for itself (it would run the
     interpreter's instead, unseen by the bit-for-bit comparison when they agree)."""
     mod = generated("fig06_mass_spring", kernels)
+    mine = (mod.__name__, codegen.leaves_name(compile_patch(PATCHES["fig06_mass_spring"])))
     own = {name for name, obj in vars(mod).items()
-           if hasattr(obj, "py_func") and obj.py_func.__module__ == mod.__name__}
+           if hasattr(obj, "py_func") and obj.py_func.__module__ in mine}
     assert {"evaluate", "scan", "_stages", "_resolve", "advance"} <= own
+    # the large functions of the patch are the first tier's, loaded from its cache
+    assert {name for name in own if vars(mod)[name].py_func.__module__ == mine[1]} == \
+        set(codegen.IMPORTED_LEAVES)
     for name in codegen.SHARED:
         assert getattr(mod, name) is getattr(K, name)
         assert name not in own
@@ -704,5 +746,6 @@ def test_a_leaf_may_not_read_a_parameter_its_call_leaves_out(
     k = next(i for i, leaf in enumerate(leaves) if leaf.name == "_combine")
     leaves[k] = leaves[k]._replace(params=leaves[k].params.replace("ynew:F1", "-ynew:F1"))
     monkeypatch.setattr(codegen, "LEAVES", tuple(leaves))
-    with pytest.raises(AssertionError, match=r"_combine reads \['ynew'\]"):
-        codegen.quick_source(compile_patch(PATCHES["fig06_mass_spring"]))
+    for source in (codegen.leaves_source, codegen.full_source):  # (each writes a _combine)
+        with pytest.raises(AssertionError, match=r"_combine reads \['ynew'\]"):
+            source(compile_patch(PATCHES["fig06_mass_spring"]))

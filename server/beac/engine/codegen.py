@@ -41,19 +41,23 @@ with a zero coefficient, which changes nothing while the stages are finite;
 see :func:`rk_source`); ``tests/engine/test_generated_kernel.py`` checks this
 for every patch of the library.
 
-The kernel comes in two tiers, as a tiered JIT compiles a method twice.  The module
-described above is the second (:data:`FULL`, :func:`full_source`): every function of
-the kernel is compiled again for the patch, because each calls the patch's functions
-by name, and that takes numba about 22 s for pescara.  The first tier (:data:`QUICK`,
-:func:`quick_source`) compiles only the patch's own functions (:data:`LEAVES`: the
-evaluations, the scan, the Runge–Kutta arithmetic, a guard's probe), each also as a C
-callback; the kernel's stepping, detection, location and resolution
+The kernel comes in two tiers, as a tiered JIT compiles a method twice.  The patch's
+own functions (:data:`LEAVES`: the evaluations, the scan, the Runge–Kutta arithmetic, a
+guard's probe) are written once, into a module of their own (:func:`leaves_source`),
+which both tiers import.  The first tier (:data:`QUICK`, :func:`quick_source`) wraps
+each of them as a C callback; the kernel's stepping, detection, location and resolution
 (:func:`shared_source`) take those callbacks as a tuple of first-class functions and
 are compiled once for every patch, since numba types the tuple by the signatures alone.
-A new patch's first tier is ready in about 12 s, and runs some 15 % slower than its
+A new patch's first tier is ready in 8 to 13 s, and runs 20 to 25 % slower than its
 second (a call through a pointer costs about 30 ns, with each array passed as seven or
-nine words, and nothing is inlined across it).  Both do the same arithmetic as the
-interpreter, so all three give the same numbers bit for bit.
+nine words, and nothing is inlined across it).  The module described above is the
+second tier (:data:`FULL`, :func:`full_source`): every function of the kernel is
+compiled again for the patch, because each calls the patch's functions by name.  It
+calls the large ones (:data:`IMPORTED_LEAVES`) as the first tier compiled them, loaded
+from numba's cache, which leaves it about half as much to compile (10 to 15 s for
+pescara, where its own copies took 18 to 22 s); the small ones it compiles itself, so
+that they are inlined.  All three give the same numbers bit for bit, since both tiers do
+the interpreter's arithmetic.
 
 The sources are written to a cache directory under names made of a hash of
 the structure, the kernel's source and this module's version, and numba
@@ -94,7 +98,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-VERSION = "7"
+VERSION = "8"
 """Part of every cache key, with the kernel's source and this module's (a change to
 either gives new keys by itself; this names the generated code's layout in its header)."""
 
@@ -121,9 +125,10 @@ otherwise queue twenty seconds of a core for each)."""
 
 MAX_CACHED = 48
 """Generated kernels kept in the cache directory, each tier of a patch counted (about
-2.5 MB each with numba's cache of them).  Writing a new one removes the least recently
-used past this number, so a server that compiles every patch its users send does not
-fill its disk."""
+2.5 MB each with numba's cache of them, and the patch's functions, which both tiers
+import, about as much again).  Writing a new one removes the least recently used past
+this number, so a server that compiles every patch its users send does not fill its
+disk."""
 
 
 def kernel_choice(choice: str | None = None) -> str:
@@ -214,6 +219,15 @@ _QUICK_SUFFIX = "_quick"
 
 def module_name(net: Network, tier: int = FULL) -> str:
     return f"beac_kernel_{structure_key(net)}" + (_QUICK_SUFFIX if tier == QUICK else "")
+
+
+LEAVES_PREFIX = "beac_leaves_"
+"""The name of a structure's module of the patch's functions (:func:`leaves_source`),
+before its structure key."""
+
+
+def leaves_name(net: Network) -> str:
+    return f"{LEAVES_PREFIX}{structure_key(net)}"
 
 
 def tier_of(mod: types.ModuleType) -> int:
@@ -685,8 +699,11 @@ def rk_source(n: int, derivatives: str | None = None) -> str:
         "@njit(cache=True, _nrt=False)",
         "def _stages(s0, s1, y0, h, A, K, ytmp, ops, args, seq, p, modes, relay_state, v, "
         "raw, aux, dyt, dr):",
-        '    """Runge–Kutta stages ``s0 .. s1-1``, written out (see beac.engine.codegen)."""',
-        "    for s in range(s0, s1):",
+        # (the kernel's one call of it: stages 1 to 11, a step's; the bounds, dropped from
+        # the calls, would be numba's literals there and a plain integer in a C callback,
+        # and numba compiles a function once for each)
+        '    """A step\'s Runge–Kutta stages 1 .. 11, written out (see beac.engine.codegen)."""',
+        f"    for s in range(1, {ns}):",
     ]
     def stage(s: int, ind: str, y: str) -> list[str]:
         return [f"{ind}for i in range({n}):",
@@ -751,8 +768,6 @@ op table, its arguments and the sequence made a quarter of every evaluation's ca
 
 _SIG_TYPES = {"F1": "float64[::1]", "F2": "float64[:, ::1]", "I1": "int64[::1]",
               "I2": "int64[:, ::1]", "f8": "float64", "i8": "int64", "b1": "boolean"}
-_DUMMY = {"F1": "np.zeros(1)", "F2": "np.zeros((1, 1))", "I1": "np.zeros(1, np.int64)",
-          "I2": "np.zeros((1, 1), np.int64)", "f8": "0.0", "i8": "0"}
 
 
 class Leaf(NamedTuple):
@@ -780,7 +795,7 @@ LEAVES: tuple[Leaf, ...] = (
                              "draw:F1 -init:b1"),
     Leaf("scan", "void", "p:F1 y:F1 v:F1 raw:F1 aux:F1 draw:F1 modes:I1 relay_state:I1 "
                          "lamp_on:I1 gval:F1 gexp:I1"),
-    Leaf("_stages", "void", "s0:i8 s1:i8 y0:F1 h:f8 -A:F2 K:F2 ytmp:F1 -ops:I2 -args:I2 -seq:I1 "
+    Leaf("_stages", "void", "-s0:i8 -s1:i8 y0:F1 h:f8 -A:F2 K:F2 ytmp:F1 -ops:I2 -args:I2 -seq:I1 "
                             "p:F1 modes:I1 relay_state:I1 -v:F1 -raw:F1 -aux:F1 dyt:F1 -dr:F1"),
     Leaf("_combine", "b1", "y0:F1 h:f8 -B:F1 K:F2 ynew:F1"),
     Leaf("_error", "UniTuple(float64, 2)", "y0:F1 ynew:F1 K:F2 -E3:F1 -E5:F1 rtol:f8 atol:f8"),
@@ -793,9 +808,18 @@ LEAVES: tuple[Leaf, ...] = (
 )
 """The functions written out for each patch that the kernel's step, detection, location
 and resolution call, in the order of the tuple ``fx`` they are passed in.  Each is
-compiled as a C callback (``cfunc``) of the parameters it reads, so the shared code
-(:func:`shared_source`), which calls them through ``fx``, is typed by their signatures
-alone and compiled once for every patch."""
+defined with, and called with, only the parameters it reads; the first tier compiles
+each as a C callback (``cfunc``), so the shared code (:func:`shared_source`), which calls
+them through ``fx``, is typed by their signatures alone and compiled once for every
+patch."""
+
+IMPORTED_LEAVES = ("evaluate", "evaluate_dy", "scan", "_stages", "_dense")
+"""The patch's functions the second tier imports from the module of the patch's
+functions (:func:`leaves_source`), as the first tier compiled them: the large ones, most
+of a cold compile of the second tier (7.6 of pescara's 18.6 s, measured once), and too
+large to be inlined where they are called.  The others (``_combine``, ``_error``, ``_guard_at``) it
+writes into its own code, where they are inlined; loaded from the cache, they could not
+be."""
 
 
 def _drop_unread(text: str) -> str:
@@ -809,21 +833,29 @@ def _drop_unread(text: str) -> str:
 
 
 def _leaf_calls_unread_dropped(src: str) -> str:
-    """``src`` (a module of the second tier) with every leaf of :data:`LEAVES` defined, and
-    called, with only the parameters it reads.
+    """``src`` (generated functions) with every leaf of :data:`LEAVES` it defines taking,
+    and every call of a leaf passing, only the parameters the leaf reads.
 
-    In the second tier the leaves are ordinary numba functions, called directly; numba
-    passes every array argument as seven or nine words on the stack, and in pescara's
-    kernel those pushes were a third of its time.  The arguments a leaf never reads are
-    dropped here as the first tier drops them from its callbacks' calls."""
+    Numba passes every array argument as seven or nine words on the stack, and in
+    pescara's kernel those pushes were a third of its time; the first tier's calls through
+    pointers drop the same arguments (:func:`_drop_unread`).  A leaf that reads a
+    parameter it would drop is refused here (it would read a global of that name, or
+    fail to compile)."""
     leaves = {leaf.name: leaf.parameters() for leaf in LEAVES}
-    for name, params in leaves.items():
-        m = re.search(rf"^def {name}\(([^)]*)\):", src, flags=re.M)
-        assert m, f"no {name} in the module"
-        names = [a.strip() for a in m.group(1).replace("\n", " ").split(",")]
-        assert names == [n for n, _, _ in params], f"{name}'s parameters are not LEAVES'"
+    tree = ast.parse(src)
+    for fn in tree.body:
+        if not isinstance(fn, ast.FunctionDef) or fn.name not in leaves:
+            continue
+        params = leaves[fn.name]
+        assert [a.arg for a in fn.args.args] == [n for n, _, _ in params], \
+            f"{fn.name}'s parameters are not LEAVES'"
+        read = {n.id for n in ast.walk(fn) if isinstance(n, ast.Name)}
+        unread = {n for n, _, passed in params if not passed}
+        assert not read & unread, f"{fn.name} reads {sorted(read & unread)}"
+        m = re.search(rf"^def {fn.name}\(([^)]*)\):", src, flags=re.M)
+        assert m, f"no {fn.name} in the module"
         kept = ", ".join(n for n, _, passed in params if passed)
-        src = src[:m.start()] + f"def {name}({kept}):" + src[m.end():]
+        src = src[:m.start()] + f"def {fn.name}({kept}):" + src[m.end():]
     calls = [node for node in ast.walk(ast.parse(src))
              if isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
              and node.func.id in leaves]
@@ -933,21 +965,12 @@ def shared_source() -> str:
     return "\n".join(out).rstrip() + "\n"
 
 
-def _wrapper(leaf: Leaf, defined: dict[str, ast.FunctionDef]) -> str:
-    """The C callback of the generated function ``leaf`` (``defined``: the generated
-    functions by name): the parameters it reads, and a constant for each other one."""
-    fn = defined[leaf.name]
-    params = leaf.parameters()
-    assert [a.arg for a in fn.args.args] == [p for p, _, _ in params], leaf.name
-    read = {n.id for n in ast.walk(fn) if isinstance(n, ast.Name)}
-    unread = [p for p, _, passed in params if not passed]
-    assert not read & set(unread), f"{leaf.name} reads {sorted(read & set(unread))}"
-    kept = [p for p, _, passed in params if passed]
-    # (False itself for a flag: the module's other calls pass it, and it compiles once)
-    passed = [p if keep else "False" if t == "b1" else f"_{t}" for p, t, keep in params]
+def _wrapper(leaf: Leaf) -> str:
+    """The C callback of the generated function ``leaf``: the parameters it reads."""
+    kept = ", ".join(p for p, _, passed in leaf.parameters() if passed)
     return "\n".join([f"@cfunc({leaf.signature()!r}, cache=True, _nrt=False)",
-                      f"def {_c_name(leaf.name)}({', '.join(kept)}):",
-                      f"    return {leaf.name}({', '.join(passed)})"])
+                      f"def {_c_name(leaf.name)}({kept}):",
+                      f"    return {leaf.name}({kept})"])
 
 
 def _c_name(name: str) -> str:
@@ -976,21 +999,44 @@ def _inlined(derivatives: str, y: str, dy: str, indent: str) -> list[str]:
     return out
 
 
-def quick_source(net: Network) -> str:
-    """The generated module of ``net``: the network's evaluation, its derivatives, its
-    scan of all the guards, a guard's value for root location and the Runge–Kutta
-    arithmetic, written out (:data:`LEAVES`), each with its C callback; ``FX``, the tuple
-    of those; and ``advance``, which runs the shared kernel (:func:`shared_source`) on
-    them."""
-    src = _kernel_source()
-    lines = src.split("\n")
-    funcs = _functions(src)
-    a, b, _ = funcs["time_rhs"]
+def leaves_source(net: Network) -> str:
+    """The module of the patch's own functions: the network's evaluation, its derivatives,
+    its scan of all the guards, the Runge–Kutta arithmetic and a guard's value for root
+    location, written out (:data:`LEAVES`, and ``evaluate_dy``, which ``_dense`` calls),
+    each taking only the parameters it reads.  Both tiers import them from here, so that
+    the second calls them as the first compiled them (:data:`IMPORTED_LEAVES`)."""
     rk = rk_source(net.n_states, derivatives_source(net))
     leaves = "\n\n\n".join([evaluate_source(net), derivatives_source(net), scan_source(net),
                             rk, guard_at_source(net)])
-    defined = {n.name: n for n in ast.parse(leaves).body if isinstance(n, ast.FunctionDef)}
-    wrappers = "\n\n\n".join(_wrapper(leaf, defined) for leaf in LEAVES)
+    return "\n".join([
+        f"# Generated by beac.engine.codegen (version {VERSION}) for the structure "
+        f"{structure_key(net)}",
+        f"# of patch '{net.patch.id}': its own functions, which both tiers of its kernel "
+        "import;",
+        "# rebuilt from the patch, never edited.",
+        _head(_kernel_source()),
+        "from beac.engine.kernel import interp  # noqa: E402, F401",
+        "", "",
+        _leaf_calls_unread_dropped(leaves),
+        ""])
+
+
+def _import_leaves(net: Network, names: tuple[str, ...]) -> str:
+    """The lines of a generated module that import ``names`` from the module of the
+    patch's functions (:func:`leaves_source`), which lies beside it."""
+    return (f"_codegen.leaves_module(Path(__file__).parent, {leaves_name(net)!r})\n"
+            f"from {leaves_name(net)} import {', '.join(names)}  # noqa: E402\n")
+
+
+def quick_source(net: Network) -> str:
+    """The generated module of ``net``'s first tier: the C callback of each of the
+    patch's functions (:data:`LEAVES`, imported from :func:`leaves_source`); ``FX``, the
+    tuple of those; and ``advance``, which runs the shared kernel (:func:`shared_source`)
+    on them."""
+    src = _kernel_source()
+    lines = src.split("\n")
+    a, b, _ = _functions(src)["time_rhs"]
+    wrappers = "\n\n\n".join(_wrapper(leaf) for leaf in LEAVES)
     return "\n".join([
         f"# Generated by beac.engine.codegen (version {VERSION}) for the structure "
         f"{structure_key(net)}",
@@ -1003,12 +1049,11 @@ def quick_source(net: Network) -> str:
         "from numba.core.errors import NumbaExperimentalFeatureWarning  # noqa: E402",
         "",
         "from beac.engine import codegen as _codegen  # noqa: E402",
-        "from beac.engine.kernel import advance_types, interp  # noqa: E402",
+        "from beac.engine.kernel import advance_types  # noqa: E402",
         "",
         "_S = _codegen.shared_module(Path(__file__).parent)",
-        *(f"_{t} = {v}" for t, v in _DUMMY.items()),
-        "", "",
-        leaves, "", "",
+        _import_leaves(net, tuple(leaf.name for leaf in LEAVES)),
+        "",
         wrappers, "", "",
         f"FX = ({', '.join(_c_name(leaf.name) for leaf in LEAVES)},)",
         '"""The functions above as the shared kernel takes them (see codegen.LEAVES)."""',
@@ -1034,7 +1079,7 @@ def quick_source(net: Network) -> str:
         "        _S.advance.compile(sig)",
         "    _ADVANCE = _S.advance.overloads[sig].entry_point",
         "", "",
-        "\n".join(lines[a:b]),
+        _leaf_calls_unread_dropped("\n".join(lines[a:b])),
         "", "",
         f"PATCH_ID = {net.patch.id!r}",
         '"""The patch this kernel was generated from (another of the same structure runs on it '
@@ -1082,21 +1127,26 @@ def _drop_function(src: str, name: str) -> str:
 
 def full_source(net: Network) -> str:
     """The generated module of the second tier: the kernel with its ``evaluate``, its
-    Runge–Kutta arithmetic and its scan of all the guards replaced, and every function
+    Runge–Kutta arithmetic and its scan of all the guards replaced by the patch's
+    functions (the large ones imported: :data:`IMPORTED_LEAVES`), and every function
     compiled for this patch."""
     src = _kernel_source()
     a = src.index(_EVAL_START[:-len("evaluate(")] + "_interpreted(")
     b = src.index("\n\n\n@njit", a)
     head, interp, tail = src[:a], src[a:b], src[b:]
-    rk = rk_source(net.n_states, derivatives_source(net)).split("\n\n\n")
-    for name, new in zip(("_stages", "_combine", "_error", "_dense"), rk, strict=True):
+    _, combine, error, _ = rk_source(net.n_states, derivatives_source(net)).split("\n\n\n")
+    for name, new in (("_combine", combine), ("_error", error),
+                      ("_guard_at", guard_at_source(net))):
         tail = _replace_function(tail, name, new)
-    tail = _replace_function(tail, "scan", scan_source(net))
-    tail = _replace_function(tail, "_guard_at", guard_at_source(net))
-    for name in SHARED:
+    # the shared functions, and those the imported ones replace (the interpreter's
+    # evaluate is _interpreted now, and evaluate_dy is not the kernel's)
+    for name in (*SHARED, *(f for f in IMPORTED_LEAVES if f"\ndef {f}(" in tail)):
         tail = _drop_function(tail, name)
     head += (f"from beac.engine.kernel import {', '.join(SHARED)}  # noqa: E402  "
-             "(shared: see codegen.SHARED)\n\n\n")
+             "(shared: see codegen.SHARED)\n"
+             "from pathlib import Path  # noqa: E402\n\n"
+             "from beac.engine import codegen as _codegen  # noqa: E402\n\n"
+             + _import_leaves(net, IMPORTED_LEAVES) + "\n\n")
     # the array lengths the structure fixes, as constants: the compiler unrolls the loops
     # over the states and writes the copies out
     for expr, size in _sizes(net).items():
@@ -1105,9 +1155,7 @@ def full_source(net: Network) -> str:
     assert "evaluate_init = _interpreted" in interp
     return (f"# Generated by beac.engine.codegen (version {VERSION}) for the structure "
             f"{structure_key(net)}\n# of patch '{net.patch.id}'; rebuilt from the patch, "
-            "never edited.\n" + head + interp + "\n\n\n"
-            + _leaf_calls_unread_dropped(evaluate_source(net) + "\n\n\n"
-                                         + derivatives_source(net) + tail)
+            "never edited.\n" + head + interp + _leaf_calls_unread_dropped(tail)
             + f"\n\nPATCH_ID = {net.patch.id!r}\n\"\"\"The patch this kernel was generated "
             f"from (another of the same structure runs on it too).\"\"\"\nTIER = {FULL}\n")
 
@@ -1121,6 +1169,9 @@ def module_path(net: Network, tier: int = FULL) -> Path:
     """The generated module's file of ``tier``, written if need be (once: see
     :func:`_write_once`)."""
     path = _module_file(net, tier)
+    leaves = path.with_name(f"{leaves_name(net)}.py")
+    if not leaves.exists():
+        _write_once(leaves, leaves_source(net))      # (both tiers import it)
     if not path.exists():
         _write_once(path, (quick_source if tier == QUICK else full_source)(net))
         evict(path.parent, keep=path)
@@ -1130,18 +1181,32 @@ def module_path(net: Network, tier: int = FULL) -> Path:
 def evict(directory: Path, *, keep: Path | None = None, limit: int | None = None) -> list[str]:
     """Remove the generated kernels past ``limit`` (:data:`MAX_CACHED`) in ``directory``,
     least recently used first (a load touches its marker), with their numba caches; never
-    ``keep`` or a kernel this process has loaded.  Returns the names removed."""
+    ``keep`` or a kernel this process has loaded.  The module of a patch's functions
+    (:func:`leaves_source`) goes with the last of its two tiers.  Returns the names
+    removed."""
     limit = MAX_CACHED if limit is None else limit
     removed = []
     for f in _by_use(directory)[limit:]:
         if f == keep or f.stem in _loaded:
             continue
-        for g in (f, _marker(f), f.with_suffix(".lock"),
-                  *(directory / "__pycache__").glob(f"{f.stem}.*")):
-            with contextlib.suppress(OSError):
-                g.unlink()
+        _remove(f, _marker(f), f.with_suffix(".lock"))
         removed.append(f.stem)
+    if removed:
+        keys = {f.stem.removeprefix("beac_kernel_").removesuffix(_QUICK_SUFFIX)
+                for f in directory.glob("beac_kernel_*.py")}
+        for f in directory.glob(f"{LEAVES_PREFIX}*.py"):
+            if f.stem.removeprefix(LEAVES_PREFIX) not in keys and f.stem not in _loaded:
+                _remove(f)
+                removed.append(f.stem)
     return removed
+
+
+def _remove(module: Path, *others: Path) -> None:
+    """Delete a generated module, its numba cache files and ``others`` (what is gone
+    already, or cannot be deleted, is passed over)."""
+    for g in (module, *others, *(module.parent / "__pycache__").glob(f"{module.stem}.*")):
+        with contextlib.suppress(OSError):
+            g.unlink()
 
 
 def _marker(path: Path) -> Path:
@@ -1295,6 +1360,19 @@ def shared_module(directory: Path) -> types.ModuleType:
                             g.unlink()
         mod = _exec(path)
         _loaded[path.stem] = mod
+        return mod
+
+
+def leaves_module(directory: Path, name: str) -> types.ModuleType:
+    """The module of a patch's functions named ``name`` (:func:`leaves_source`), in
+    ``directory``, loaded once per process, under its name, for the tiers of its kernel to
+    import from.  Loading it compiles nothing: its functions compile (or load from numba's
+    cache) when a tier's entry point that calls them does."""
+    with _load_lock:
+        mod = _loaded.get(name)
+        if mod is None:
+            mod = _exec(directory / f"{name}.py")
+            _loaded[name] = mod
         return mod
 
 

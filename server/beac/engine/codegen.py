@@ -1282,18 +1282,26 @@ def _exec(path: Path) -> types.ModuleType:
     return mod
 
 
-def _import(path: Path) -> types.ModuleType:
+def _exec_once(path: Path, *, warm: bool = False) -> types.ModuleType:
+    """The module at ``path``, imported once per process (see :func:`_exec`); with
+    ``warm``, its ``advance`` compiled or loaded from numba's cache first."""
     with _load_lock:
         mod = _loaded.get(path.stem)
         if mod is None:
             mod = _exec(path)
-            try:
-                mod.warm(False)         # compiles advance, or loads numba's cache
-            except BaseException:
-                sys.modules.pop(path.stem, None)
-                raise
+            if warm:
+                try:
+                    mod.warm(False)
+                except BaseException:
+                    sys.modules.pop(path.stem, None)
+                    raise
             _loaded[path.stem] = mod
         return mod
+
+
+def _import(path: Path) -> types.ModuleType:
+    """A generated kernel, loaded once per process, its ``advance`` ready to call."""
+    return _exec_once(path, warm=True)
 
 
 _SUBPROCESS = (
@@ -1348,19 +1356,12 @@ def shared_module(directory: Path) -> types.ModuleType:
     removed when this one is written."""
     path = directory / f"{SHARED_PREFIX}{_SOURCES_DIGEST.hex()[:24]}.py"
     with _load_lock:
-        mod = _loaded.get(path.stem)
-        if mod is not None:
-            return mod
-        if not path.exists():
+        if path.stem not in _loaded and not path.exists():
             _write_once(path, shared_source())
             for old in directory.glob(f"{SHARED_PREFIX}*.py"):
                 if old != path:
-                    for g in (old, *(directory / "__pycache__").glob(f"{old.stem}.*")):
-                        with contextlib.suppress(OSError):
-                            g.unlink()
-        mod = _exec(path)
-        _loaded[path.stem] = mod
-        return mod
+                    _remove(old)
+        return _exec_once(path)
 
 
 def leaves_module(directory: Path, name: str) -> types.ModuleType:
@@ -1368,12 +1369,7 @@ def leaves_module(directory: Path, name: str) -> types.ModuleType:
     ``directory``, loaded once per process, under its name, for the tiers of its kernel to
     import from.  Loading it compiles nothing: its functions compile (or load from numba's
     cache) when a tier's entry point that calls them does."""
-    with _load_lock:
-        mod = _loaded.get(name)
-        if mod is None:
-            mod = _exec(directory / f"{name}.py")
-            _loaded[name] = mod
-        return mod
+    return _exec_once(directory / f"{name}.py")
 
 
 def load(net: Network, tier: int = FULL, *,

@@ -777,8 +777,9 @@ class Leaf(NamedTuple):
     returns: str
     params: str
     """Its parameters as ``name:type``, in the order the kernel passes them; a ``-``
-    before one the generated function never reads (nor may read): the call leaves it
-    out, since every argument a call through a pointer passes costs time."""
+    before one the generated function never reads (nor may read): it is defined, and
+    called, without it, since every argument a call passes costs time (through a pointer
+    or not: numba passes each array as seven or nine words)."""
 
     def parameters(self) -> list[tuple[str, str, bool]]:
         """``(name, type, passed)`` of each parameter."""

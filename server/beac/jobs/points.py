@@ -399,6 +399,8 @@ def kernel_ready(net: Network) -> None:
     if not _generated_chosen():
         return
     have = codegen.loaded(net)
+    if have is not None and codegen.tier_of(have) >= codegen.FULL:
+        return      # the best there is: no need to look on disk (2 ms a batch)
     tier = next((t for t in (codegen.FULL, codegen.QUICK) if codegen.on_disk(net, t)), None)
     if tier is None or (have is not None and codegen.tier_of(have) >= tier):
         return

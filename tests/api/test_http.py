@@ -31,6 +31,20 @@ def test_healthz_and_docs(client: TestClient) -> None:
     assert {"/api/patches", "/api/runs", "/api/sessions"} <= set(spec["paths"])
 
 
+def test_healthz_says_when_the_engines_warm_up_is_over(tmp_path) -> None:
+    """Before the server's start (its lifespan) the warm-up has not run: "warming"; once
+    it has loaded the kernel and compiled pescara, "ready", and pescara is compiled."""
+    from beac.jobs.points import _compiled
+
+    app = create_app(ServerSettings(store_dir=tmp_path))
+    assert TestClient(app, base_url=LOCAL).get("/healthz").json()["engine"] == "warming"
+    _compiled.cache_clear()
+    with TestClient(app, base_url=LOCAL) as c:
+        assert app.state.engine_warm.wait(120), "the warm-up did not end"
+        assert c.get("/healthz").json()["engine"] == "ready"
+    assert _compiled.cache_info().currsize >= 1      # the warm-up's pescara
+
+
 def test_patches_list_and_detail(client: TestClient) -> None:
     listed = {p["id"]: p for p in client.get("/api/patches").json()}
     assert listed["pescara"]["figure"] == "27"

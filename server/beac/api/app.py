@@ -176,7 +176,7 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
         jobs.resume()          # carry on with what a previous process left unfinished
         expiry = asyncio.get_running_loop().create_task(_expire(store))
         _warm_renderer()
-        _warm_engine()
+        _warm_engine(app.state.engine_warm)
         yield
         expiry.cancel()
         for s in store:
@@ -193,6 +193,7 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
     app.state.jobs = jobs
     app.state.settings = cfg
     app.state.sessions = store
+    app.state.engine_warm = threading.Event()     # set once the engine's warm-up is over
     app.state.doorman = Doorman(cfg)
     app.state.session_rate = Buckets(cfg.sessions_per_minute / 60.0, cfg.sessions_per_minute)
     _install_error_handlers(app)
@@ -207,11 +208,15 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
     return app
 
 
-def _warm_engine() -> None:
+def _warm_engine(done: threading.Event) -> None:
     """Load the interpreter's compiled kernel (numba's cache: about 0.4 s, most of it
     holding the interpreter lock) and compile pescara in the background as the server
     starts, so that the first session a class opens does not stall the event loop for
-    it (a fresh checkout's first start compiles the kernel here instead, once)."""
+    it (a fresh checkout's first start compiles the kernel here instead, once).  ``done``
+    is set when the warm-up is over, however it ended: ``/healthz`` says so (``engine``).
+
+    While the kernel loads, the event loop waits for the lock now and then: /healthz
+    answered in 0.14 to 0.23 s just after a start, on an idle machine of two cores."""
 
     def warm() -> None:
         from ..engine.machine import Machine
@@ -222,6 +227,8 @@ def _warm_engine() -> None:
             compiled("pescara", None)
         except Exception as exc:     # the first session reports it properly
             log.info("the engine did not warm up ahead of time: %s", exc)
+        finally:
+            done.set()
 
     threading.Thread(target=warm, name="beac-engine-warmup", daemon=True).start()
 

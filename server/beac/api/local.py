@@ -22,8 +22,10 @@ def free_port() -> int:
 
 @contextmanager
 def running_server(env: dict[str, str] | None = None,
-                   timeout_s: float = 60.0) -> Iterator[tuple[str, subprocess.Popen[bytes]]]:
-    """Yield ``("127.0.0.1:PORT", process)`` once ``/healthz`` answers; stop it after."""
+                   timeout_s: float = 120.0) -> Iterator[tuple[str, subprocess.Popen[bytes]]]:
+    """Yield ``("127.0.0.1:PORT", process)`` once ``/healthz`` answers and says the
+    engine's warm-up is over (so that what the caller measures is not the start); stop
+    it after."""
     port = free_port()
     # its own process group: stopping it stops its job workers too
     proc = subprocess.Popen([sys.executable, "-m", "beac.cli", "serve", "--port", str(port)],
@@ -32,14 +34,20 @@ def running_server(env: dict[str, str] | None = None,
     base = f"127.0.0.1:{port}"
     try:
         deadline = time.monotonic() + timeout_s
+        answered = False
         while True:
             try:
-                if httpx.get(f"http://{base}/healthz", timeout=0.5).status_code == 200:
+                r = httpx.get(f"http://{base}/healthz", timeout=0.5)
+                answered = r.status_code == 200
+                if answered and r.json().get("engine") != "warming":
                     break
             except httpx.HTTPError:
                 pass
             if proc.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError(f"beac serve did not start on {base}")
+                raise RuntimeError(
+                    f"beac serve on {base} answers, but its engine did not warm up within "
+                    f"{timeout_s:g} s" if answered and proc.poll() is None
+                    else f"beac serve did not start on {base}")
             time.sleep(0.1)
         yield base, proc
     finally:

@@ -14,7 +14,7 @@ import pytest
 from beac.engine import kernel as K
 from beac.engine.compile import parse_assignments
 from beac.engine.errors import SettingError
-from beac.engine.integrate import Chunk, Lanes, Simulation, _outputs
+from beac.engine.integrate import REUSE_BYTES, Chunk, Lanes, Simulation, _outputs
 from beac.engine.machine import Machine, options_for
 from beac.jobs import points
 
@@ -217,3 +217,45 @@ def test_the_bundles_passed_have_the_types_the_entries_are_compiled_for() -> Non
     assert alone == K.advance_types()[2]
     assert typeof(lanes.state) == K.lanes_types()[3]
     assert typeof(ms[0].sim.b.arrays()) == alone          # a lane's rows, as a single run's
+
+
+# -- output buffers kept by a thread (integrate._outputs) ----------------------------------
+
+def _arrays(c: Chunk) -> tuple[np.ndarray, ...]:
+    return (c.times, c.values, c.events.times, c.events.signals)
+
+
+def test_a_chunk_keeps_its_arrays_when_the_next_call_reuses_the_buffers() -> None:
+    """Two calls of one shape get the same output buffers: what the first returned was
+    copied out of them, so the second leaves it as it was, and each chunk equals the same
+    span of a machine run on its own."""
+    _, net = points.compiled("fig23_friction", None)
+    assert _outputs(net, (), 40, 64) is _outputs(net, (), 40, 64)    # (one bundle, kept)
+    a, b = _machines("fig23_friction", [{}, {}], sample_dt=0.01)
+    first = a.run_until(1.0)
+    saved = [x.copy() for x in _arrays(first)]
+    second = a.run_until(2.0)          # the same duration and sampling: the same bundle
+    _same(_arrays(first), tuple(saved))
+    b.run_until(1.0)
+    _same(_arrays(second), _arrays(b.run_until(2.0)))
+    assert len(first.events) > 0 and len(second.events) > 0
+
+
+def test_lane_groups_keep_their_chunks_when_the_next_group_reuses_the_buffers() -> None:
+    settings = [{"fuel_energy": f} for f in (36000, 40000, 44000, 48000)]
+    ms = _machines("pescara", settings)
+    got = Lanes([m.sim for m in ms[:2]]).advance(3.0)
+    saved = [[x.copy() for x in _arrays(c)] for c in got]
+    again = Lanes([m.sim for m in ms[2:]]).advance(3.0)      # a group of the same shape
+    for c, s in zip(got, saved, strict=True):
+        _same(_arrays(c), tuple(s))
+    for c, m in zip(got + again, _machines("pescara", settings), strict=True):
+        _same(_arrays(c), _arrays(m.run_until(3.0)))
+
+
+def test_a_large_bundle_is_not_kept() -> None:
+    _, net = points.compiled("pescara", None)
+    n_est = REUSE_BYTES // (8 * (1 + net.n_signals)) + 10          # past the bound
+    big = _outputs(net, (), n_est, 16)
+    assert sum(x.nbytes for x in big) > REUSE_BYTES
+    assert _outputs(net, (), n_est, 16) is not big

@@ -15,6 +15,7 @@ Times here are *computer* time (the BEAC's seconds) unless a name says
 from __future__ import annotations
 
 import math
+import threading
 import time
 from collections.abc import Iterable, Iterator, Sequence
 from concurrent.futures import Future
@@ -268,13 +269,33 @@ class _Taken:
     halted: bool = False
 
 
+REUSE_BYTES = 16 << 20
+"""An output bundle up to this size is kept by its thread for the next call of the same
+shape (see :func:`_outputs`)."""
+_kept = threading.local()
+
+
 def _outputs(net: Network, lanes: tuple[int, ...], n_est: int,
              cap: int) -> tuple[np.ndarray, ...]:
     """The kernel's output bundle (samples, events) for ``n_est`` samples and ``cap``
-    events, with the leading axes ``lanes``."""
-    return (np.empty((*lanes, n_est)), np.empty((*lanes, n_est, net.n_signals)),
-            np.empty((*lanes, cap)), np.empty((*lanes, cap, 3), np.int64),
-            np.empty((*lanes, cap, net.n_signals)))
+    events, with the leading axes ``lanes``.
+
+    The last bundle of at most :data:`REUSE_BYTES` a thread asked for is given to it
+    again for the same shape (what a call wrote is copied out before the next call:
+    :meth:`Simulation._take`).  Fresh, a lane group's bundle (8 MB of event buffers) is
+    mapped anew at every group where the C library keeps its mmap threshold fixed: a Dask
+    worker sets ``MALLOC_TRIM_THRESHOLD_``, and there the pages' faults took 7 % of a
+    worker's time on pescara's sweep."""
+    key = (net.n_signals, lanes, n_est, cap)
+    kept = getattr(_kept, "bundle", None)
+    if kept is not None and kept[0] == key:
+        return kept[1]
+    out = (np.empty((*lanes, n_est)), np.empty((*lanes, n_est, net.n_signals)),
+           np.empty((*lanes, cap)), np.empty((*lanes, cap, 3), np.int64),
+           np.empty((*lanes, cap, net.n_signals)))
+    if sum(a.nbytes for a in out) <= REUSE_BYTES:
+        _kept.bundle = (key, out)
+    return out
 
 
 def output_bytes(net: Network, n_est: int, cap: int | None = None) -> int:

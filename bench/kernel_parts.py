@@ -94,6 +94,7 @@ def main() -> None:
         return m.sim.kernel_seconds, (dict(m.sim.stats), [e.t for e in ch.events],
                                       m.sim.state.tolist())
 
+    as_generated = run(kernel)[1]
     with tempfile.TemporaryDirectory(prefix="beac-kernel-parts-") as tmp:
         mods = {"as generated": kernel}
         for part, (fn, stmt) in PARTS.items():
@@ -101,8 +102,7 @@ def main() -> None:
             path.write_text(doubled(source, fn, stmt), encoding="utf-8")
             t0 = time.perf_counter()
             mods[part] = load(path)
-            _, same = run(mods[part])
-            if same != run(kernel)[1]:
+            if run(mods[part])[1] != as_generated:
                 raise SystemExit(f"repeating {stmt!r} changed the run: it is not a part "
                                  "this bench can time")
             print(f"compiled the variant '{part}' in {time.perf_counter() - t0:.1f} s",
@@ -111,7 +111,7 @@ def main() -> None:
         for _ in range(args.rounds):
             for name, mod in mods.items():
                 best[name] = min(best[name], run(mod)[0])
-    stats = run(kernel)[1][0]
+    stats = as_generated[0]
     k0 = best["as generated"]
     cost = {part: max(best[part] - k0, 0.0) for part in PARTS}
     other = k0 - sum(c for part, c in cost.items() if part not in INSIDE)

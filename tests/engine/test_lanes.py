@@ -14,6 +14,7 @@ import pytest
 from beac.engine import kernel as K
 from beac.engine.compile import parse_assignments
 from beac.engine.errors import SettingError
+from beac.engine import integrate
 from beac.engine.integrate import REUSE_BYTES, Chunk, Lanes, Simulation, _outputs
 from beac.engine.machine import Machine, options_for
 from beac.jobs import points
@@ -225,6 +226,11 @@ def _arrays(c: Chunk) -> tuple[np.ndarray, ...]:
     return (c.times, c.values, c.events.times, c.events.signals)
 
 
+def _bundle_kept() -> tuple[np.ndarray, ...]:
+    """The output bundle this thread keeps now (what its next call of the shape gets)."""
+    return integrate._kept.bundle[1]
+
+
 def test_a_chunk_keeps_its_arrays_when_the_next_call_reuses_the_buffers() -> None:
     """Two calls of one shape get the same output buffers: what the first returned was
     copied out of them, so the second leaves it as it was, and each chunk equals the same
@@ -233,8 +239,10 @@ def test_a_chunk_keeps_its_arrays_when_the_next_call_reuses_the_buffers() -> Non
     assert _outputs(net, (), 40, 64) is _outputs(net, (), 40, 64)    # (one bundle, kept)
     a, b = _machines("fig23_friction", [{}, {}], sample_dt=0.01)
     first = a.run_until(1.0)
+    used = _bundle_kept()
     saved = [x.copy() for x in _arrays(first)]
     second = a.run_until(2.0)          # the same duration and sampling: the same bundle
+    assert _bundle_kept() is used      # (so the second call wrote over the first's buffers)
     _same(_arrays(first), tuple(saved))
     b.run_until(1.0)
     _same(_arrays(second), _arrays(b.run_until(2.0)))
@@ -245,8 +253,11 @@ def test_lane_groups_keep_their_chunks_when_the_next_group_reuses_the_buffers() 
     settings = [{"fuel_energy": f} for f in (36000, 40000, 44000, 48000)]
     ms = _machines("pescara", settings)
     got = Lanes([m.sim for m in ms[:2]]).advance(3.0)
+    used = _bundle_kept()
     saved = [[x.copy() for x in _arrays(c)] for c in got]
     again = Lanes([m.sim for m in ms[2:]]).advance(3.0)      # a group of the same shape
+    assert _bundle_kept() is used
+    assert used[0].shape[0] == 2                              # (a lane group's bundle)
     for c, s in zip(got, saved, strict=True):
         _same(_arrays(c), tuple(s))
     for c, m in zip(got + again, _machines("pescara", settings), strict=True):

@@ -293,7 +293,7 @@ def _outputs(net: Network, lanes: tuple[int, ...], n_est: int,
     out = (np.empty((*lanes, n_est)), np.empty((*lanes, n_est, net.n_signals)),
            np.empty((*lanes, cap)), np.empty((*lanes, cap, 3), np.int64),
            np.empty((*lanes, cap, net.n_signals)))
-    if sum(a.nbytes for a in out) <= REUSE_BYTES:
+    if output_bytes(net, n_est, cap) * math.prod(lanes) <= REUSE_BYTES:
         _kept.bundle = (key, out)
     return out
 

@@ -10,7 +10,10 @@ pescara runs on every kernel: ``engine_cycles_per_s`` and ``speedup`` are the
 generated kernel's second tier (:mod:`beac.engine.codegen`), ``quick_cycles_per_s`` its
 first tier's, ``interpreter_cycles_per_s`` and ``interpreter_speedup`` the op-table
 interpreter's (all give the same numbers bit for bit, so they run at the same
-tolerance).  The generated kernel's compile times are measured in subprocesses against
+tolerance).  They and the baseline are timed in interleaved rounds, each kernel's best of
+``RUNS_PER_ROUND`` runs a round beside one baseline run; the figures are the best of all
+rounds, and ``speedup_per_round`` each round's own ratio (how far the machine's drift
+moves it).  The generated kernel's compile times are measured in subprocesses against
 the interpreter's, in the same run: a cold compile of each one's ``advance`` (for the
 first tier, ``generated_cold_compile_s``, with the kernel it shares with every patch
 already compiled, as for every patch but the first after an install; that first one
@@ -144,6 +147,8 @@ def engine_run(patch: str, T: float, rtol: float, dt: float, assign: dict | None
 
 PES: dict[str, float] = {}
 PESCARA_REAL_S = 6.0     # 60 cycles of the real machine at its ~560 cpm
+ROUNDS = 5               # rounds of pescara's timed runs (see bench_pescara)
+RUNS_PER_ROUND = 5       # runs of each kernel a round (and one of the baseline)
 
 
 def _fp(m: dict) -> tuple[float, float]:
@@ -188,18 +193,31 @@ def bench_pescara() -> tuple[str, float, float, float, float]:
     b_rtol = next(r for r in tols
                   if max(within(_fp(reference_for(base, PESCARA_REAL_S, rtol=r)[0]
                                     .metrics(data)))) < 1e-4)
-    runs = [engine_run(e_rtol) for _ in range(3)]
-    t_e, (m, ch, fs) = min(runs, key=lambda r: r[0])
-    t_i, (mi, chi, fsi) = min((engine_run(e_rtol, "interpreter") for _ in range(3)),
-                              key=lambda r: r[0])
-    t_q, (mq, chq, fsq) = min((engine_run(e_rtol, quick) for _ in range(3)),
-                              key=lambda r: r[0])
+    # rounds of each kernel's runs and one baseline run, interleaved: this machine's speed
+    # drifts by a third within a minute (one pescara run of the second tier read 2.3 ms
+    # and 3.3 ms a few seconds apart), and timed one after the other, a drift between
+    # them fell on their ratio.  A run of the kernel is a few milliseconds, the
+    # baseline's half a second: the kernel's best of RUNS_PER_ROUND a round is taken
+    # against the one baseline run of the same round
+    rounds = []
+    for _ in range(ROUNDS):
+        gen_r = min((engine_run(e_rtol) for _ in range(RUNS_PER_ROUND)), key=lambda r: r[0])
+        int_r = min((engine_run(e_rtol, "interpreter") for _ in range(RUNS_PER_ROUND)),
+                    key=lambda r: r[0])
+        quick_r = min((engine_run(e_rtol, quick) for _ in range(RUNS_PER_ROUND)),
+                      key=lambda r: r[0])
+        base_r = best_of(lambda: reference_for(base, PESCARA_REAL_S, rtol=b_rtol), repeat=1)
+        rounds.append((gen_r, int_r, quick_r, base_r))
+    t_e, (m, ch, fs) = min((r[0] for r in rounds), key=lambda r: r[0])
+    t_i, (mi, chi, fsi) = min((r[1] for r in rounds), key=lambda r: r[0])
+    t_q, (mq, chq, fsq) = min((r[2] for r in rounds), key=lambda r: r[0])
+    per_round = [r[3][0] / r[0][0] for r in rounds]
     assert mi.sim.kernel is not m.sim.kernel and mq.sim.kernel is quick
     assert fsq == fs and [e.t for e in chq.events] == [e.t for e in ch.events], \
         "the generated kernel's two tiers disagree"
     assert fsi == fs and [e.t for e in chi.events] == [e.t for e in ch.events], \
         "the generated kernel and the interpreter disagree"
-    t_b, (rb, _) = best_of(lambda: reference_for(base, PESCARA_REAL_S, rtol=b_rtol))
+    t_b, (rb, _) = min((r[3] for r in rounds), key=lambda r: r[0])
     cycles = ref.metrics(data)["cycles"] + 1
     fb = _fp(rb.metrics(data))
     # where one engine cycle goes
@@ -229,7 +247,7 @@ def bench_pescara() -> tuple[str, float, float, float, float]:
         rhs_per_cycle=n_rhs / cycles, events_per_cycle=len(ch.events) / cycles,
         interpreter_cycles_per_s=cycles / t_i, interpreter_speedup=t_b / t_i,
         quick_cycles_per_s=cycles / t_q, quick_speedup=t_b / t_q,
-        interpreter_rhs_us=interp_rhs_us, **compile_times(base))
+        interpreter_rhs_us=interp_rhs_us, speedup_per_round=per_round, **compile_times(base))
     return ("pescara", cycles / t_e, cycles / t_b, max(within(fs)), max(within(fb)))
 
 
@@ -345,6 +363,8 @@ def main() -> None:
           f"event location {PES['kernel_other_share']:.0%}, Python {PES['python_share']:.0%} "
           f"({PES['rhs_per_cycle']:.0f} evaluations of {PES['rhs_us']:.2f} µs, "
           f"{PES['events_per_cycle']:.1f} events a cycle)")
+    print("pescara speedup in each round (the round's best kernel run against its baseline "
+          f"run): {', '.join(f'{x:.0f}' for x in PES['speedup_per_round'])}")
     print(f"pescara kernels: generated {pe[1]:.0f} cycles/s ({pe[1] / pe[2]:.0f}x solve_ivp, "
           f"one evaluation {PES['rhs_us']:.3f} µs), interpreter "
           f"{PES['interpreter_cycles_per_s']:.0f} cycles/s ({PES['interpreter_speedup']:.0f}x, "
@@ -365,7 +385,9 @@ def main() -> None:
            friction_baseline_cycles_per_s=rows[1][2], friction_speedup=rows[1][1] / rows[1][2],
            friction_engine_err=rows[1][3], friction_baseline_err=rows[1][4], rtol=args.rtol,
            cycles=args.cycles, engine_cycles_per_s=pe[1], baseline_cycles_per_s=pe[2],
-           speedup=pe[1] / pe[2], freq_rel_err=PES["freq_rel_err"],
+           speedup=pe[1] / pe[2],
+           speedup_per_round=[round(x, 1) for x in PES["speedup_per_round"]],
+           freq_rel_err=PES["freq_rel_err"],
            stroke_rel_err=PES["stroke_rel_err"], baseline_freq_rel_err=PES["b_freq_rel_err"],
            baseline_stroke_rel_err=PES["b_stroke_rel_err"], engine_rtol=PES["engine_rtol"],
            baseline_rtol=PES["baseline_rtol"], cycle_ms=PES["cycle_ms"],

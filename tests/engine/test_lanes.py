@@ -11,10 +11,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from beac.engine import integrate
 from beac.engine import kernel as K
 from beac.engine.compile import parse_assignments
 from beac.engine.errors import SettingError
-from beac.engine import integrate
 from beac.engine.integrate import REUSE_BYTES, Chunk, Lanes, Simulation, _outputs
 from beac.engine.machine import Machine, options_for
 from beac.jobs import points

@@ -31,6 +31,7 @@ import os
 import sys
 import tempfile
 import time
+from contextlib import ExitStack
 
 sys.path.insert(0, os.path.dirname(__file__))
 from _common import result  # noqa: E402
@@ -89,6 +90,24 @@ def compose_dask_env() -> dict[str, str]:
     path = os.path.join(os.path.dirname(__file__), os.pardir, "compose.yaml")
     with open(path, encoding="utf-8") as f:
         return {k: str(v) for k, v in yaml.safe_load(f)["x-dask-env"].items()}
+
+
+def dask_clusters(stack: ExitStack, rtol: float | None) -> dict[int, str]:
+    """Dask LocalClusters of one and of two worker processes, up at once in ``stack``
+    and each warmed by a short sweep: their schedulers' addresses, by workers.  They are
+    configured as compose.yaml configures its Dask services (its x-dask-env: no worker
+    profiler, slower health checks; their worker processes inherit the environment)."""
+    import dask
+    from distributed import LocalCluster
+
+    os.environ.update(compose_dask_env())
+    dask.config.refresh()
+    clusters = {nw: stack.enter_context(LocalCluster(
+        n_workers=nw, threads_per_worker=1, processes=True, host="127.0.0.1",
+        dashboard_address=None)).scheduler_address for nw in (1, 2)}
+    for address in clusters.values():
+        timed_sweep(8, rtol, dask=address)                      # warm the workers
+    return clusters
 
 
 TOLS = (1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10)
@@ -213,22 +232,13 @@ def main() -> None:
     # machine of two cores the ratio stays below 2 for a reason of its own: the client,
     # the scheduler and the job service run in this process, and the one-worker sweep
     # has a core to spare for them, where the two-worker one gives them its workers' time
-    # (about 0.1 s of CPU a sweep, a tenth of the points' own)
-    from contextlib import ExitStack
-
-    import dask
-    from distributed import LocalCluster
+    # (0.14-0.22 s of CPU a sweep, measured per process); and the same 400 points cost
+    # the two workers 0.93-0.98 s of CPU between them where they cost the one 0.76 s: a
+    # core computes more slowly while the other is busy.  bench/sweep_tasks.py splits
+    # the two workers' time into busy, tail, gaps and the CPU they were given
     n_d = args.points
-    # the clusters configured as compose.yaml's Dask services (its x-dask-env: no worker
-    # profiler, slower health checks; their worker processes inherit the environment)
-    os.environ.update(compose_dask_env())
-    dask.config.refresh()
     with ExitStack() as stack:
-        clusters = {nw: stack.enter_context(LocalCluster(
-            n_workers=nw, threads_per_worker=1, processes=True, host="127.0.0.1",
-            dashboard_address=None)).scheduler_address for nw in (1, 2)}
-        for address in clusters.values():
-            timed_sweep(8, e_rtol, dask=address)                      # warm the workers
+        clusters = dask_clusters(stack, e_rtol)
         dask_runs: dict[int, list[float]] = {1: [], 2: []}
         for _ in range(DASK_REPEAT):
             for nw, address in clusters.items():

@@ -40,7 +40,7 @@ os.environ["PYTHONPATH"] = os.pathsep.join(
 import _tasks  # noqa: E402
 from _common import result  # noqa: E402
 from beac.jobs import executor as E  # noqa: E402
-from sweep import compose_dask_env, timed_sweep  # noqa: E402
+from sweep import dask_clusters, timed_sweep  # noqa: E402
 
 RTOL = 1e-5      # the engine's tolerance in bench/sweep.py (its loosest within 1e-4)
 
@@ -93,26 +93,17 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=4)
     args = ap.parse_args()
 
-    import dask
-    from distributed import LocalCluster
-
     runs: dict[str, list[dict[str, float]]] = defaultdict(list)
     with tempfile.TemporaryDirectory() as d:
         log = Path(d) / "tasks.log"
         os.environ["BEAC_TASK_LOG"] = str(log)
-        os.environ.update(compose_dask_env())
         # the local pool's sweeps first: a pool shut down after its sweep is still
         # exiting as the next sweep begins (the one Dask worker's cpu_share fell from
         # about 98 % to 70 % with the local pool's sweeps between the Dask ones)
         for _ in range(args.repeat):
             runs["local, 2 workers"].append(timed(log, args.points, 2, workers=2))
-        dask.config.refresh()
         with ExitStack() as stack:
-            clusters = {nw: stack.enter_context(LocalCluster(
-                n_workers=nw, threads_per_worker=1, processes=True, host="127.0.0.1",
-                dashboard_address=None)).scheduler_address for nw in (1, 2)}
-            for address in clusters.values():
-                timed_sweep(8, RTOL, dask=address)                 # warm the workers
+            clusters = dask_clusters(stack, RTOL)
             for _ in range(args.repeat):
                 for nw, address in clusters.items():
                     runs[f"dask, {nw} worker{'s' * (nw > 1)}"].append(

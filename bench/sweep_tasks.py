@@ -14,8 +14,10 @@ task's end) is split into:
 * ``gaps``: idle before its first task or between tasks (dispatch, results, the store);
 
 and ``cpu_share`` is the CPU seconds of the workers' processes over their busy seconds: the
-part of its task time a worker was given a core (below 1 where the machine's cores are
-shared with more busy processes than it has, or with other machines' work).
+part of its task time a worker was given a core, below 1 where the machine's cores are
+shared with more busy processes than it has (with a pip install running beside the
+sweeps, the two local workers read 64 %).  A worker's process has threads besides its
+task's, so one Dask worker alone reads about 102 %.
 
 Figures are medians over ``--repeat`` sweeps of each kind.  Usage:
 ``python bench/sweep_tasks.py [--points 400] [--repeat 4]``.
@@ -99,7 +101,7 @@ def main() -> None:
         os.environ["BEAC_TASK_LOG"] = str(log)
         # the local pool's sweeps first: a pool shut down after its sweep is still
         # exiting as the next sweep begins (the one Dask worker's cpu_share fell from
-        # about 98 % to 70 % with the local pool's sweeps between the Dask ones)
+        # about 102 % to 70 % with the local pool's sweeps between the Dask ones)
         for _ in range(args.repeat):
             runs["local, 2 workers"].append(timed(log, args.points, 2, workers=2))
         with ExitStack() as stack:

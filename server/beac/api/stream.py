@@ -290,6 +290,18 @@ def quantity_text(q: Any) -> str:
     return f"{q:~gP}"
 
 
+def parameter_texts(m: Machine) -> dict[str, str]:
+    """Each of the machine's parameters as :func:`quantity_text` writes it, kept with the
+    namespace of its settings (pint's formatting took a sixth of a server's time while
+    sessions changed patch as fast as they may, each change telling every client)."""
+    ns = m.net.namespace(m.settings)
+    texts = ns.memo.get("parameter_texts")
+    if texts is None:
+        texts = ns.memo["parameter_texts"] = {k: quantity_text(ns[k])
+                                              for k in m.patch.parameters}
+    return texts
+
+
 def check_curve(m: Machine) -> dict[str, Any] | None:
     """The curve a patch declares under ``[plot] check``, in volts of the plotted sign.
 
@@ -354,9 +366,9 @@ class Live:
         patch change tells (pescara's takes 2.4 ms, and a session may have dozens)."""
         m = self.machine
         p = m.patch
-        ns = m.net.namespace(m.settings)
         chans = list(m.channels.values())
         pots = m.pot_values()
+        texts = parameter_texts(m)
         return {
             "type": "hello", "protocol": 1, "session": self.session.viewer,
             "patch": {"id": p.id, "title": p.title, "figure": p.figure, "group": p.group,
@@ -365,7 +377,7 @@ class Live:
                           "per_volt": c.factor, "label": c.label} for i, c in enumerate(chans)],
             "pots": [{"name": k, "setting": v, "meaning": p.pots[k].meaning}
                      for k, v in pots.items()],
-            "parameters": [{"name": k, "value": quantity_text(ns[k]), "meaning": s.meaning}
+            "parameters": [{"name": k, "value": texts[k], "meaning": s.meaning}
                            for k, s in p.parameters.items()],
             "relays": p.relays, "amplifiers": p.amplifiers,
             "hardware_errors": m.net.error_values(m.settings),
@@ -384,12 +396,11 @@ class Live:
         that a viewer's pots follow the controller's without a reload.  ``pots``: the
         machine's pot values, when the caller has them (each costs a pint evaluation)."""
         m = self.machine
-        ns = m.net.namespace(m.settings)
         pots = m.pot_values() if pots is None else pots
+        texts = parameter_texts(m)
         return {"type": "settings",
                 "pots": [{"name": k, "setting": v} for k, v in pots.items()],
-                "parameters": [{"name": k, "value": quantity_text(ns[k])}
-                               for k in m.patch.parameters],
+                "parameters": [{"name": k, "value": texts[k]} for k in m.patch.parameters],
                 "hardware_errors": m.net.error_values(m.settings),
                 "speed": self._speed_out(), "mode": m.mode}
 

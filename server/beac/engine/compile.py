@@ -239,8 +239,21 @@ class Network:
     def pot_values(self, settings: Settings | None = None,
                    ns: Namespace | None = None, num: NumberFn | None = None
                    ) -> dict[str, float]:
-        """Every pot's setting, from the patch's expressions and the overrides."""
+        """Every pot's setting, from the patch's expressions and the overrides.
+
+        Asked for the settings alone, the answer is kept with their namespace (a console
+        session's every change and hello reads them: pescara's take 1 ms with pint)."""
         settings = settings or Settings()
+        if ns is None and num is None:
+            ns = self.namespace(settings)
+            key = ("pot_values", tuple(sorted(settings.pots.items())))
+            try:
+                kept = ns.memo.get(key)
+            except TypeError:   # an override of no number: refused below, with its name
+                return self.pot_values(settings, ns)
+            if kept is None:
+                kept = ns.memo[key] = self.pot_values(settings, ns)
+            return dict(kept)
         ns = ns or self.namespace(settings)
         num = num or self._slow_numbers(ns)
         for name in settings.pots:

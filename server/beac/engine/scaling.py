@@ -56,6 +56,9 @@ class Namespace:
     namespace of the patch: a value not overridden is the very object)."""
     stated_roots: dict[str, float] = field(default_factory=dict, repr=False, compare=False)
     """Their magnitudes in SI root units, once worked out (shared, like ``stated``)."""
+    memo: dict[Any, Any] = field(default_factory=dict, repr=False, compare=False)
+    """What is worked out from this namespace alone and asked for again, by key (a
+    network keeps its namespaces by settings: ``Network.namespace``)."""
 
     def __getitem__(self, key: str) -> Any:
         return self.values[key]

@@ -27,6 +27,7 @@ from typing import Any
 import pytest
 
 from beac.jobs import runner as R
+from beac.jobs.points import LANES
 from beac.jobs.store import JobStore
 
 
@@ -126,31 +127,60 @@ def last_round(tasks: list[list[int]]) -> list[list[int]]:
 class SimulatedPool(RecordingExecutor):
     """``workers`` workers that take the tasks first come, first served, as a process pool
     or a Dask cluster's scheduler hands them out, in simulated time: a task takes its
-    points' cost and ``task_cost_s`` besides.  The runner is driven from here, without
-    its thread: it hands out tasks, the next task to end ends, it hands out more."""
+    points' cost (times its worker's ``pace``) and ``task_cost_s`` besides.  The runner
+    is driven from here, without its thread: it hands out tasks, the next task to end
+    ends, it hands out more.  Asked to hand back, a running task ends after its lane
+    group under way, with the points it has begun, if the others would take it at least
+    the task's ``hand_back_s``, as ``run_batch`` does."""
 
-    def __init__(self, workers: int, task_cost_s: float, cost: Callable[[int], float]
-                 ) -> None:
+    def __init__(self, workers: int, task_cost_s: float, cost: Callable[[int], float],
+                 pace: list[float] | None = None) -> None:
         super().__init__(workers, task_cost_s, 0.0, cost)
+        self.pace = pace or [1.0] * workers
         self.now = 0.0
         self.free = [0.0] * workers              # when each worker is next idle
-        self.queue: list[tuple[list[int], Future]] = []
-        self.ends: list[tuple[float, int, Future, list[int]]] = []
+        self.busy = [0.0] * workers              # its time in tasks
+        self.queue: list[tuple[list[int], Future, float]] = []
+        # (end, order, future, points it runs, worker, start, hand_back_s)
+        self.ends: list[tuple[float, int, Future, list[int], int, float, float]] = []
         self.order = itertools.count()
+        self.hand_backs = 0
+        self.ran: list[int] = []                 # the points run, as their tasks end
 
     def submit(self, task: dict[str, Any]) -> Future:
         fut: Future = Future()
         self.tasks.append([i for i, _ in task["points"]])
-        self.queue.append((self.tasks[-1], fut))
+        self.queue.append((self.tasks[-1], fut, task["hand_back_s"]))
         return fut
+
+    def _took(self, w: int, idxs: list[int]) -> float:
+        return self.pace[w] * sum(map(self.cost, idxs))
 
     def _start(self) -> None:
         while self.queue:
-            w = min(range(self.workers), key=lambda k: self.free[k])
-            idxs, fut = self.queue.pop(0)
-            self.free[w] = max(self.free[w], self.now) + self.task_cost_s + sum(
-                map(self.cost, idxs))
-            heapq.heappush(self.ends, (self.free[w], next(self.order), fut, idxs))
+            idle = [w for w in range(self.workers) if self.free[w] <= self.now]
+            if not idle:
+                return
+            w = idle[0]
+            idxs, fut, least = self.queue.pop(0)
+            self.free[w] = self.now + self.task_cost_s + self._took(w, idxs)
+            heapq.heappush(self.ends, (self.free[w], next(self.order), fut, idxs, w,
+                                       self.now, least))
+
+    def hand_back(self) -> None:
+        self.hand_backs += 1
+        cut = []
+        for end, order, fut, idxs, w, start, least in self.ends:
+            t, k = start + self.task_cost_s, 0
+            while k < len(idxs) and (k == 0 or t < self.now):    # groups begun by now
+                t += self._took(w, idxs[k:k + LANES])
+                k += LANES
+            if self._took(w, idxs[k:]) >= least:
+                end, idxs = t, idxs[:k]
+                self.free[w] = end
+            cut.append((end, order, fut, idxs, w, start, least))
+        heapq.heapify(cut)
+        self.ends = cut
 
     def clock(self) -> float:
         return self.now
@@ -160,7 +190,9 @@ class SimulatedPool(RecordingExecutor):
         runner._dispatch()
         self._start()
         while self.ends:
-            self.now, _, fut, idxs = heapq.heappop(self.ends)
+            self.now, _, fut, idxs, w, start, _ = heapq.heappop(self.ends)
+            self.busy[w] += self.now - start
+            self.ran += idxs
             fut.set_result([(i, "done", {"state": "ok", "seconds": self.cost(i)})
                             for i in idxs])
             runner._dispatch()
@@ -170,28 +202,38 @@ class SimulatedPool(RecordingExecutor):
 
 @pytest.mark.parametrize("n, workers", [(400, 2), (400, 3), (200, 2), (1000, 2), (3000, 4)])
 @pytest.mark.parametrize("ramp", [0.0, 0.5])
+@pytest.mark.parametrize("slow", [1.0, 1.25])
 def test_the_workers_finish_a_sweep_together(tmp_path: Path, n: int, workers: int,
-                                             ramp: float) -> None:
+                                             ramp: float, slow: float) -> None:
     """Points of 2 ms, equal or growing by half across the grid (pescara's dearest run
-    more cycles in the same time), on a Dask cluster (15 ms a task).  The workers are idle
-    for at most 3 % of the sweep's time between them, counted from the makespan and the
-    work (its points and its tasks' cost), a closed form.  (Handed out as runs of
+    more cycles in the same time), on a Dask cluster (15 ms a task), on workers of one
+    speed or with one of them ``slow`` times slower (two Dask workers of a machine of two
+    cores ran the same points 10-40 % apart).  The workers are idle for at most 3 % of
+    the sweep's time between them (5 % with a slow one), counted from the makespan and
+    their time in tasks (its points and its tasks' cost).  (Handed out as runs of
     neighbours in tasks of the size that carries twenty times a task's cost, 400 points
     on two workers left them idle 3-4 % of the time; on three, 30 %: a last task of 77
-    points beside one of 131; 3,000 on four, 7-8 %.)"""
-    ex = SimulatedPool(workers, 15e-3, lambda i: 2e-3 * (1 + ramp * i / n))
+    points beside one of 131; 3,000 on four, 7-8 %.  With one worker 25 % slower and no
+    hand-back of the points not begun (``JobRunner._hand_back``), 6.6-12.5 % in every
+    case but 3,000 points of one cost on four; 400 points on two ended at 545 ms, 35 ms
+    later.)"""
+    ex = SimulatedPool(workers, 15e-3, lambda i: 2e-3 * (1 + ramp * i / n),
+                       pace=[slow] + [1.0] * (workers - 1))
     store = JobStore(tmp_path)
     job, _ = store.create("sweep", {"patch": "pescara", "until_computer_s": 320.0},
                           "h", [{"fuel_energy": 30000.0 + i} for i in range(n)])
     makespan = ex.run(R.JobRunner(store, lambda: ex, clock=ex.clock))
     assert store.get(job["id"])["status"] == "done"
-    assert sorted(i for t in ex.tasks for i in t) == list(range(n))   # every point once
-    work = sum(map(ex.cost, range(n))) + len(ex.tasks) * ex.task_cost_s
-    idle = workers * makespan - work
-    assert idle <= 0.03 * workers * makespan, (idle, [len(t) for t in ex.tasks])
-    if n <= R.SPREAD_POINTS:            # each task spans the grid
+    assert sorted(ex.ran) == list(range(n))                          # every point once
+    idle = workers * makespan - sum(ex.busy)
+    bound = 0.03 if slow == 1.0 else 0.05
+    assert idle <= bound * workers * makespan, (idle, [len(t) for t in ex.tasks])
+    if n <= R.SPREAD_POINTS:            # each task spans the grid (save those that take
+        seen: set[int] = set()          # points handed back: they span what was left)
         for t in ex.tasks:
-            assert max(t) - min(t) >= 0.8 * n, t
+            if seen.isdisjoint(t):
+                assert max(t) - min(t) >= 0.8 * n, t
+            seen.update(t)
 
 
 def test_slow_points_are_stored_every_couple_of_seconds(tmp_path: Path) -> None:

@@ -406,3 +406,38 @@ def test_a_batch_past_its_budget_hands_back_the_points_it_has_not_begun() -> Non
     assert [i for i, _, _ in first] == [0]
     assert first[0][2]["metrics"] == whole[0][2]["metrics"]
     assert len(P.run_batch({**task, "budget_s": 60.0})) == 4
+
+
+class _AskedOnceBegun:
+    """A hand-back count that has changed by the time a batch looks at it a second time
+    (its first look is as it begins)."""
+
+    def __init__(self) -> None:
+        self.looks = 0
+
+    @property
+    def value(self) -> int:
+        self.looks += 1
+        return 0 if self.looks == 1 else 1
+
+
+def test_a_batch_asked_to_hand_back_returns_the_groups_it_has_begun(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Asked (``hand_back_count`` changed), a batch stops after its lane group under way
+    if the points it has not begun would take at least its ``hand_back_s``, and returns
+    the points it finished, each with the numbers it has in a whole batch; points that
+    would take less, or a task with no ``hand_back_s``, run to the end."""
+    points = [(i, {"fuel_energy": 40000.0 + 500.0 * i}) for i in range(12)]
+    task = {"patch": "pescara", "until": 100.0, "points": points}
+    whole = P.run_batch(task)
+    monkeypatch.setattr(P, "_hand_backs", _AskedOnceBegun())
+    first = P.run_batch({**task, "hand_back_s": 0.0})
+    k = len(first)
+    assert 0 < k < len(points) and k == P.lanes_for(P.compiled("pescara", None)[1], 100.0,
+                                                     100.0)
+    assert [i for i, _, _ in first] == list(range(k))
+    assert [r["metrics"] for _, _, r in first] == [r["metrics"] for _, _, r in whole[:k]]
+    monkeypatch.setattr(P, "_hand_backs", _AskedOnceBegun())
+    assert len(P.run_batch({**task, "hand_back_s": 3600.0})) == len(points)
+    monkeypatch.setattr(P, "_hand_backs", _AskedOnceBegun())
+    assert len(P.run_batch(task)) == len(points)

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from ..engine.errors import SettingError
-from .points import run_batch, warm
+from .points import hand_back_now, run_batch, use_hand_back_count, warm
 
 PARENT_POLL_S = 1.0
 """How often (seconds) a pool's worker looks whether the process that started it lives."""
@@ -38,8 +38,9 @@ def exit_with_parent(parent: int) -> None:
     threading.Thread(target=watch, name="beac-parent-watch", daemon=True).start()
 
 
-def _pool_worker(parent: int) -> None:
+def _pool_worker(parent: int, hand_backs: Any) -> None:
     exit_with_parent(parent)
+    use_hand_back_count(hand_backs)
     warm()
 
 
@@ -65,11 +66,21 @@ class LocalExecutor:
 
     def __init__(self, workers: int | None = None) -> None:
         self.workers = workers or default_workers()
-        self._pool = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"),
-                                         initializer=_pool_worker, initargs=(os.getpid(),))
+        ctx = mp.get_context("spawn")
+        # shared with the workers, which read it between a task's lane groups
+        self._hand_backs = ctx.RawValue("q", 0)
+        self._pool = ProcessPoolExecutor(self.workers, mp_context=ctx,
+                                         initializer=_pool_worker,
+                                         initargs=(os.getpid(), self._hand_backs))
 
     def submit(self, task: dict[str, Any]) -> Any:
         return self._pool.submit(run_batch, task)
+
+    def hand_back(self) -> None:
+        """Ask the running tasks to return the points they have not begun, after their
+        present lane group, where those are worth it (see ``run_batch``): the runner
+        hands them out again."""
+        self._hand_backs.value += 1
 
     def ready(self, timeout: float = 120.0) -> bool:
         """Wait until every worker has started and run its initializer (loaded the
@@ -128,6 +139,12 @@ class DaskExecutor:
 
     def submit(self, task: dict[str, Any]) -> Any:
         return self._client.submit(run_batch, task, pure=False)
+
+    def hand_back(self) -> None:
+        """As :meth:`LocalExecutor.hand_back`: each worker's count is raised in its own
+        memory (``Client.run``), so that a task reads it between its lane groups without
+        a round trip to the scheduler."""
+        self._client.run(hand_back_now)
 
     @staticmethod
     def _event_name(jid: str) -> str:

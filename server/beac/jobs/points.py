@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import math
 import sqlite3
 import time
 import traceback
@@ -132,6 +133,38 @@ class CancelCheck:
         except Exception:  # a store or scheduler that cannot answer: keep running
             return False
         return False
+
+
+class _Count:
+    """A hand-back count kept in the worker's own memory (a Dask worker's: its executor
+    raises it with ``Client.run``)."""
+
+    value = 0
+
+
+_hand_backs: Any = _Count()
+"""How often this worker's executor has asked its running tasks to hand back the points
+they have not begun (:func:`hand_back_count`): the local pool's shared counter, set by
+:func:`use_hand_back_count` as a worker starts, or a :class:`_Count`."""
+
+
+def use_hand_back_count(count: Any) -> None:
+    """In a worker, as it starts: read hand-backs from ``count`` (anything with an int
+    ``value``: the local pool's shared counter)."""
+    global _hand_backs
+    _hand_backs = count
+
+
+def hand_back_now() -> None:
+    """In a Dask worker (``Client.run``): a hand-back is asked.  The count is raised, not
+    set, since several services (each with its own client) may share the workers."""
+    _hand_backs.value += 1
+
+
+def hand_back_count() -> int:
+    """How often this worker has been asked to hand back its tasks' points not begun (see
+    :func:`run_batch`)."""
+    return int(_hand_backs.value)
 
 
 _readers: dict[str, sqlite3.Connection] = {}
@@ -439,7 +472,11 @@ def run_batch(task: dict[str, Any]) -> list[tuple[int, str, dict[str, Any]]]:
     cancelled the batch stops and returns what it has (the store drops it).  Past the
     task's ``budget_s`` of wall time (counted from its start, checked between groups)
     the batch returns the points it has finished: the others are still pending in the
-    store, and the runner hands them out again.
+    store, and the runner hands them out again.  So it does when its executor has asked
+    the running tasks to hand back what they have not begun (:func:`hand_back_count`
+    changed since the task began, or since it last looked: a worker idles at a sweep's
+    end), if those points would take at least the task's ``hand_back_s`` at the last
+    group's pace.
     """
     patch, net = compiled(task.get("patch"), task.get("patch_text"))
     kernel_ready(net)
@@ -454,12 +491,20 @@ def run_batch(task: dict[str, Any]) -> list[tuple[int, str, dict[str, Any]]]:
     rate = None        # wall seconds per computer second of a point, from the last group
     budget = task.get("budget_s")
     begun = time.perf_counter()
+    asked = hand_back_count()
     todo = list(task["points"])
     g = 0
     while g < len(todo):
         if cancelled() or (budget is not None and out
                            and time.perf_counter() - begun > budget):
             break
+        if out and hand_back_count() != asked:
+            asked = hand_back_count()
+            # the points not begun are worth handing back if they take longer than
+            # the task's least (a few of its executor's costs per task)
+            if (rate is not None and rate * until * (len(todo) - g)
+                    >= task.get("hand_back_s", math.inf)):
+                break
         group = todo[g:g + _group_size(size, budget, rate, until)]
         g += len(group)
         started = time.perf_counter()

@@ -46,6 +46,11 @@ ends from."""
 LAST_ROUND = 1.5
 """A sweep's last round (see :meth:`JobRunner._last_round`): the points left once they are
 at most this many tasks a worker."""
+HAND_BACK_TASKS = 2
+"""A task's points not begun are handed back, when asked (see
+:meth:`JobRunner._hand_back`), if they take at least this many of its executor's costs per
+task.  Shared by two workers, points that take ``r`` end after about ``r / 2`` and a
+task's cost, which is sooner than ``r`` from two costs on."""
 SPREAD_POINTS = 2048
 """A sweep with at most this many points not yet handed out gets its tasks spread over
 all of them (see :func:`spread`); a larger one takes them in order until it is this
@@ -119,6 +124,8 @@ class JobRunner:
         # a job's last tasks: when each was handed out, its points, when it came back
         self._held: dict[str, list[list[Any]]] = {}
         self._tasks = 0
+        self._sent = 0          # tasks handed out; and their count at the last hand-back
+        self._sent_at_hand_back = -1
         self._crashes: dict[tuple[str, int], int] = {}
         # wall seconds a point takes, by kind of point: the mean and the largest of the
         # last batch (of the COSTS kinds run last)
@@ -180,11 +187,13 @@ class JobRunner:
         ex = self.executor
         capacity = 2 * ex.workers
         submitted = False
+        all_out = True          # every pending point of every job is in a task
         for job in jobs:
             with self._cv:
                 free = capacity - self._tasks
                 inflight = set(self._inflight.get(job["id"], ()))
             if free <= 0:
+                all_out = False
                 break
             jid = job["id"]
             if job["status"] == "queued":
@@ -200,6 +209,7 @@ class JobRunner:
                 if not inflight:
                     self.store.finish_if_complete(jid)
                 continue
+            all_out = False
             tasks = free
             last = None if run or len(pend) < job["n_pending"] - len(inflight) else (
                 self._last_round(jid, req, len(pend), job["n_pending"], per, ex))
@@ -217,6 +227,7 @@ class JobRunner:
                         "wall_s": self.point_wall_s,
                         "cancel": ex.cancel_source(jid, self.store.path),
                         "budget_s": None if run else MAX_TASK_S,
+                        "hand_back_s": HAND_BACK_TASKS * getattr(ex, "task_cost_s", 0.0),
                         "autoscale": bool(req.get("autoscale"))}
                 idxs = {i for i, _ in batch}
                 with self._cv:
@@ -225,6 +236,7 @@ class JobRunner:
                     held.append([self._clock(), len(idxs), None])
                     del held[:-HELD * ex.workers]
                     self._tasks += 1
+                    self._sent += 1
                 free -= 1
                 submitted = True
                 try:
@@ -236,7 +248,32 @@ class JobRunner:
                     self._futures.setdefault(jid, set()).add(fut)
                 fut.add_done_callback(
                     lambda f, j=jid, s=idxs, r=req: self._finish(j, s, f, None, r))
+        if all_out and not submitted:
+            self._hand_back(ex)
         return submitted
+
+    def _hand_back(self, ex: Any) -> None:
+        """Every pending point is out and a worker idles: ask the running tasks to hand
+        back the points they have not begun (after their present lane group, where those
+        are worth ``HAND_BACK_TASKS`` costs per task: ``run_batch``).  The runner hands
+        them out again, to every worker (the last round, :meth:`_last_round`).
+
+        The last round's tasks are sized for workers of one speed, and the workers of a
+        machine or a cluster are not: two Dask workers on two cores ran the same points
+        10-40 % apart, and the faster idled 4-10 % of a sweep's time at its end (measured
+        by ``bench/sweep_tasks.py``).  Asked only when a worker idles, the hand-back
+        costs nothing where the workers end together; it is asked again only once new
+        tasks have gone out."""
+        hand_back = getattr(ex, "hand_back", None)
+        with self._cv:
+            if (hand_back is None or not 0 < self._tasks < ex.workers
+                    or self._sent == self._sent_at_hand_back):
+                return
+            self._sent_at_hand_back = self._sent
+        try:
+            hand_back()
+        except Exception:  # the tasks run to their end, as without it
+            log.exception("asking the workers to hand back their points failed")
 
     def _batch_size(self, req: dict[str, Any], n_pending: int, ex: Any) -> int:
         """Points per task of a sweep with ``n_pending`` points left.

@@ -4,7 +4,7 @@ is the one worked out afresh for those settings, whatever was asked before."""
 from __future__ import annotations
 
 from beac.api.stream import parameter_texts, quantity_text
-from beac.engine.compile import compile_patch, parse_assignments
+from beac.engine.compile import POT_VALUES_KEPT, compile_patch, parse_assignments
 from beac.engine.machine import Machine
 
 
@@ -31,3 +31,14 @@ def test_parameter_texts_follow_the_machine_s_settings() -> None:
     ns = compile_patch(m.patch).namespace(m.settings)
     assert after == {k: quantity_text(ns[k]) for k in m.patch.parameters}
     assert after["fuel_energy"] != before["fuel_energy"]
+
+
+def test_a_knob_turned_through_many_values_keeps_a_few_answers() -> None:
+    """Pot overrides are not in a namespace's key: the answers kept for them are the last
+    POT_VALUES_KEPT, each still the settings' own."""
+    m = Machine("pescara")
+    net = m.net
+    for k in range(5 * POT_VALUES_KEPT):
+        s = parse_assignments({"P14.1": k / (5 * POT_VALUES_KEPT)}, net)
+        assert net.pot_values(s)["P14.1"] == k / (5 * POT_VALUES_KEPT)
+    assert len(net.namespace(s).memo["pot_values"]) == POT_VALUES_KEPT

@@ -363,7 +363,9 @@ class Live:
 
     def hello_body(self) -> dict[str, Any]:
         """What every client's hello says of the session, built once for all the clients a
-        patch change tells (pescara's takes 2.4 ms, and a session may have dozens)."""
+        patch change tells (a session may have dozens).  Its pot values and parameters' texts
+        are kept with the settings' namespace (``Network.pot_values``, :func:`parameter_texts`):
+        worked out with pint, pescara's took 3 ms of each hello."""
         m = self.machine
         p = m.patch
         chans = list(m.channels.values())
@@ -394,7 +396,7 @@ class Live:
     def settings_message(self, pots: dict[str, float] | None = None) -> dict[str, Any]:
         """Every setting a viewer's controls show: sent to everyone after each change, so
         that a viewer's pots follow the controller's without a reload.  ``pots``: the
-        machine's pot values, when the caller has them (each costs a pint evaluation)."""
+        machine's pot values, when the caller has them."""
         m = self.machine
         pots = m.pot_values() if pots is None else pots
         texts = parameter_texts(m)

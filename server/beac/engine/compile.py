@@ -167,6 +167,8 @@ class Channel:
 
 NAMESPACES_KEPT = 16
 """Namespaces a network keeps, by settings (twice a sweep's lanes: ``jobs.points.LANES``)."""
+POT_VALUES_KEPT = 8
+"""Sets of pot overrides whose pot values a namespace keeps (see ``Network.pot_values``)."""
 
 
 @dataclass
@@ -241,18 +243,27 @@ class Network:
                    ) -> dict[str, float]:
         """Every pot's setting, from the patch's expressions and the overrides.
 
-        Asked for the settings alone, the answer is kept with their namespace (a console
-        session's every change and hello reads them: pescara's take 1 ms with pint)."""
+        Asked for the settings alone, the answer is kept with their namespace, for the
+        last :data:`POT_VALUES_KEPT` sets of pot overrides (a console session's every
+        change and hello reads them: pescara's take 2.2 ms with pint; the pots are not in
+        the namespace's key, so a knob turned through many values would otherwise keep
+        one answer for each)."""
         settings = settings or Settings()
         if ns is None and num is None:
             ns = self.namespace(settings)
-            key = ("pot_values", tuple(sorted(settings.pots.items())))
+            kept_by = ns.memo.setdefault("pot_values", {})
+            key = tuple(sorted(settings.pots.items()))
             try:
-                kept = ns.memo.get(key)
+                kept = kept_by.get(key)
             except TypeError:   # an override of no number: refused below, with its name
                 return self.pot_values(settings, ns)
             if kept is None:
-                kept = ns.memo[key] = self.pot_values(settings, ns)
+                kept = self.pot_values(settings, ns)
+                if len(kept_by) >= POT_VALUES_KEPT:
+                    # the oldest goes (threads may share a network: a race keeps one more)
+                    with contextlib.suppress(KeyError, RuntimeError, StopIteration):
+                        del kept_by[next(iter(kept_by))]
+                kept_by[key] = kept
             return dict(kept)
         ns = ns or self.namespace(settings)
         num = num or self._slow_numbers(ns)

@@ -158,8 +158,9 @@ PROBED: dict[str, int] = {}
 def test_a_probe_gives_every_active_guard_the_interpreters_value(
         pid: str, kernels: dict[str, ModuleType]) -> None:
     """Root location probes one guard at a time.  The generated ``_guard_at`` evaluates
-    the whole network and reads the guard's value from a table of the guards' terms; the
-    interpreter's evaluates the guard's cone and reads the guard and op tables.  On the
+    the whole network and reads the guard's value from a table of the guards' terms (a
+    guard on a state interpolates that state alone); the interpreter's interpolates every
+    state, evaluates the guard's cone and reads the guard and op tables.  On the
     dense segments of a run, as patched and with every hardware error on (which makes the
     multipliers' quadrant guards active), each guard active there has the same value
     through both, bit for bit: location probes no other."""

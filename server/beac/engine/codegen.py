@@ -595,6 +595,9 @@ def guard_at_source(net: Network) -> str:
     operands, so the same numbers bit for bit (an active guard's: location probes no
     other).  Pescara's probe
     took 90 to 118 ns and takes about 50, and the table adds no compile time to speak of.
+    A guard on a state (a limited integrator's limits; a fifth of pescara's probes) needs
+    neither the evaluation nor the other states: its probe interpolates that state alone,
+    with :func:`~beac.engine.kernel.interp`'s arithmetic, so the same bits.
     (The network written out once more, into locals, with a branch per guard returning
     its value, made the probe only a little faster, and cost 2.8 s more of compile.)
     """
@@ -613,20 +616,30 @@ def guard_at_source(net: Network) -> str:
         "yq, v,",
         "              raw, aux, dyt, dr, gv, ge):",
         '    """Guard ``j``\'s value at ``tq`` on the dense segment (see beac.engine.codegen)."""',
-        "    interp(tq, t0, h, y0, F, yq)",
-        "    evaluate(p, yq, modes, relay_state, v, raw, aux, dyt, dr, False)",
         "    a = _GUARD_TERMS[j, 0]",
         "    i = _GUARD_TERMS[j, 1]",
         "    if a == 0:",
-        "        val = yq[i]",
-        "    elif a == 1:",
-        "        val = raw[i]",
-        "    elif a == 2:",
-        "        val = aux[i]",
-        "    elif a == 3:",
-        "        val = dr[i]",
+        "        # a state: its interpolant alone (interp's arithmetic for one component)",
+        "        x = (tq - t0) / h",
+        "        acc = F[6, i]",
+        "        acc = F[5, i] + acc * x",
+        "        acc = F[4, i] + acc * (1.0 - x)",
+        "        acc = F[3, i] + acc * x",
+        "        acc = F[2, i] + acc * (1.0 - x)",
+        "        acc = F[1, i] + acc * x",
+        "        acc = F[0, i] + acc * (1.0 - x)",
+        "        val = y0[i] + acc * x",
         "    else:",
-        "        val = v[i]",
+        "        interp(tq, t0, h, y0, F, yq)",
+        "        evaluate(p, yq, modes, relay_state, v, raw, aux, dyt, dr, False)",
+        "        if a == 1:",
+        "            val = raw[i]",
+        "        elif a == 2:",
+        "            val = aux[i]",
+        "        elif a == 3:",
+        "            val = dr[i]",
+        "        else:",
+        "            val = v[i]",
         "    m = _GUARD_TERMS[j, 2]",
         "    if m >= 0:",
         "        val = val * modes[m]",

@@ -13,7 +13,11 @@ interpreter's (all give the same numbers bit for bit, so they run at the same
 tolerance).  They and the baseline are timed in interleaved rounds, each kernel's best of
 ``RUNS_PER_ROUND`` runs a round beside one baseline run; the figures are the best of all
 rounds, and ``speedup_per_round`` each round's own ratio (how far the machine's drift
-moves it).  The generated kernel's compile times are measured in subprocesses against
+moves it).  Beside them, in the same rounds, runs ``bench/handwritten.py``: the same
+model as the baseline, solved the engine's way by one compiled solver written for it
+alone (``handwritten_cycles_per_s``; ``engine_over_handwritten``, the engine's speed as a
+share of it, which the machine's drift moves less than the ratio to ``solve_ivp``, since
+both are compiled code).  The generated kernel's compile times are measured in subprocesses against
 the interpreter's, in the same run: a cold compile of each one's ``advance`` (for the
 first tier, ``generated_cold_compile_s``, with the kernel it shares with every patch
 already compiled, as for every patch but the first after an install; that first one
@@ -41,6 +45,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import handwritten  # noqa: E402
 from _common import best_of, result  # noqa: E402
 from beac.engine import codegen  # noqa: E402
 from beac.engine.integrate import SolverOptions  # noqa: E402
@@ -188,11 +193,17 @@ def bench_pescara() -> tuple[str, float, float, float, float]:
     def within(fs: tuple[float, float]) -> tuple[float, float]:
         return abs(fs[0] / f0 - 1), abs(fs[1] / s0 - 1)
 
+    def by_hand(rtol: float):
+        t0 = time.perf_counter()
+        out = handwritten.solve(data, PESCARA_REAL_S, rtol)
+        return time.perf_counter() - t0, out
+
     tols = [1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10]
     e_rtol = next(r for r in tols if max(within(engine(r)[2])) < 1e-4)
     b_rtol = next(r for r in tols
                   if max(within(_fp(reference_for(base, PESCARA_REAL_S, rtol=r)[0]
                                     .metrics(data)))) < 1e-4)
+    h_rtol = next(r for r in tols if max(within(_fp(by_hand(r)[1][0]))) < 1e-4)
     # rounds of each kernel's runs and one baseline run, interleaved: this machine's speed
     # drifts by a third within a minute (one pescara run of the second tier read 2.3 ms
     # and 3.3 ms a few seconds apart), and timed one after the other, a drift between
@@ -206,12 +217,17 @@ def bench_pescara() -> tuple[str, float, float, float, float]:
                     key=lambda r: r[0])
         quick_r = min((engine_run(e_rtol, quick) for _ in range(RUNS_PER_ROUND)),
                       key=lambda r: r[0])
+        hand_r = min((by_hand(h_rtol) for _ in range(RUNS_PER_ROUND)), key=lambda r: r[0])
         base_r = best_of(lambda: reference_for(base, PESCARA_REAL_S, rtol=b_rtol), repeat=1)
-        rounds.append((gen_r, int_r, quick_r, base_r))
+        rounds.append((gen_r, int_r, quick_r, base_r, hand_r))
     t_e, (m, ch, fs) = min((r[0] for r in rounds), key=lambda r: r[0])
     t_i, (mi, chi, fsi) = min((r[1] for r in rounds), key=lambda r: r[0])
     t_q, (mq, chq, fsq) = min((r[2] for r in rounds), key=lambda r: r[0])
     per_round = [r[3][0] / r[0][0] for r in rounds]
+    # the hand-written solver's time over the engine's: the engine's speed as a share of
+    # one compiled solver of this model alone, which the machine's drift moves alike
+    hand_per_round = [r[4][0] / r[0][0] for r in rounds]
+    t_h, (fh_metrics, h_counts) = min((r[4] for r in rounds), key=lambda r: r[0])
     assert mi.sim.kernel is not m.sim.kernel and mq.sim.kernel is quick
     assert fsq == fs and [e.t for e in chq.events] == [e.t for e in ch.events], \
         "the generated kernel's two tiers disagree"
@@ -247,7 +263,12 @@ def bench_pescara() -> tuple[str, float, float, float, float]:
         rhs_per_cycle=n_rhs / cycles, events_per_cycle=len(ch.events) / cycles,
         interpreter_cycles_per_s=cycles / t_i, interpreter_speedup=t_b / t_i,
         quick_cycles_per_s=cycles / t_q, quick_speedup=t_b / t_q,
-        interpreter_rhs_us=interp_rhs_us, speedup_per_round=per_round, **compile_times(base))
+        interpreter_rhs_us=interp_rhs_us, speedup_per_round=per_round,
+        handwritten_cycles_per_s=cycles / t_h, handwritten_speedup=t_b / t_h,
+        handwritten_rtol=h_rtol, handwritten_rel_err=max(within(_fp(fh_metrics))),
+        handwritten_rhs_per_cycle=h_counts["rhs_evaluations"] / cycles,
+        engine_over_handwritten=t_h / t_e, engine_over_handwritten_per_round=hand_per_round,
+        **compile_times(base))
     return ("pescara", cycles / t_e, cycles / t_b, max(within(fs)), max(within(fb)))
 
 
@@ -365,6 +386,13 @@ def main() -> None:
           f"{PES['events_per_cycle']:.1f} events a cycle)")
     print("pescara speedup in each round (the round's best kernel run against its baseline "
           f"run): {', '.join(f'{x:.0f}' for x in PES['speedup_per_round'])}")
+    print(f"pescara by hand (bench/handwritten.py, rtol {PES['handwritten_rtol']:g}, within "
+          f"{PES['handwritten_rel_err']:.1e}): {PES['handwritten_cycles_per_s']:.0f} cycles/s "
+          f"({PES['handwritten_speedup']:.0f}x solve_ivp, "
+          f"{PES['handwritten_rhs_per_cycle']:.0f} evaluations a cycle against the engine's "
+          f"{PES['rhs_per_cycle']:.0f}); the engine runs at "
+          f"{PES['engine_over_handwritten']:.2f} of its speed (rounds: "
+          f"{', '.join(f'{x:.2f}' for x in PES['engine_over_handwritten_per_round'])})")
     print(f"pescara kernels: generated {pe[1]:.0f} cycles/s ({pe[1] / pe[2]:.0f}x solve_ivp, "
           f"one evaluation {PES['rhs_us']:.3f} µs), interpreter "
           f"{PES['interpreter_cycles_per_s']:.0f} cycles/s ({PES['interpreter_speedup']:.0f}x, "
@@ -387,6 +415,14 @@ def main() -> None:
            cycles=args.cycles, engine_cycles_per_s=pe[1], baseline_cycles_per_s=pe[2],
            speedup=pe[1] / pe[2],
            speedup_per_round=[round(x, 1) for x in PES["speedup_per_round"]],
+           handwritten_cycles_per_s=PES["handwritten_cycles_per_s"],
+           handwritten_speedup=PES["handwritten_speedup"],
+           handwritten_rtol=PES["handwritten_rtol"],
+           handwritten_rel_err=PES["handwritten_rel_err"],
+           handwritten_rhs_per_cycle=PES["handwritten_rhs_per_cycle"],
+           engine_over_handwritten=PES["engine_over_handwritten"],
+           engine_over_handwritten_per_round=[
+               round(x, 3) for x in PES["engine_over_handwritten_per_round"]],
            freq_rel_err=PES["freq_rel_err"],
            stroke_rel_err=PES["stroke_rel_err"], baseline_freq_rel_err=PES["b_freq_rel_err"],
            baseline_stroke_rel_err=PES["b_stroke_rel_err"], engine_rtol=PES["engine_rtol"],

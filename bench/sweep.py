@@ -12,14 +12,17 @@ Measured in one run, on the same points:
 (b) a loop of single engine runs in this process (``run_patch`` per point),
 (c) the solve_ivp baseline of bench/engine.py (the digital reference at the
     loosest tolerance that keeps frequency and stroke within 1e-4), per point,
+(d) bench/handwritten.py's solver of the same model, per point, in this process (one
+    core: ``handwritten_loop_vs_baseline``; ``loop_over_handwritten_loop``, the loop (b)
+    of single engine runs against it),
 and Dask LocalCluster with one and with two worker processes (configured as compose.yaml
 configures its Dask services); and the project's
 sweep again with ``autoscale`` (``autoscale_overhead``: its time over the plain one's).
 
-(b) and (c) run on a sample of the points (they are slow); rates are points
+(b), (c) and (d) run on a sample of the points (the first two are slow); rates are points
 per wall second; each figure is the best of two sweeps or loops (of six on Dask), but
-the plain sweep and the loops (b) and (c), whose rates the speedups divide, are the best
-of three rounds of one of each (the load of a shared machine falls on all three alike).
+the plain sweep and the loops (b), (c) and (d), whose rates the speedups divide, are the
+best of three rounds of one of each (the load of a shared machine falls on them alike).
 Usage: ``python bench/sweep.py [--points 400]``.
 """
 
@@ -34,6 +37,7 @@ import time
 from contextlib import ExitStack
 
 sys.path.insert(0, os.path.dirname(__file__))
+import handwritten  # noqa: E402
 from _common import result  # noqa: E402
 from beac.analysis.reference import FreePistonData, run_reference  # noqa: E402
 from beac.analysis.runs import run_patch  # noqa: E402
@@ -141,7 +145,9 @@ def main() -> None:
     e_rtol = loosest(lambda r: run_patch("pescara", until_real=UNTIL_REAL, rtol=r).metrics(),
                      ref)
     b_rtol = loosest(lambda r: run_reference(d0, UNTIL_REAL, rtol=r).metrics(d0), ref)
-    print(f"tolerances: engine {e_rtol:g}, solve_ivp {b_rtol:g}", flush=True)
+    h_rtol = loosest(lambda r: handwritten.solve(d0, UNTIL_REAL, r)[0], ref)
+    print(f"tolerances: engine {e_rtol:g}, solve_ivp {b_rtol:g}, by hand {h_rtol:g}",
+          flush=True)
 
     # (a): the best of REPEAT sweeps (this machine is shared and noisy); without
     # --autoscale-only, ROUNDS of them, each followed by one loop of (b) and one of (c)
@@ -165,6 +171,7 @@ def main() -> None:
 
     loops_b: list[float] = []
     loops_c: list[float] = []
+    loops_d: list[float] = []
     for r in range(REPEAT if args.autoscale_only else ROUNDS):
         if r:
             runs.append(timed_sweep(args.points, e_rtol))
@@ -173,6 +180,8 @@ def main() -> None:
         loops_b.append(loop_seconds(lambda p: run_patch(
             "pescara", p["params"], until_real=UNTIL_REAL, rtol=e_rtol), sample))
         loops_c.append(loop_seconds(lambda d: run_reference(d, UNTIL_REAL, rtol=b_rtol),
+                                    datas))
+        loops_d.append(loop_seconds(lambda d: handwritten.solve(d, UNTIL_REAL, h_rtol),
                                     datas))
     t_a, n_a, pts = min(runs, key=lambda r: r[0] / r[1])
     rate_a = n_a / t_a
@@ -222,6 +231,7 @@ def main() -> None:
         states[s] = states.get(s, 0) + 1
     rate_b = len(sample) / min(loops_b)
     rate_c = len(datas) / min(loops_c)
+    rate_d = len(datas) / min(loops_d)
     per_round = [(n / t) / (len(datas) / c) for (t, n, _), c in zip(runs, loops_c, strict=True)]
     print(f"speedup_vs_baseline in each round: {', '.join(f'{x:.0f}' for x in per_round)}",
           flush=True)
@@ -250,6 +260,8 @@ def main() -> None:
     print(f"(a) project sweep, {os.cpu_count()} cores: {rate_a:8.1f} points/s")
     print(f"(b) loop of single engine runs:  {rate_b:8.1f} points/s")
     print(f"(c) solve_ivp baseline (rtol {b_rtol:g}): {rate_c:8.2f} points/s")
+    print(f"(d) loop of bench/handwritten.py (rtol {h_rtol:g}): {rate_d:8.1f} points/s "
+          f"({rate_d / rate_c:.0f}x the baseline, one core)")
     print(f"dask, 1 worker: {dask_rates[1]:.1f} points/s; 2 workers: {dask_rates[2]:.1f} "
           f"points/s ({n_d} points each)")
     result(points_per_s=round(rate_a, 2), speedup_vs_baseline=round(rate_a / rate_c, 1),
@@ -258,6 +270,9 @@ def main() -> None:
            warm_speedup_vs_baseline=round(n_w / t_w / rate_c, 1),
            loop_points_per_s=round(rate_b, 2), baseline_points_per_s=round(rate_c, 3),
            speedup_vs_loop=round(rate_a / rate_b, 2), baseline_rtol=b_rtol, engine_rtol=e_rtol,
+           handwritten_loop_points_per_s=round(rate_d, 2),
+           handwritten_loop_vs_baseline=round(rate_d / rate_c, 1),
+           loop_over_handwritten_loop=round(rate_b / rate_d, 3),
            dask_1_points_per_s=round(dask_rates[1], 2),
            dask_2_points_per_s=round(dask_rates[2], 2),
            dask_2_over_1=round(dask_rates[2] / dask_rates[1], 2), points=n_a,

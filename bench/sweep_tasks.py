@@ -17,7 +17,9 @@ and ``cpu_share`` is the CPU seconds of the workers' processes over their busy s
 part of its task time a worker was given a core, below 1 where the machine's cores are
 shared with more busy processes than it has (with a pip install running beside the
 sweeps, the two local workers read 64 %).  A worker's process has threads besides its
-task's, so one Dask worker alone reads about 102 %.
+task's, so one Dask worker alone reads about 102 %.  Per point: the tasks' wall time
+(``point_ms``) and the CPU time of the thread that ran each (``task_cpu_ms``); and
+``others_share``, the CPU of a worker's other threads over its busy time.
 
 Figures are medians over ``--repeat`` sweeps of each kind.  Usage:
 ``python bench/sweep_tasks.py [--points 400] [--repeat 4]``.
@@ -61,20 +63,24 @@ E.DaskExecutor.submit = _dask_submit    # type: ignore[method-assign]
 
 def split(lines: list[str], workers: int) -> dict[str, float]:
     """A sweep's worker time split as the module says, from its tasks' log lines."""
-    tasks: dict[str, list[tuple[float, float, float, int]]] = defaultdict(list)
+    tasks: dict[str, list[tuple[float, float, float, int, float]]] = defaultdict(list)
     for ln in lines:
-        pid, t0, t1, cpu, n = ln.split()
-        tasks[pid].append((float(t0), float(t1), float(cpu), int(n)))
+        pid, t0, t1, cpu, n, own = ln.split()
+        tasks[pid].append((float(t0), float(t1), float(cpu), int(n), float(own)))
     start = min(t[0] for ts in tasks.values() for t in ts)
     end = max(t[1] for ts in tasks.values() for t in ts)
     span = end - start
     total = workers * span
     busy = sum(t[1] - t[0] for ts in tasks.values() for t in ts)
     cpu = sum(t[2] for ts in tasks.values() for t in ts)
+    own = sum(t[4] for ts in tasks.values() for t in ts)
+    points = sum(t[3] for ts in tasks.values() for t in ts)
     # a worker that ran no task idled through the whole sweep (counted as a gap)
     tail = sum(end - max(t[1] for t in ts) for ts in tasks.values())
     return {"span_s": span, "busy": busy / total, "tail": tail / total,
             "gaps": (total - busy - tail) / total, "cpu_share": cpu / busy,
+            "point_ms": 1e3 * busy / points, "task_cpu_ms": 1e3 * own / points,
+            "others_share": (cpu - own) / busy,
             "tasks": float(sum(len(ts) for ts in tasks.values())),
             "workers_used": float(len(tasks))}
 
@@ -116,10 +122,14 @@ def main() -> None:
     print(f"{args.points} points of pescara a sweep, medians of {args.repeat} sweeps; shares "
           "of the workers' time from the first task's start to the last task's end")
     print(f"{'':18} {'sweep s':>8} {'span s':>7} {'tasks':>6} {'busy':>6} {'tail':>6} "
-          f"{'gaps':>6} {'cpu_share':>10}")
+          f"{'gaps':>6} {'cpu_share':>10} {'point ms':>9} {'task cpu ms':>12} {'others':>7}")
     for kind, m in med.items():
         print(f"{kind:18} {m['sweep_s']:8.3f} {m['span_s']:7.3f} {m['tasks']:6.0f} "
-              f"{m['busy']:6.1%} {m['tail']:6.1%} {m['gaps']:6.1%} {m['cpu_share']:10.1%}")
+              f"{m['busy']:6.1%} {m['tail']:6.1%} {m['gaps']:6.1%} {m['cpu_share']:10.1%} "
+              f"{m['point_ms']:9.2f} {m['task_cpu_ms']:12.2f} {m['others_share']:7.1%}")
+    print("point ms: a task's wall time per point; task cpu ms: the CPU time per point of "
+          "the thread that ran it; others: the CPU of the worker's other threads over its "
+          "busy time")
     for kind, rs in runs.items():
         tails = ", ".join(format(r["tail"], ".1%") for r in rs)
         shares = ", ".join(format(r["cpu_share"], ".1%") for r in rs)
@@ -127,7 +137,8 @@ def main() -> None:
     figures = {}
     for kind, m in med.items():
         key = kind.replace(", ", "_").replace(" workers", "").replace(" worker", "")
-        for k in ("sweep_s", "busy", "tail", "gaps", "cpu_share"):
+        for k in ("sweep_s", "busy", "tail", "gaps", "cpu_share", "point_ms", "task_cpu_ms",
+                  "others_share"):
             figures[f"{key}_{k}"] = round(m[k], 4)
     result(points=args.points, repeat=args.repeat, **figures)
 

@@ -13,8 +13,8 @@ Measured in one run, on the same points:
 (c) the solve_ivp baseline of bench/engine.py (the digital reference at the
     loosest tolerance that keeps frequency and stroke within 1e-4), per point,
 (d) bench/handwritten.py's solver of the same model, per point, in this process (one
-    core: ``handwritten_loop_vs_baseline``; ``loop_over_handwritten_loop``, the loop (b)
-    of single engine runs against it),
+    core: ``handwritten_loop_vs_baseline``; ``lanes_over_handwritten``, the rate of a
+    task's points run in lanes in this process, below, against it),
 and Dask LocalCluster with one and with two worker processes (configured as compose.yaml
 configures its Dask services); and the project's
 sweep again with ``autoscale`` (``autoscale_overhead``: its time over the plain one's).
@@ -242,10 +242,12 @@ def main() -> None:
     # machine of two cores the ratio stays below 2 for a reason of its own: the client,
     # the scheduler and the job service run in this process, and the one-worker sweep
     # has a core to spare for them, where the two-worker one gives them its workers' time
-    # (0.14-0.22 s of CPU a sweep, measured per process); and the same 400 points cost
-    # the two workers 0.93-0.98 s of CPU between them where they cost the one 0.76 s: a
-    # core computes more slowly while the other is busy.  bench/sweep_tasks.py splits
-    # the two workers' time into busy, tail, gaps and the CPU they were given
+    # (0.10-0.15 s of CPU a sweep of about 0.6 s, measured per thread: the scheduler's
+    # and client's event loop 40-50 ms of it).  The cores are not slower for being both
+    # busy: a task's thread spends the same CPU a point with two workers as with one
+    # (1.85 and 1.90 ms), and two processes running tasks side by side did 1.98-2.14
+    # times the points of one.  bench/sweep_tasks.py splits the two workers' time into
+    # busy, tail, gaps and the CPU they were given
     n_d = args.points
     with ExitStack() as stack:
         clusters = dask_clusters(stack, e_rtol)
@@ -261,7 +263,8 @@ def main() -> None:
     print(f"(b) loop of single engine runs:  {rate_b:8.1f} points/s")
     print(f"(c) solve_ivp baseline (rtol {b_rtol:g}): {rate_c:8.2f} points/s")
     print(f"(d) loop of bench/handwritten.py (rtol {h_rtol:g}): {rate_d:8.1f} points/s "
-          f"({rate_d / rate_c:.0f}x the baseline, one core)")
+          f"({rate_d / rate_c:.0f}x the baseline, one core); a task's points in lanes in "
+          f"this process run at {lane_rates[P.LANES] / rate_d:.2f} of its rate")
     print(f"dask, 1 worker: {dask_rates[1]:.1f} points/s; 2 workers: {dask_rates[2]:.1f} "
           f"points/s ({n_d} points each)")
     result(points_per_s=round(rate_a, 2), speedup_vs_baseline=round(rate_a / rate_c, 1),
@@ -272,7 +275,7 @@ def main() -> None:
            speedup_vs_loop=round(rate_a / rate_b, 2), baseline_rtol=b_rtol, engine_rtol=e_rtol,
            handwritten_loop_points_per_s=round(rate_d, 2),
            handwritten_loop_vs_baseline=round(rate_d / rate_c, 1),
-           loop_over_handwritten_loop=round(rate_b / rate_d, 3),
+           lanes_over_handwritten=round(lane_rates[P.LANES] / rate_d, 3),
            dask_1_points_per_s=round(dask_rates[1], 2),
            dask_2_points_per_s=round(dask_rates[2], 2),
            dask_2_over_1=round(dask_rates[2] / dask_rates[1], 2), points=n_a,

@@ -23,3 +23,31 @@ def test_ready_returns_once_every_worker_has_answered() -> None:
         assert answered == set(procs)
     finally:
         ex.close()
+
+
+def _collector_state() -> tuple[int, int, int]:
+    """In a pool worker: the objects its warm-up froze, those the collector still tracks,
+    and the frozen count after warming once more."""
+    import gc
+
+    from beac.jobs.points import warm
+
+    frozen, tracked = gc.get_freeze_count(), len(gc.get_objects())
+    warm()                      # (the Dask executor warms its workers again on each start)
+    return frozen, tracked, gc.get_freeze_count()
+
+
+def test_a_warmed_worker_has_its_objects_frozen_once() -> None:
+    """A worker's warm-up leaves its modules, dispatchers and registries frozen out of
+    the collector's way: most of what it holds is frozen, not tracked, and a second
+    warm-up freezes nothing more (what a worker holds then is its work's, and stays
+    collectable)."""
+    ex = LocalExecutor(1)
+    try:
+        assert ex.ready(timeout=120.0)
+        frozen, tracked, again = ex._pool.submit(_collector_state).result(timeout=120)
+    finally:
+        ex.close()
+    assert frozen > 4 * tracked, (frozen, tracked)
+    # freezing again would take in every object tracked then (a few may come and go)
+    assert abs(again - frozen) < tracked / 10, (frozen, tracked, again)

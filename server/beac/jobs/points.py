@@ -10,6 +10,7 @@ event location), so a sweep's table equals the same points run one by one.
 
 from __future__ import annotations
 
+import gc
 import hashlib
 import logging
 import math
@@ -565,6 +566,22 @@ WARM_RUN_S = 1e-3
 """Computer seconds of the short run that warms a preloaded kernel's patch."""
 
 
+_frozen = False
+
+
+def _freeze_once() -> None:
+    """Collect, then freeze what a warmed worker holds (its modules, numba's dispatchers,
+    pint's registry: about 160,000 objects), once per process: the collector then passes
+    over them.  A fresh pool worker's first full collection, which came during its first
+    sweep, took 113 ms of its two tasks' 270 ms (pescara's points, measured in two
+    workers); each of its collections would still walk them all."""
+    global _frozen
+    if not _frozen:
+        gc.collect()
+        gc.freeze()
+        _frozen = True
+
+
 def warm() -> None:
     """Load the compiled kernel in a fresh worker (numba's cache; its lanes entry, which
     a worker's points run on) before the first task; with the generated kernel chosen,
@@ -572,7 +589,15 @@ def warm() -> None:
     (:func:`beac.engine.codegen.preload`), each with its patch compiled and run for
     :data:`WARM_RUN_S` (its first parameter vector, checked with units, is the slow one),
     so that a new service's first sweep of a patch run lately does none of this in every
-    worker."""
+    worker.  Then the worker's objects are frozen out of the collector's way
+    (:func:`_freeze_once`)."""
+    try:
+        _warm()
+    finally:
+        _freeze_once()
+
+
+def _warm() -> None:
     patch, net = compiled("fig06_mass_spring", None)
     run_lanes(patch, net, [{}], 0.1)        # a worker runs its points as lanes
     if not _generated_chosen():

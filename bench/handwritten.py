@@ -10,6 +10,8 @@ each switching condition checked at every step's end and located on the step's
 modes switched and the integration going on at the same step size.  Nothing else: no
 amplifiers, pots, limiters, relays, overload lamps or scale factors, no event log and
 no samples (the reversals it records are what the frequency and stroke are read from).
+It shares no code with the engine (its interpolant is the same formula, written again
+here), so that it stands for a solver written apart from this project.
 
 Both are compiled code, so the machine's changes of speed move both alike, where they
 move the ``solve_ivp`` baseline (mostly Python) more than the engine: the ratio of the

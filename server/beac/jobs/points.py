@@ -572,9 +572,10 @@ _frozen = False
 def _freeze_once() -> None:
     """Collect, then freeze what a warmed worker holds (its modules, numba's dispatchers,
     pint's registry: about 160,000 objects), once per process: the collector then passes
-    over them.  A fresh pool worker's first full collection, which came during its first
-    sweep, took 113 ms of its two tasks' 270 ms (pescara's points, measured in two
-    workers); each of its collections would still walk them all."""
+    over them.  Without it, a fresh pool worker's first full collection came in its first
+    sweep's tasks and took 113 ms (in tasks of 194 and 319 ms, pescara's points), and the
+    first task of each of two fresh workers ran at 2.6-6.4 ms a point (1.8-2.9 ms with
+    it, 1.4-2.5 ms for the tasks after)."""
     global _frozen
     if not _frozen:
         gc.collect()
